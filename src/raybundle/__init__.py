@@ -1,0 +1,27 @@
+"""raybundle: photogrammetry in Python — cameras and 3D structure from photographs."""
+
+from raybundle.io.bal import read_bal, write_bal
+from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.options import SolverOptions
+from raybundle.optim.problem import BundleConfig, BundleProblem, Gauge
+from raybundle.optim.summary import BundleSummary, IterationRecord, Termination
+from raybundle.robust.loss import Loss
+from raybundle.types import Camera, Observations
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BundleConfig",
+    "BundleProblem",
+    "BundleSummary",
+    "Camera",
+    "Gauge",
+    "IterationRecord",
+    "Loss",
+    "Observations",
+    "SolverOptions",
+    "Termination",
+    "bundle_adjust",
+    "read_bal",
+    "write_bal",
+]

@@ -1,0 +1,28 @@
+"""Shared argument checks: one helper for array shapes, so every public function reports bad input alike."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_array(name: str, value, shape: tuple, dtype=np.float64, finite: bool = True) -> np.ndarray:
+    """Convert ``value`` to an array of ``dtype`` and check its shape.
+
+    ``shape`` holds ints for fixed sizes and ``None`` for free ones, e.g. ``(None, 3)`` for N×3 points.
+    Raises ValueError naming the argument when the shape is wrong or (for floats) a value is NaN or inf.
+    """
+    arr = np.asarray(value, dtype=dtype)
+    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape, strict=True)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if finite and np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} has a non-finite value at index {tuple(int(i) for i in bad)}")
+    return arr
+
+
+def check_indices(name: str, idx: np.ndarray, upper: int) -> None:
+    """Raise ValueError if any entry of ``idx`` lies outside [0, upper)."""
+    if idx.size and (idx.min() < 0 or idx.max() >= upper):
+        bad = int(np.flatnonzero((idx < 0) | (idx >= upper))[0])
+        raise ValueError(f"{name}[{bad}] = {int(idx[bad])} is out of range [0, {upper})")

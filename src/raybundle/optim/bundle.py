@@ -1,0 +1,82 @@
+"""bundle_adjust: refine cameras, poses and points of a ``BundleProblem`` by sparse non-linear least squares."""
+
+from __future__ import annotations
+
+import logging
+
+import numba
+import numpy as np
+
+from raybundle.optim.evaluate import BundleEvaluator
+from raybundle.optim.levenberg_marquardt import levenberg_marquardt
+from raybundle.optim.line_search import gauss_newton_line_search
+from raybundle.optim.linear import LINEAR_SOLVERS, choose_linear_solver
+from raybundle.optim.minimizer import Timer
+from raybundle.optim.options import SolverOptions
+from raybundle.optim.problem import BundleConfig, BundleProblem
+from raybundle.optim.summary import BundleSummary, Termination
+from raybundle.robust.loss import Loss
+
+log = logging.getLogger(__name__)
+
+MINIMIZERS = {
+    "levenberg_marquardt": levenberg_marquardt,
+    "gauss_newton_line_search": gauss_newton_line_search,
+}
+
+
+def reprojection_rms(evaluator: BundleEvaluator, state) -> float:
+    """RMS reprojection error in pixels (unwhitened, no loss)."""
+    cost, r = evaluator.residuals(state, Loss())
+    if not np.isfinite(cost) or r.shape[0] == 0:
+        return float("nan") if r.shape[0] else 0.0
+    pixels = r / evaluator.inv_sigma[:, None]
+    return float(np.sqrt(np.mean(np.sum(pixels**2, axis=1))))
+
+
+def bundle_adjust(problem: BundleProblem, config: BundleConfig | None = None,
+                  options: SolverOptions | None = None) -> BundleSummary:
+    """Minimise the (robustified) reprojection error of ``problem`` in place and return a summary.
+
+    The problem's cameras, poses and points are overwritten with the refined values (unless the solve fails
+    before its first step). See ``BundleConfig`` for what is held constant and how the gauge is treated.
+    """
+    config = config or BundleConfig()
+    options = options or SolverOptions()
+    options.check()
+    if options.num_threads is not None:
+        numba.set_num_threads(min(options.num_threads, numba.config.NUMBA_NUM_THREADS))
+    timer = Timer()
+    evaluator = BundleEvaluator(problem, config, options.loss)
+    solver_name = options.linear_solver_type
+    if solver_name == "auto":
+        solver_name = choose_linear_solver(evaluator.structure.n)
+    solver = LINEAR_SOLVERS[solver_name](evaluator.structure, options.max_linear_solver_iterations)
+    timer.add("other", timer.start)
+    state = evaluator.initial_state()
+    initial_rms = reprojection_rms(evaluator, state)
+    minimize = MINIMIZERS[options.minimizer]
+    result = minimize(evaluator, state, options, solver, timer)
+    if result.termination is not Termination.FAILURE or result.records:
+        evaluator.write_back(result.state, problem)
+    final_rms = reprojection_rms(evaluator, result.state)
+    initial_cost = result.records[0].cost if result.records else result.cost
+    summary = BundleSummary(
+        termination=result.termination,
+        message=result.message,
+        initial_cost=initial_cost,
+        final_cost=result.cost,
+        initial_rms_px=initial_rms,
+        final_rms_px=final_rms,
+        num_cameras=problem.num_cameras,
+        num_images=problem.num_images,
+        num_points=problem.num_points,
+        num_observations=problem.num_observations,
+        num_parameters=evaluator.num_parameters,
+        linear_solver_type=solver_name,
+        iterations=result.records,
+    )
+    summary.times = timer.finish()
+    summary.total_seconds = timer.elapsed()
+    log.info(summary.brief_report())
+    return summary

@@ -1,0 +1,110 @@
+"""Levenberg–Marquardt as a trust-region method, following Ceres's TrustRegionMinimizer and LM strategy.
+
+Each iteration solves (JᵀJ + D/Δ)·δ = −Jᵀr with D Ceres's clamped, Jacobi-scaled diagonal and Δ the trust
+region radius. The step quality ρ = actual / predicted cost decrease drives the radius: on success
+Δ ← Δ / max(1/3, 1 − (2ρ − 1)³) (Nielsen 1999), on failure Δ ← Δ / ν with ν doubling each time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from raybundle.optim.evaluate import BundleEvaluator, BundleState
+from raybundle.optim.linear.base import LinearSolver
+from raybundle.optim.minimizer import Linearized, Timer, compute_step, make_record
+from raybundle.optim.options import SolverOptions
+from raybundle.optim.summary import IterationRecord, Termination
+
+
+class MinimizerResult:
+    def __init__(self, state, cost, termination, message, records) -> None:
+        self.state: BundleState = state
+        self.cost: float = cost
+        self.termination: Termination = termination
+        self.message: str = message
+        self.records: list[IterationRecord] = records
+
+
+def forcing_term(options: SolverOptions, gradient: float, gradient0: float) -> float:
+    """Inexact-Newton forcing η_k = min(η, ‖g_k‖/‖g_0‖): solve loosely far from the minimum, tightly near it."""
+    if gradient0 <= 0.0:
+        return options.eta
+    return float(min(options.eta, max(gradient / gradient0, 1e-10)))
+
+
+def levenberg_marquardt(evaluator: BundleEvaluator, state: BundleState, options: SolverOptions,
+                        solver: LinearSolver, timer: Timer) -> MinimizerResult:
+    t0 = timer.elapsed()
+    cost, _ = evaluator.residuals(state)
+    t0 = timer.add("evaluation", timer.start + t0)
+    if not np.isfinite(cost):
+        return MinimizerResult(state, cost, Termination.FAILURE, "initial cost is not finite (a point lies on a "
+                               "camera plane or a parameter is NaN)", [])
+    lz = Linearized(evaluator, evaluator.linearize(state), options)
+    timer.add("jacobian", t0)
+    radius = options.initial_trust_region_radius
+    decrease_factor = 2.0
+    records = [make_record(0, cost, 0.0, np.nan, 0.0, radius, 0, True, timer, options)]
+    gradient0 = np.nan
+    x_norm = state.norm()
+    while True:
+        if len(records) > options.max_num_iterations:
+            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum number of iterations "
+                                   f"reached ({options.max_num_iterations})", records)
+        if timer.elapsed() > options.max_solver_time_in_seconds:
+            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum solver time reached",
+                                   records)
+        eta = forcing_term(options, records[-1].gradient_max_norm, gradient0)
+        step = compute_step(evaluator, lz, 1.0 / radius, solver, eta, timer)
+        if step is not None and np.isnan(records[-1].gradient_max_norm):
+            records[-1].gradient_max_norm = step.gradient_max_norm
+            if np.isnan(gradient0):
+                gradient0 = step.gradient_max_norm
+            if step.gradient_max_norm <= options.gradient_tolerance:
+                return MinimizerResult(state, cost, Termination.CONVERGENCE, "gradient tolerance reached: "
+                                       f"{step.gradient_max_norm:.3e} <= {options.gradient_tolerance:.3e}", records)
+        it = len(records)
+        if step is None or not step.model_cost_change > 0.0:
+            radius /= decrease_factor
+            decrease_factor *= 2.0
+            records.append(make_record(it, cost, 0.0, records[-1].gradient_max_norm, 0.0, radius,
+                                       0 if step is None else step.linear_iterations, False, timer, options))
+            if radius < options.min_trust_region_radius:
+                return MinimizerResult(state, cost, Termination.CONVERGENCE, "minimum trust region radius "
+                                       "reached", records)
+            continue
+        if step.norm <= options.parameter_tolerance * (x_norm + options.parameter_tolerance):
+            return MinimizerResult(state, cost, Termination.CONVERGENCE, "parameter tolerance reached: "
+                                   f"|step| {step.norm:.3e}", records)
+        t0 = timer.elapsed()
+        candidate = evaluator.plus(state, step.dc, step.dp)
+        new_cost, _ = evaluator.residuals(candidate)
+        timer.add("evaluation", timer.start + t0)
+        cost_change = cost - new_cost if np.isfinite(new_cost) else -np.inf
+        rho = cost_change / step.model_cost_change
+        success = bool(np.isfinite(new_cost) and rho > options.min_relative_decrease)
+        converged = bool(np.isfinite(new_cost) and abs(cost_change) <= options.function_tolerance * cost)
+        if success or (converged and cost_change > 0):
+            old_cost, state, cost = cost, candidate, new_cost
+            x_norm = state.norm()
+            radius = min(options.max_trust_region_radius, radius / max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3))
+            decrease_factor = 2.0
+            records.append(make_record(it, cost, old_cost - cost, np.nan, step.norm, radius,
+                                       step.linear_iterations, True, timer, options))
+            if converged:
+                return MinimizerResult(state, cost, Termination.CONVERGENCE, "function tolerance reached: "
+                                       f"|cost change|/cost = {abs(cost_change) / old_cost:.3e} <= "
+                                       f"{options.function_tolerance:.3e}", records)
+            t0 = timer.elapsed()
+            lz = Linearized(evaluator, evaluator.linearize(state), options)
+            timer.add("jacobian", timer.start + t0)
+        else:
+            radius /= decrease_factor
+            decrease_factor *= 2.0
+            records.append(make_record(it, cost, cost_change, records[-1].gradient_max_norm, step.norm, radius,
+                                       step.linear_iterations, False, timer, options))
+            if converged:
+                return MinimizerResult(state, cost, Termination.CONVERGENCE, "function tolerance reached", records)
+            if radius < options.min_trust_region_radius:
+                return MinimizerResult(state, cost, Termination.CONVERGENCE, "minimum trust region radius "
+                                       "reached", records)

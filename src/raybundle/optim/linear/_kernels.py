@@ -1,0 +1,259 @@
+"""numba kernels for the Schur complement of the point blocks (Triggs et al. 2000, §6.1; Ceres's SchurEliminator).
+
+With V_p = L_p·L_pᵀ the damped 3×3 point block, each observation e of point p stores
+Y_e = Jc_eᵀ·Jp_e·L_p⁻ᵀ, so the reduced camera matrix is S = U + μD_c − Σ_p Σ_{e,f ∈ p} Y_e·Y_fᵀ and the
+right-hand side is −g_c + Σ_e Y_e·z_p with z_p = L_p⁻¹·g_p. S is stored as dense blocks over the upper block
+pattern (a ≤ b); a thread owns a block row, so no two threads write the same block.
+"""
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, inline="always")
+def _find(row_ptr, col, a, b):
+    lo = row_ptr[a]
+    hi = row_ptr[a + 1] - 1
+    while lo <= hi:
+        mid = (lo + hi) >> 1
+        c = col[mid]
+        if c == b:
+            return mid
+        if c < b:
+            lo = mid + 1
+        else:
+            hi = mid - 1
+    return -1
+
+
+@nb.njit(cache=True)
+def block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
+    """Keys a·num_blocks + b (a ≤ b) of every block pair coupled by an observation or a shared point."""
+    count = 0
+    for p in range(pt_ptr.shape[0] - 1):
+        n = pt_ptr[p + 1] - pt_ptr[p]
+        count += 2 * n + (4 * n * n if point_var[p] else 0)
+    keys = np.empty(count, dtype=np.int64)
+    k = 0
+    for p in range(pt_ptr.shape[0] - 1):
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            a0, a1 = obs_blocks[e, 0], obs_blocks[e, 1]
+            for a in (a0, a1):
+                if a >= 0:
+                    keys[k] = a * num_blocks + a
+                    k += 1
+            if a0 >= 0 and a1 >= 0:
+                keys[k] = min(a0, a1) * num_blocks + max(a0, a1)
+                k += 1
+            if point_var[p]:
+                for j in range(pt_ptr[p], pt_ptr[p + 1]):
+                    f = pt_obs[j]
+                    for sa in range(2):
+                        a = obs_blocks[e, sa]
+                        if a < 0:
+                            continue
+                        for sb in range(2):
+                            b = obs_blocks[f, sb]
+                            if b >= a:
+                                keys[k] = a * num_blocks + b
+                                k += 1
+    return np.unique(keys[:k])
+
+
+@nb.njit(cache=True, parallel=True)
+def camera_diagonal(jc, bo_ptr, bo_obs, bo_side, bsize, boff, n):
+    """diag(Jcᵀ·Jc) (n,) of the reduced camera system."""
+    out = np.zeros(n)
+    for a in nb.prange(bsize.shape[0]):
+        for idx in range(bo_ptr[a], bo_ptr[a + 1]):
+            e = bo_obs[idx]
+            c0 = 0 if bo_side[idx] == 0 else 6
+            for i in range(bsize[a]):
+                out[boff[a] + i] += jc[e, 0, c0 + i] ** 2 + jc[e, 1, c0 + i] ** 2
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp):
+    """Per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p, and Y_e.
+
+    Returns False if some V_p is not positive definite.
+    """
+    num_points = pt_ptr.shape[0] - 1
+    nc = jc.shape[2]
+    ok = np.ones(num_points, dtype=np.bool_)
+    for p in nb.prange(num_points):
+        v = np.zeros((3, 3))
+        g = np.zeros(3)
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            for a in range(3):
+                g[a] += jp[e, 0, a] * r[e, 0] + jp[e, 1, a] * r[e, 1]
+                for b in range(a + 1):
+                    v[a, b] += jp[e, 0, a] * jp[e, 0, b] + jp[e, 1, a] * jp[e, 1, b]
+        gp[p] = g
+        if not point_var[p]:
+            linv[p] = 0.0
+            z[p] = 0.0
+            for i in range(pt_ptr[p], pt_ptr[p + 1]):
+                y[pt_obs[i]] = 0.0
+            continue
+        for a in range(3):
+            v[a, a] += point_damp[p, a]
+        # 3×3 Cholesky V = L·Lᵀ, then Li = L⁻¹ (lower triangular).
+        l00 = v[0, 0]
+        if not l00 > 0.0:
+            ok[p] = False
+            continue
+        l00 = math.sqrt(l00)
+        l10 = v[1, 0] / l00
+        l20 = v[2, 0] / l00
+        l11 = v[1, 1] - l10 * l10
+        if not l11 > 0.0:
+            ok[p] = False
+            continue
+        l11 = math.sqrt(l11)
+        l21 = (v[2, 1] - l20 * l10) / l11
+        l22 = v[2, 2] - l20 * l20 - l21 * l21
+        if not l22 > 0.0:
+            ok[p] = False
+            continue
+        l22 = math.sqrt(l22)
+        li = linv[p]
+        li[0, 0] = 1.0 / l00
+        li[1, 1] = 1.0 / l11
+        li[2, 2] = 1.0 / l22
+        li[1, 0] = -l10 * li[0, 0] / l11
+        li[2, 1] = -l21 * li[1, 1] / l22
+        li[2, 0] = -(l20 * li[0, 0] + l21 * li[1, 0]) / l22
+        li[0, 1] = 0.0
+        li[0, 2] = 0.0
+        li[1, 2] = 0.0
+        for a in range(3):
+            z[p, a] = li[a, 0] * g[0] + li[a, 1] * g[1] + li[a, 2] * g[2]
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            # Y_e = Jcᵀ·Jp·L⁻ᵀ: row c of Jcᵀ·Jp, times Liᵀ.
+            for c in range(nc):
+                w0 = jc[e, 0, c] * jp[e, 0, 0] + jc[e, 1, c] * jp[e, 1, 0]
+                w1 = jc[e, 0, c] * jp[e, 0, 1] + jc[e, 1, c] * jp[e, 1, 1]
+                w2 = jc[e, 0, c] * jp[e, 0, 2] + jc[e, 1, c] * jp[e, 1, 2]
+                for a in range(3):
+                    y[e, c, a] = w0 * li[a, 0] + w1 * li[a, 1] + w2 * li[a, 2]
+    return ok.all()
+
+
+@nb.njit(cache=True, parallel=True)
+def build_reduced(jc, r, y, z, obs_blocks, obs_pt, pt_ptr, pt_obs, point_var,
+                  bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot, data, rhs, gc):
+    """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient."""
+    data[:] = 0.0
+    for a in nb.prange(bsize.shape[0]):
+        na = bsize[a]
+        oa = boff[a]
+        for i in range(na):
+            rhs[oa + i] = 0.0
+            gc[oa + i] = 0.0
+        for idx in range(bo_ptr[a], bo_ptr[a + 1]):
+            e = bo_obs[idx]
+            ca = 0 if bo_side[idx] == 0 else 6
+            p = obs_pt[e]
+            for i in range(na):
+                g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
+                gc[oa + i] += g
+                rhs[oa + i] += y[e, ca + i, 0] * z[p, 0] + y[e, ca + i, 1] * z[p, 1] + y[e, ca + i, 2] * z[p, 2] - g
+            for sb in range(2):
+                b = obs_blocks[e, sb]
+                if b < a:
+                    continue
+                cb = 0 if sb == 0 else 6
+                nbk = bsize[b]
+                s0 = slot[_find(row_ptr, col, a, b)]
+                for i in range(na):
+                    for j in range(nbk):
+                        data[s0 + i * nbk + j] += (jc[e, 0, ca + i] * jc[e, 0, cb + j]
+                                                   + jc[e, 1, ca + i] * jc[e, 1, cb + j])
+            if not point_var[p]:
+                continue
+            for jdx in range(pt_ptr[p], pt_ptr[p + 1]):
+                f = pt_obs[jdx]
+                for sb in range(2):
+                    b = obs_blocks[f, sb]
+                    if b < a:
+                        continue
+                    cb = 0 if sb == 0 else 6
+                    nbk = bsize[b]
+                    s0 = slot[_find(row_ptr, col, a, b)]
+                    for i in range(na):
+                        ya0 = y[e, ca + i, 0]
+                        ya1 = y[e, ca + i, 1]
+                        ya2 = y[e, ca + i, 2]
+                        for j in range(nbk):
+                            data[s0 + i * nbk + j] -= (ya0 * y[f, cb + j, 0] + ya1 * y[f, cb + j, 1]
+                                                       + ya2 * y[f, cb + j, 2])
+
+
+@nb.njit(cache=True, parallel=True)
+def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp):
+    """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc."""
+    for p in nb.prange(pt_ptr.shape[0] - 1):
+        if not point_var[p]:
+            dp[p] = 0.0
+            continue
+        t = np.empty(3)
+        t[:] = z[p]
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            for s in range(2):
+                b = obs_blocks[e, s]
+                if b < 0:
+                    continue
+                c0 = 0 if s == 0 else 6
+                for k in range(bsize[b]):
+                    d = dc[boff[b] + k]
+                    for a in range(3):
+                        t[a] += y[e, c0 + k, a] * d
+        li = linv[p]
+        for a in range(3):
+            dp[p, a] = -(li[0, a] * t[0] + li[1, a] * t[1] + li[2, a] * t[2])
+
+
+@nb.njit(cache=True, parallel=True)
+def linearized_cost(jc, jp, r, dc, dp, obs_blocks, obs_pt, boff, bsize):
+    """0.5·Σ‖r + J·δ‖², the cost predicted by the linear model for step (dc, dp)."""
+    m = r.shape[0]
+    terms = np.empty(m)
+    for e in nb.prange(m):
+        p = obs_pt[e]
+        v0 = r[e, 0]
+        v1 = r[e, 1]
+        for k in range(3):
+            v0 += jp[e, 0, k] * dp[p, k]
+            v1 += jp[e, 1, k] * dp[p, k]
+        for s in range(2):
+            b = obs_blocks[e, s]
+            if b < 0:
+                continue
+            c0 = 0 if s == 0 else 6
+            for k in range(bsize[b]):
+                d = dc[boff[b] + k]
+                v0 += jc[e, 0, c0 + k] * d
+                v1 += jc[e, 1, c0 + k] * d
+        terms[e] = 0.5 * (v0 * v0 + v1 * v1)
+    return terms.sum()
+
+
+@nb.njit(cache=True)
+def scatter_dense_upper(row_ptr, col, slot, bsize, boff, data, out):
+    """Write the block storage into the upper triangle (and diagonal blocks in full) of a dense matrix."""
+    for a in range(bsize.shape[0]):
+        for k in range(row_ptr[a], row_ptr[a + 1]):
+            b = col[k]
+            s0 = slot[k]
+            nbk = bsize[b]
+            for i in range(bsize[a]):
+                for j in range(nbk):
+                    out[boff[a] + i, boff[b] + j] = data[s0 + i * nbk + j]

@@ -1,0 +1,186 @@
+"""The reduced camera system of bundle adjustment: its block-sparse structure and its assembly.
+
+Parameters on the camera side are grouped in blocks: one pose block (6) per variable image and one block of
+variable intrinsics per camera that has any. Each observation touches at most two blocks (its image's pose and
+its camera's intrinsics). The structure is computed once per problem; each Levenberg–Marquardt trial then
+eliminates the points and assembles S into the same storage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from raybundle.optim.linear import _kernels
+
+
+def _csr_of(keys: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Group item ids by key (0..n-1): pointer array (n+1,) and the ids sorted by key (stable)."""
+    order = np.argsort(keys, kind="stable")
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(keys, minlength=n), out=ptr[1:])
+    return ptr, order.astype(np.int64)
+
+
+@dataclass
+class SchurStructure:
+    """Block layout of the reduced camera system and the index maps the kernels need.
+
+    bsize (B,), boff (B,): size and offset of each block in the reduced vector of length ``n``.
+    obs_blocks (M, 2): the pose block and the intrinsics block of each observation (−1: none).
+    pt_ptr (P+1,), pt_obs (M,): the observations of each point. bo_ptr, bo_obs, bo_side: the observations of
+    each block and which side (0 pose, 1 intrinsics) touches it. row_ptr, col, slot: the upper block pattern of
+    S and where each block starts in the flat storage of ``storage_size`` values.
+    """
+
+    bsize: np.ndarray
+    boff: np.ndarray
+    n: int
+    obs_blocks: np.ndarray
+    obs_pt: np.ndarray
+    pt_ptr: np.ndarray
+    pt_obs: np.ndarray
+    point_var: np.ndarray
+    bo_ptr: np.ndarray
+    bo_obs: np.ndarray
+    bo_side: np.ndarray
+    row_ptr: np.ndarray
+    col: np.ndarray
+    slot: np.ndarray
+    storage_size: int
+    diag_index: np.ndarray  # (n,) position in storage of each diagonal entry of S
+
+    @classmethod
+    def build(cls, pose_block_size: np.ndarray, intr_block_size: np.ndarray, obs_img: np.ndarray,
+              obs_cam: np.ndarray, obs_pt: np.ndarray, point_var: np.ndarray) -> SchurStructure:
+        """pose_block_size (I,) 6 or 0, intr_block_size (C,) ≥ 0; observation indices (M,); point_var (P,)."""
+        pose_block = np.full(pose_block_size.shape[0], -1, dtype=np.int64)
+        intr_block = np.full(intr_block_size.shape[0], -1, dtype=np.int64)
+        var_img = np.flatnonzero(pose_block_size > 0)
+        var_cam = np.flatnonzero(intr_block_size > 0)
+        pose_block[var_img] = np.arange(var_img.size)
+        intr_block[var_cam] = var_img.size + np.arange(var_cam.size)
+        bsize = np.concatenate([pose_block_size[var_img], intr_block_size[var_cam]]).astype(np.int64)
+        num_blocks = bsize.size
+        boff = np.zeros(num_blocks, dtype=np.int64)
+        if num_blocks:
+            boff[1:] = np.cumsum(bsize)[:-1]
+        obs_blocks = np.column_stack([pose_block[obs_img], intr_block[obs_cam]]).astype(np.int64)
+
+        pt_ptr, pt_obs = _csr_of(obs_pt, point_var.shape[0])
+        m = obs_img.shape[0]
+        flat_blocks = obs_blocks.ravel()
+        touching = flat_blocks >= 0
+        bo_ptr, order = _csr_of(flat_blocks[touching], num_blocks)
+        ids = np.flatnonzero(touching)[order]
+        bo_obs, bo_side = ids // 2, ids % 2
+
+        keys = _kernels.block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, max(num_blocks, 1))
+        rows, cols = keys // max(num_blocks, 1), keys % max(num_blocks, 1)
+        row_ptr = np.zeros(num_blocks + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=num_blocks), out=row_ptr[1:])
+        sizes = bsize[rows] * bsize[cols]
+        slot = np.zeros(keys.size, dtype=np.int64)
+        if keys.size:
+            slot[1:] = np.cumsum(sizes)[:-1]
+        diag_pair = row_ptr[:-1]  # a ≤ b and the pattern always holds (a, a), so it comes first in its row
+        diag_index = np.concatenate(
+            [slot[diag_pair[a]] + np.arange(bsize[a]) * (bsize[a] + 1) for a in range(num_blocks)]
+        ) if num_blocks else np.zeros(0, dtype=np.int64)
+        del m
+        return cls(bsize, boff, int(bsize.sum()), obs_blocks, obs_pt.astype(np.int64), pt_ptr, pt_obs,
+                   point_var.astype(np.bool_), bo_ptr, bo_obs.astype(np.int64), bo_side.astype(np.int64),
+                   row_ptr, cols.astype(np.int64), slot, int(sizes.sum()), diag_index.astype(np.int64))
+
+    @property
+    def num_blocks(self) -> int:
+        return int(self.bsize.shape[0])
+
+    def scalar_pattern(self, full: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(row, col, storage index) of every scalar of S: the upper triangle, or both if ``full``."""
+        rows_list, cols_list, idx_list = [], [], []
+        block_rows = np.repeat(np.arange(self.num_blocks), np.diff(self.row_ptr))
+        for a, b, s0 in zip(block_rows, self.col, self.slot, strict=True):
+            na, nbk = self.bsize[a], self.bsize[b]
+            ii, jj = np.divmod(np.arange(na * nbk), nbk)
+            rr, cc, ix = self.boff[a] + ii, self.boff[b] + jj, s0 + np.arange(na * nbk)
+            if a == b and not full:
+                keep = ii <= jj
+                rr, cc, ix = rr[keep], cc[keep], ix[keep]
+            rows_list.append(rr)
+            cols_list.append(cc)
+            idx_list.append(ix)
+            if full and a != b:
+                rows_list.append(cc)
+                cols_list.append(rr)
+                idx_list.append(ix)
+        if not rows_list:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty, empty
+        return np.concatenate(rows_list), np.concatenate(cols_list), np.concatenate(idx_list)
+
+    def sparse_matrix(self, full: bool, fmt: str = "csc") -> tuple[sp.spmatrix, np.ndarray]:
+        """An empty-valued sparse S with this pattern and the storage indices that fill its ``data``."""
+        rows, cols, idx = self.scalar_pattern(full)
+        mat = sp.coo_matrix((np.arange(1, rows.size + 1, dtype=np.float64), (rows, cols)),
+                            shape=(self.n, self.n)).asformat(fmt)
+        mat.sort_indices()
+        perm = idx[mat.data.astype(np.int64) - 1]
+        return mat, perm
+
+
+@dataclass
+class ReducedSystem:
+    """S (block storage), rhs and camera gradient of one trial, plus what back-substitution needs."""
+
+    structure: SchurStructure
+    data: np.ndarray
+    rhs: np.ndarray
+    gradient_cameras: np.ndarray
+    gradient_points: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    linv: np.ndarray
+
+    def dense(self) -> np.ndarray:
+        """S as a dense (n, n) array whose upper triangle is filled."""
+        st = self.structure
+        out = np.zeros((st.n, st.n))
+        _kernels.scatter_dense_upper(st.row_ptr, st.col, st.slot, st.bsize, st.boff, self.data, out)
+        return out
+
+    def diagonal_blocks(self) -> list[np.ndarray]:
+        """The diagonal blocks S_aa, each (bsize[a], bsize[a])."""
+        st = self.structure
+        diag = st.slot[st.row_ptr[:-1]]
+        return [self.data[s0:s0 + k * k].reshape(k, k) for s0, k in zip(diag, st.bsize, strict=True)]
+
+
+def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping) -> ReducedSystem | None:
+    """Eliminate the points and build S + diag(camera_damping); None if a damped point block is singular."""
+    st = structure
+    num_points = st.pt_ptr.shape[0] - 1
+    y = np.empty((jc.shape[0], jc.shape[2], 3))
+    z = np.empty((num_points, 3))
+    linv = np.empty((num_points, 3, 3))
+    gp = np.empty((num_points, 3))
+    if not _kernels.eliminate_points(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, y, z, linv, gp):
+        return None
+    data = np.empty(st.storage_size)
+    rhs = np.empty(st.n)
+    gc = np.empty(st.n)
+    _kernels.build_reduced(jc, r, y, z, st.obs_blocks, st.obs_pt, st.pt_ptr, st.pt_obs, st.point_var, st.bo_ptr,
+                           st.bo_obs, st.bo_side, st.bsize, st.boff, st.row_ptr, st.col, st.slot, data, rhs, gc)
+    data[st.diag_index] += camera_damping
+    return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
+
+
+def back_substitute(system: ReducedSystem, dc: np.ndarray) -> np.ndarray:
+    """Point steps (P, 3) for camera step dc (n,)."""
+    st = system.structure
+    dp = np.empty((st.pt_ptr.shape[0] - 1, 3))
+    _kernels.back_substitute(dc, system.y, system.z, system.linv, st.obs_blocks, st.pt_ptr, st.pt_obs,
+                             st.point_var, st.boff, st.bsize, dp)
+    return dp

@@ -1,0 +1,48 @@
+"""Core dataclasses that flow between raybundle's stages (see shared docs, "Data flow")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Camera:
+    """An intrinsic camera: a model name from ``raybundle.camera.CAMERA_MODELS`` and its parameters.
+
+    ``params`` (K,) follow COLMAP's order for COLMAP models (e.g. SIMPLE_RADIAL: f, cx, cy, k) and
+    (f, k1, k2) for the BAL model. ``width`` and ``height`` are in pixels, 0 when unknown (BAL files).
+    """
+
+    model: str
+    params: np.ndarray
+    width: int = 0
+    height: int = 0
+
+    def __post_init__(self) -> None:
+        from raybundle.camera.models import get_camera_model
+
+        spec = get_camera_model(self.model)
+        self.params = np.asarray(self.params, dtype=np.float64).copy()
+        if self.params.shape != (spec.num_params,):
+            raise ValueError(
+                f"camera model {self.model} takes {spec.num_params} parameters "
+                f"({', '.join(spec.param_names)}), got shape {self.params.shape}"
+            )
+
+
+@dataclass
+class Observations:
+    """2D measurements of 3D points: observation k sees ``point[k]`` in ``image[k]`` at ``xy[k]``.
+
+    image (M,) int, point (M,) int, xy (M, 2) pixels, sigma (M,) pixel standard deviation or None for 1.
+    """
+
+    image: np.ndarray
+    point: np.ndarray
+    xy: np.ndarray
+    sigma: np.ndarray | None = field(default=None)
+
+    def __len__(self) -> int:
+        return int(self.image.shape[0])
