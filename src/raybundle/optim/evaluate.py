@@ -68,19 +68,17 @@ class BundleEvaluator:
         # Points without observations would make their 3×3 block singular; they simply stay put.
         self.point_var &= np.bincount(self.obs_pt, minlength=problem.num_points) > 0
         intr_size = np.array([m.sum() for m in masks], dtype=np.int64)
-        self.structure = SchurStructure.build(np.where(self.pose_var, 6, 0), intr_size, self.obs_img,
-                                              self.obs_cam, self.obs_pt, self.point_var)
+        self.structure = SchurStructure.build(np.where(self.pose_var, 6, 0), intr_size, problem.image_camera,
+                                              self.obs_img, self.obs_pt, self.point_var)
         st = self.structure
-        var_img = np.flatnonzero(self.pose_var)
-        self.pose_index = st.boff[: var_img.size, None] + np.arange(6)  # (I_var, 6) into the camera step
-        self.var_img = var_img
+        self.var_img = np.flatnonzero(self.pose_var)
+        self.pose_index = st.pose_offset[self.var_img, None] + np.arange(6)  # (I_var, 6) into the camera step
         var_cam = np.flatnonzero(intr_size > 0)
-        cam_rows = np.repeat(var_cam, intr_size[var_cam])
-        cam_cols = np.concatenate([np.flatnonzero(masks[c]) for c in var_cam]) if var_cam.size else np.zeros(0, int)
-        self.intr_target = (cam_rows, cam_cols)
-        self.intr_index = (np.concatenate([st.boff[var_img.size + k] + np.arange(intr_size[c])
-                                           for k, c in enumerate(var_cam)]) if var_cam.size
-                           else np.zeros(0, dtype=np.int64))
+        self.intr_target = (np.repeat(var_cam, intr_size[var_cam]),
+                            np.concatenate([np.flatnonzero(masks[c]) for c in var_cam]).astype(np.int64)
+                            if var_cam.size else np.zeros(0, dtype=np.int64))
+        self.intr_index = (np.concatenate([st.intr_offset[c] + np.arange(intr_size[c]) for c in var_cam])
+                           if var_cam.size else np.zeros(0, dtype=np.int64))
         self.num_parameters = st.n + 3 * int(self.point_var.sum())
 
     def initial_state(self) -> BundleState:

@@ -61,17 +61,9 @@ class Linearized:
         self.lin = lin
         self.model_base = 0.5 * float(np.sum(lin.r**2))
         dc = schur_kernels.camera_diagonal(lin.jc, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.n)
-        dp = _point_diagonal(lin.jp, st.pt_ptr, st.pt_obs)
+        dp = schur_kernels.point_diagonal(lin.jp, st.pt_ptr, st.pt_obs)
         self.damping_cameras = _lm_diagonal(dc, options)
         self.damping_points = _lm_diagonal(dp, options)
-
-
-def _point_diagonal(jp: np.ndarray, pt_ptr: np.ndarray, pt_obs: np.ndarray) -> np.ndarray:
-    """diag(Jpᵀ·Jp) per point (P, 3), summed over each point's observations."""
-    sq = np.sum(jp**2, axis=1)[pt_obs]
-    out = np.add.reduceat(sq, pt_ptr[:-1], axis=0) if sq.shape[0] else np.zeros((pt_ptr.size - 1, 3))
-    out[np.diff(pt_ptr) == 0] = 0.0  # reduceat repeats the next row for empty groups
-    return out
 
 
 def _lm_diagonal(diag: np.ndarray, options: SolverOptions) -> np.ndarray:

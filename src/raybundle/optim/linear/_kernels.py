@@ -1,9 +1,11 @@
 """numba kernels for the Schur complement of the point blocks (Triggs et al. 2000, §6.1; Ceres's SchurEliminator).
 
-With V_p = L_p·L_pᵀ the damped 3×3 point block, each observation e of point p stores
-Y_e = Jc_eᵀ·Jp_e·L_p⁻ᵀ, so the reduced camera matrix is S = U + μD_c − Σ_p Σ_{e,f ∈ p} Y_e·Y_fᵀ and the
-right-hand side is −g_c + Σ_e Y_e·z_p with z_p = L_p⁻¹·g_p. S is stored as dense blocks over the upper block
-pattern (a ≤ b); a thread owns a block row, so no two threads write the same block.
+With V_p = L_p·L_pᵀ the damped 3×3 point block, each observation e of point p stores Y_e = Jc_eᵀ·Jp_e·L_p⁻ᵀ.
+The reduced camera matrix is S = U + μD_c − Σ_p Σ_{e,f ∈ p} Y_e·Y_fᵀ and its right-hand side is
+−g_c + Σ_e Y_e·z_p with z_p = L_p⁻¹·g_p. Y is kept transposed, (3, NC), so inner loops run over contiguous
+camera columns, and in point order (row k of y belongs to observation pt_obs[k]), so a point's rows are adjacent.
+S is stored as dense blocks over the upper block pattern (a ≤ b); a thread owns a block row, so no two threads
+write the same block.
 """
 
 import math
@@ -77,8 +79,21 @@ def camera_diagonal(jc, bo_ptr, bo_obs, bo_side, bsize, boff, n):
 
 
 @nb.njit(cache=True, parallel=True)
+def point_diagonal(jp, pt_ptr, pt_obs):
+    """diag(Jpᵀ·Jp) (P, 3) per point."""
+    out = np.zeros((pt_ptr.shape[0] - 1, 3))
+    for p in nb.prange(pt_ptr.shape[0] - 1):
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            for a in range(3):
+                out[p, a] += jp[e, 0, a] ** 2 + jp[e, 1, a] ** 2
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
 def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp):
-    """Per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p, and Y_e.
+    """Per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p, and
+    y (M, 3, NC) holding Y_eᵀ.
 
     Returns False if some V_p is not positive definite.
     """
@@ -99,7 +114,7 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
             linv[p] = 0.0
             z[p] = 0.0
             for i in range(pt_ptr[p], pt_ptr[p + 1]):
-                y[pt_obs[i]] = 0.0
+                y[i] = 0.0
             continue
         for a in range(3):
             v[a, a] += point_damp[p, a]
@@ -137,34 +152,43 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             # Y_e = Jcᵀ·Jp·L⁻ᵀ: row c of Jcᵀ·Jp, times Liᵀ.
-            for c in range(nc):
-                w0 = jc[e, 0, c] * jp[e, 0, 0] + jc[e, 1, c] * jp[e, 1, 0]
-                w1 = jc[e, 0, c] * jp[e, 0, 1] + jc[e, 1, c] * jp[e, 1, 1]
-                w2 = jc[e, 0, c] * jp[e, 0, 2] + jc[e, 1, c] * jp[e, 1, 2]
-                for a in range(3):
-                    y[e, c, a] = w0 * li[a, 0] + w1 * li[a, 1] + w2 * li[a, 2]
+            # Q = Jp·L⁻ᵀ (2, 3), then Y_eᵀ = Qᵀ·Jc.
+            for a in range(3):
+                q0 = jp[e, 0, 0] * li[a, 0] + jp[e, 0, 1] * li[a, 1] + jp[e, 0, 2] * li[a, 2]
+                q1 = jp[e, 1, 0] * li[a, 0] + jp[e, 1, 1] * li[a, 1] + jp[e, 1, 2] * li[a, 2]
+                for c in range(nc):
+                    y[i, a, c] = q0 * jc[e, 0, c] + q1 * jc[e, 1, c]
     return ok.all()
 
 
 @nb.njit(cache=True, parallel=True)
-def build_reduced(jc, r, y, z, obs_blocks, obs_pt, pt_ptr, pt_obs, point_var,
-                  bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot, data, rhs, gc):
-    """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient."""
-    data[:] = 0.0
-    for a in nb.prange(bsize.shape[0]):
+def build_reduced(jc, r, y, z, obs_blocks, obs_pt, obs_pos, pt_ptr, pt_obs, point_var,
+                  bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot, row_order, data, rhs, gc):
+    """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient.
+
+    Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block rows so that the
+    upper-triangular work splits evenly between threads.
+    """
+    for q in nb.prange(row_order.shape[0]):
+        a = row_order[q]
         na = bsize[a]
         oa = boff[a]
+        for k in range(row_ptr[a], row_ptr[a + 1]):
+            s0 = slot[k]
+            for t in range(na * bsize[col[k]]):
+                data[s0 + t] = 0.0
         for i in range(na):
             rhs[oa + i] = 0.0
             gc[oa + i] = 0.0
         for idx in range(bo_ptr[a], bo_ptr[a + 1]):
             e = bo_obs[idx]
+            ye = obs_pos[e]
             ca = 0 if bo_side[idx] == 0 else 6
             p = obs_pt[e]
             for i in range(na):
                 g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
                 gc[oa + i] += g
-                rhs[oa + i] += y[e, ca + i, 0] * z[p, 0] + y[e, ca + i, 1] * z[p, 1] + y[e, ca + i, 2] * z[p, 2] - g
+                rhs[oa + i] += y[ye, 0, ca + i] * z[p, 0] + y[ye, 1, ca + i] * z[p, 1] + y[ye, 2, ca + i] * z[p, 2] - g
             for sb in range(2):
                 b = obs_blocks[e, sb]
                 if b < a:
@@ -173,9 +197,11 @@ def build_reduced(jc, r, y, z, obs_blocks, obs_pt, pt_ptr, pt_obs, point_var,
                 nbk = bsize[b]
                 s0 = slot[_find(row_ptr, col, a, b)]
                 for i in range(na):
+                    j0 = jc[e, 0, ca + i]
+                    j1 = jc[e, 1, ca + i]
+                    base = s0 + i * nbk
                     for j in range(nbk):
-                        data[s0 + i * nbk + j] += (jc[e, 0, ca + i] * jc[e, 0, cb + j]
-                                                   + jc[e, 1, ca + i] * jc[e, 1, cb + j])
+                        data[base + j] += j0 * jc[e, 0, cb + j] + j1 * jc[e, 1, cb + j]
             if not point_var[p]:
                 continue
             for jdx in range(pt_ptr[p], pt_ptr[p + 1]):
@@ -188,12 +214,13 @@ def build_reduced(jc, r, y, z, obs_blocks, obs_pt, pt_ptr, pt_obs, point_var,
                     nbk = bsize[b]
                     s0 = slot[_find(row_ptr, col, a, b)]
                     for i in range(na):
-                        ya0 = y[e, ca + i, 0]
-                        ya1 = y[e, ca + i, 1]
-                        ya2 = y[e, ca + i, 2]
+                        ya0 = y[ye, 0, ca + i]
+                        ya1 = y[ye, 1, ca + i]
+                        ya2 = y[ye, 2, ca + i]
+                        base = s0 + i * nbk
                         for j in range(nbk):
-                            data[s0 + i * nbk + j] -= (ya0 * y[f, cb + j, 0] + ya1 * y[f, cb + j, 1]
-                                                       + ya2 * y[f, cb + j, 2])
+                            data[base + j] -= (ya0 * y[jdx, 0, cb + j] + ya1 * y[jdx, 1, cb + j]
+                                               + ya2 * y[jdx, 2, cb + j])
 
 
 @nb.njit(cache=True, parallel=True)
@@ -215,7 +242,7 @@ def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
                 for k in range(bsize[b]):
                     d = dc[boff[b] + k]
                     for a in range(3):
-                        t[a] += y[e, c0 + k, a] * d
+                        t[a] += y[i, a, c0 + k] * d
         li = linv[p]
         for a in range(3):
             dp[p, a] = -(li[0, a] * t[0] + li[1, a] * t[1] + li[2, a] * t[2])

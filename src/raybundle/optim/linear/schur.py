@@ -29,7 +29,8 @@ class SchurStructure:
     """Block layout of the reduced camera system and the index maps the kernels need.
 
     bsize (B,), boff (B,): size and offset of each block in the reduced vector of length ``n``.
-    obs_blocks (M, 2): the pose block and the intrinsics block of each observation (−1: none).
+    obs_blocks (M, 2): the block holding the observation's pose (columns 0..bsize of its camera-side Jacobian)
+    and the block of its camera's own intrinsics (columns 6..6+bsize), −1 where there is none.
     pt_ptr (P+1,), pt_obs (M,): the observations of each point. bo_ptr, bo_obs, bo_side: the observations of
     each block and which side (0 pose, 1 intrinsics) touches it. row_ptr, col, slot: the upper block pattern of
     S and where each block starts in the flat storage of ``storage_size`` values.
@@ -51,26 +52,51 @@ class SchurStructure:
     slot: np.ndarray
     storage_size: int
     diag_index: np.ndarray  # (n,) position in storage of each diagonal entry of S
+    row_order: np.ndarray  # block rows interleaved first/last, to balance the upper-triangular work
+    obs_pos: np.ndarray  # (M,) position of each observation in pt_obs
+    pose_offset: np.ndarray  # (I,) start of each image's pose step in the reduced vector, −1 if constant
+    intr_offset: np.ndarray  # (C,) start of each camera's intrinsics step, −1 if constant
 
     @classmethod
-    def build(cls, pose_block_size: np.ndarray, intr_block_size: np.ndarray, obs_img: np.ndarray,
-              obs_cam: np.ndarray, obs_pt: np.ndarray, point_var: np.ndarray) -> SchurStructure:
-        """pose_block_size (I,) 6 or 0, intr_block_size (C,) ≥ 0; observation indices (M,); point_var (P,)."""
-        pose_block = np.full(pose_block_size.shape[0], -1, dtype=np.int64)
-        intr_block = np.full(intr_block_size.shape[0], -1, dtype=np.int64)
+    def build(cls, pose_block_size: np.ndarray, intr_block_size: np.ndarray, image_camera: np.ndarray,
+              obs_img: np.ndarray, obs_pt: np.ndarray, point_var: np.ndarray) -> SchurStructure:
+        """pose_block_size (I,) 6 or 0; intr_block_size (C,) ≥ 0; image_camera (I,); obs indices (M,); point_var (P,).
+
+        A camera used by a single image with a variable pose shares that image's block (pose then intrinsics,
+        as in BAL problems), so each observation touches one block; shared cameras get blocks of their own.
+        """
+        num_img, num_cam = pose_block_size.shape[0], intr_block_size.shape[0]
+        users = np.bincount(image_camera, minlength=num_cam)
+        owner = np.full(num_cam, -1, dtype=np.int64)
+        owner[image_camera] = np.arange(num_img)
+        merged = (users == 1) & (intr_block_size > 0)
+        merged &= pose_block_size[np.maximum(owner, 0)] > 0
         var_img = np.flatnonzero(pose_block_size > 0)
-        var_cam = np.flatnonzero(intr_block_size > 0)
+        own_cam = np.flatnonzero((intr_block_size > 0) & ~merged)
+        pose_block = np.full(num_img, -1, dtype=np.int64)
         pose_block[var_img] = np.arange(var_img.size)
-        intr_block[var_cam] = var_img.size + np.arange(var_cam.size)
-        bsize = np.concatenate([pose_block_size[var_img], intr_block_size[var_cam]]).astype(np.int64)
+        size_of_image_block = pose_block_size[var_img].astype(np.int64)
+        merged_cams = np.flatnonzero(merged)
+        size_of_image_block[pose_block[owner[merged_cams]]] += intr_block_size[merged_cams]
+        bsize = np.concatenate([size_of_image_block, intr_block_size[own_cam]]).astype(np.int64)
         num_blocks = bsize.size
         boff = np.zeros(num_blocks, dtype=np.int64)
         if num_blocks:
             boff[1:] = np.cumsum(bsize)[:-1]
+        intr_block = np.full(num_cam, -1, dtype=np.int64)
+        intr_block[own_cam] = var_img.size + np.arange(own_cam.size)
+        # Where each parameter group starts in the reduced vector (−1: constant).
+        pose_offset = np.full(num_img, -1, dtype=np.int64)
+        pose_offset[var_img] = boff[pose_block[var_img]]
+        intr_offset = np.full(num_cam, -1, dtype=np.int64)
+        intr_offset[own_cam] = boff[intr_block[own_cam]]
+        intr_offset[merged_cams] = boff[pose_block[owner[merged_cams]]] + 6
+        obs_cam = image_camera[obs_img]
         obs_blocks = np.column_stack([pose_block[obs_img], intr_block[obs_cam]]).astype(np.int64)
 
         pt_ptr, pt_obs = _csr_of(obs_pt, point_var.shape[0])
-        m = obs_img.shape[0]
+        obs_pos = np.empty_like(pt_obs)
+        obs_pos[pt_obs] = np.arange(pt_obs.size)
         flat_blocks = obs_blocks.ravel()
         touching = flat_blocks >= 0
         bo_ptr, order = _csr_of(flat_blocks[touching], num_blocks)
@@ -89,10 +115,13 @@ class SchurStructure:
         diag_index = np.concatenate(
             [slot[diag_pair[a]] + np.arange(bsize[a]) * (bsize[a] + 1) for a in range(num_blocks)]
         ) if num_blocks else np.zeros(0, dtype=np.int64)
-        del m
+        row_order = np.empty(num_blocks, dtype=np.int64)
+        row_order[0::2] = np.arange((num_blocks + 1) // 2)
+        row_order[1::2] = np.arange(num_blocks - 1, (num_blocks + 1) // 2 - 1, -1)
         return cls(bsize, boff, int(bsize.sum()), obs_blocks, obs_pt.astype(np.int64), pt_ptr, pt_obs,
                    point_var.astype(np.bool_), bo_ptr, bo_obs.astype(np.int64), bo_side.astype(np.int64),
-                   row_ptr, cols.astype(np.int64), slot, int(sizes.sum()), diag_index.astype(np.int64))
+                   row_ptr, cols.astype(np.int64), slot, int(sizes.sum()), diag_index.astype(np.int64), row_order,
+                   obs_pos, pose_offset, intr_offset)
 
     @property
     def num_blocks(self) -> int:
@@ -162,7 +191,7 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     """Eliminate the points and build S + diag(camera_damping); None if a damped point block is singular."""
     st = structure
     num_points = st.pt_ptr.shape[0] - 1
-    y = np.empty((jc.shape[0], jc.shape[2], 3))
+    y = np.empty((jc.shape[0], 3, jc.shape[2]))
     z = np.empty((num_points, 3))
     linv = np.empty((num_points, 3, 3))
     gp = np.empty((num_points, 3))
@@ -171,8 +200,9 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     data = np.empty(st.storage_size)
     rhs = np.empty(st.n)
     gc = np.empty(st.n)
-    _kernels.build_reduced(jc, r, y, z, st.obs_blocks, st.obs_pt, st.pt_ptr, st.pt_obs, st.point_var, st.bo_ptr,
-                           st.bo_obs, st.bo_side, st.bsize, st.boff, st.row_ptr, st.col, st.slot, data, rhs, gc)
+    _kernels.build_reduced(jc, r, y, z, st.obs_blocks, st.obs_pt, st.obs_pos, st.pt_ptr, st.pt_obs, st.point_var,
+                           st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.row_ptr, st.col, st.slot,
+                           st.row_order, data, rhs, gc)
     data[st.diag_index] += camera_damping
     return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
 
