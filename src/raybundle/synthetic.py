@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle.camera.models import CAMERA_MODELS, get_camera_model
+from raybundle.camera.projection import project_general
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
 from raybundle.optim.problem import BundleProblem
 from raybundle.types import Camera, Observations
@@ -268,7 +269,7 @@ def make_problem(options: SyntheticOptions | None = None, **overrides) -> Synthe
 
     obs_general = general[image_camera[obs_image]]
     pc = np.einsum("mij,mj->mi", rotations[obs_image], points[obs_point]) + translations[obs_image]
-    uv = _project(obs_general, pc)
+    uv = project_general(obs_general, pc)
     scene_scale = float(np.median(pc[:, 2]))
 
     m = uv.shape[0]
@@ -445,7 +446,7 @@ def _place_points(
         z = pc[:, 2]
         safe_z = np.where(z > 0, z, 1.0)
         r2 = (pc[:, 0] ** 2 + pc[:, 1] ** 2) / safe_z**2
-        uv = _project(image_general[img], pc)
+        uv = project_general(image_general[img], pc)
         inside = np.all((uv >= bounds[0]) & (uv <= bounds[1]), axis=1)
         ok = (z > 1e-3 * rig.spacing) & (r2 < r2_limit) & inside
         bad = np.zeros(n_pts, dtype=bool)
@@ -455,19 +456,6 @@ def _place_points(
         if pending.size == 0:
             return points
     raise RuntimeError(f"could not place {pending.size} points inside every view of their tracks")
-
-
-def _project(general: np.ndarray, pc: np.ndarray) -> np.ndarray:
-    """Pixels (M, 2) of camera-frame points pc (M, 3) under general parameters (M, 8); the kernel's math."""
-    z = pc[:, 2]
-    z = np.where(z == 0.0, np.nan, z)
-    x, y = pc[:, 0] / z, pc[:, 1] / z
-    fx, fy, cx, cy, k1, k2, p1, p2 = general.T
-    r2 = x * x + y * y
-    d = 1.0 + r2 * (k1 + k2 * r2)
-    xd = x * d + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * d + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.column_stack([fx * xd + cx, fy * yd + cy])
 
 
 def _perturb_cameras(cameras, options: SyntheticOptions, width: int, height: int, rng: np.random.Generator):

@@ -74,3 +74,22 @@ def project_points(g, expand, points_cam, uv, j_pc, j_params):
                 for q in range(8):
                     s += j_g[r, q] * expand[q, k]
                 j_params[n, r, k] = s
+
+
+@nb.njit(cache=True, parallel=True)
+def project_batch(general, points_cam, uv, j_xy):
+    """Project N points (N, 3), each with its own general parameters (N, 8); fill uv (N, 2) and j_xy (N, 2, 2).
+
+    j_xy is d uv / d (x, y) at z = 1 (the normalised-coordinate Jacobian that unprojection needs).
+    """
+    for n in nb.prange(points_cam.shape[0]):
+        j_pc = np.empty((2, 3))
+        j_g = np.empty((2, 8))
+        if not project_general(general[n], points_cam[n], uv[n], j_pc, j_g):
+            uv[n, :] = np.nan
+            j_xy[n, :, :] = np.nan
+            continue
+        z = points_cam[n, 2]
+        for r in range(2):
+            j_xy[n, r, 0] = j_pc[r, 0] * z
+            j_xy[n, r, 1] = j_pc[r, 1] * z

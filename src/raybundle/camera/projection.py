@@ -42,27 +42,31 @@ def img_from_cam(camera: Camera, points_cam) -> Projection:
     return Projection(uv, j_pc, j_params)
 
 
+def project_general(general, points_cam) -> np.ndarray:
+    """Pixels (N, 2) of camera-frame points (N, 3), each under its own general parameters (N, 8).
+
+    The general parameters are fx, fy, cx, cy, k1, k2, p1, p2 (``CameraModel.expand`` maps any model to them).
+    Points with z == 0 project to NaN.
+    """
+    pts = as_array("points_cam", points_cam, (None, 3))
+    g = as_array("general", general, (pts.shape[0], 8))
+    uv = np.empty((pts.shape[0], 2))
+    _kernels.project_batch(np.ascontiguousarray(g), np.ascontiguousarray(pts), uv, np.empty((pts.shape[0], 2, 2)))
+    return uv
+
+
 def unproject(camera: Camera, uv, iterations: int = 20) -> np.ndarray:
     """Map pixels (N, 2) to normalised camera coordinates (N, 2) such that (x, y, 1) projects to uv."""
     pix = as_array("uv", uv, (None, 2))
     g = get_camera_model(camera.model).expand @ camera.params
-    target = np.column_stack([(pix[:, 0] - g[2]) / g[0], (pix[:, 1] - g[3]) / g[1]])
-    xy = target.copy()
+    general = np.broadcast_to(g, (pix.shape[0], 8)).copy()
+    xy = np.column_stack([(pix[:, 0] - g[2]) / g[0], (pix[:, 1] - g[3]) / g[1]])
+    uv_k = np.empty_like(pix)
+    j_xy = np.empty((pix.shape[0], 2, 2))
     for _ in range(iterations):
-        x, y = xy[:, 0], xy[:, 1]
-        k1, k2, p1, p2 = g[4:8]
-        r2 = x * x + y * y
-        d = 1 + r2 * (k1 + k2 * r2)
-        fx = x * d + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - target[:, 0]
-        fy = y * d + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - target[:, 1]
-        dd = k1 + 2 * k2 * r2
-        a = d + 2 * x * x * dd + 2 * p1 * y + 6 * p2 * x
-        b = 2 * x * y * dd + 2 * p1 * x + 2 * p2 * y
-        c = d + 2 * y * y * dd + 6 * p1 * y + 2 * p2 * x
-        det = a * c - b * b
-        step_x = (c * fx - b * fy) / det
-        step_y = (a * fy - b * fx) / det
-        xy -= np.column_stack([step_x, step_y])
-        if np.max(np.abs(np.concatenate([step_x, step_y])), initial=0.0) < 1e-14:
+        _kernels.project_batch(general, np.column_stack([xy, np.ones(xy.shape[0])]), uv_k, j_xy)
+        step = np.linalg.solve(j_xy, (uv_k - pix)[..., None])[..., 0] if pix.shape[0] else np.zeros((0, 2))
+        xy -= step
+        if np.max(np.abs(step), initial=0.0) < 1e-14:
             break
     return xy

@@ -44,6 +44,7 @@ class BundleEvaluator:
     """Evaluates the bundle-adjustment objective of ``problem`` with ``config``'s variable set and ``loss``."""
 
     def __init__(self, problem: BundleProblem, config: BundleConfig, loss: Loss) -> None:
+        problem.validate()
         config.check(problem)
         self.problem = problem
         self.loss = loss

@@ -33,6 +33,10 @@ class BundleProblem:
     observations: Observations
 
     def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Check shapes, finiteness and index ranges (ValueError naming the field); normalises dtypes."""
         self.image_camera = as_array("image_camera", self.image_camera, (None,), dtype=np.int64)
         n_img = self.image_camera.shape[0]
         self.cam_from_world = as_array("cam_from_world", self.cam_from_world, (n_img, 6))
@@ -49,6 +53,9 @@ class BundleProblem:
         check_indices("image_camera", self.image_camera, len(self.cameras))
         check_indices("observations.image", obs.image, n_img)
         check_indices("observations.point", obs.point, self.points.shape[0])
+        for c, cam in enumerate(self.cameras):
+            if not np.all(np.isfinite(cam.params)):
+                raise ValueError(f"camera {c} has a non-finite parameter: {cam.params}")
 
     @property
     def num_cameras(self) -> int:
