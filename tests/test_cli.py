@@ -113,7 +113,6 @@ def test_success_report(solved):
     assert rep["iterations"] >= 1
 
 
-@pytest.mark.xfail(strict=True, reason="LM fills a record's |gradient| only after the callback printed it")
 def test_table_has_no_nan_gradient(solved):
     lines = solved["stdout"].splitlines()
     start = next(i for i, line in enumerate(lines) if "iter" in line and "cost" in line) + 1
@@ -365,13 +364,13 @@ def test_solver_failure_leaves_no_output(tmp_path, capsys):
     assert code == EXIT_FAILURE
     assert "raybundle: error: bundle adjustment failed" in captured.err
     assert not out.exists() and not report.exists()
-    assert sorted(os.listdir(tmp_path)) == ["degenerate.txt"]
+    files = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
+    assert files == ["degenerate.txt"]  # the output folder may exist, but holds nothing
 
 
-# ---------------------------------------------------------------- unwritable outputs (known bugs)
+# ---------------------------------------------------------------- unwritable outputs
 
 
-@pytest.mark.xfail(strict=True, raises=OSError, reason="cli.run_ba lets OSError from -o escape (traceback, exit 1)")
 def test_unwritable_output_is_bad_input(tmp_path, capsys):
     blocker = tmp_path / "afile"
     blocker.write_text("")
@@ -380,16 +379,20 @@ def test_unwritable_output_is_bad_input(tmp_path, capsys):
     assert "raybundle: error:" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="cli.run_ba writes -o before --report, so a bad --report path leaves -o behind")
 def test_unwritable_report_leaves_no_output(tmp_path):
     blocker = tmp_path / "afile"
     blocker.write_text("")
     out = tmp_path / "out.txt"
-    with contextlib.suppress(OSError):  # today: FileExistsError escapes main (see the test above)
-        main(["ba", str(DUBROVNIK), "--max-iterations", "1", "--quiet", "-o", str(out),
-              "--report", str(blocker / "r.json")])
+    code = main(["ba", str(DUBROVNIK), "--max-iterations", "1", "--quiet", "-o", str(out),
+                 "--report", str(blocker / "r.json")])
+    assert code == EXIT_BAD_INPUT
     assert not out.exists()
+
+
+def test_output_naming_a_folder_is_bad_input(tmp_path, capsys):
+    code = main(["ba", str(DUBROVNIK), "--quiet", "-o", str(tmp_path)])
+    assert code == EXIT_BAD_INPUT
+    assert "is a folder" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------- the installed console script

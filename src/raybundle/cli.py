@@ -47,10 +47,19 @@ def _add_ba(sub) -> None:
     p.set_defaults(run=run_ba)
 
 
-def _ensure_parent(path: str) -> None:
+def _prepare_output(flag: str, path: str) -> str | None:
+    """Create the folder of an output path; return an error message if the path cannot be written."""
     import os
 
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if os.path.isdir(path):
+        return f"{flag} {path}: is a folder, expected a file name"
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    except OSError as exc:
+        return f"{flag} {path}: cannot create its folder ({exc.strerror or exc})"
+    if not os.access(os.path.dirname(os.path.abspath(path)), os.W_OK):
+        return f"{flag} {path}: its folder is not writable"
+    return None
 
 
 def run_ba(args) -> int:
@@ -68,6 +77,9 @@ def run_ba(args) -> int:
         return _fail(f"--loss: {exc}", EXIT_BAD_INPUT)
     if args.max_iterations < 0:
         return _fail("--max-iterations must be >= 0", EXIT_BAD_INPUT)
+    for flag, path in (("-o", args.output), ("--report", args.report)):
+        if path and (problem_with_path := _prepare_output(flag, path)):
+            return _fail(problem_with_path, EXIT_BAD_INPUT)
     try:
         problem = read_bal(args.input)
     except InputError as exc:
@@ -109,15 +121,16 @@ def run_ba(args) -> int:
     }
     if summary.termination is Termination.FAILURE:
         return _fail(f"bundle adjustment failed: {summary.message}", EXIT_FAILURE)
-    if args.output:
-        _ensure_parent(args.output)
-        write_bal(args.output, problem)
-        say(f"wrote {args.output}")
-    if args.report:
-        _ensure_parent(args.report)
-        with atomic_write(args.report) as fh:
-            json.dump(report, fh, indent=2)
-        say(f"wrote {args.report}")
+    try:
+        if args.report:
+            with atomic_write(args.report) as fh:
+                json.dump(report, fh, indent=2)
+            say(f"wrote {args.report}")
+        if args.output:
+            write_bal(args.output, problem)
+            say(f"wrote {args.output}")
+    except OSError as exc:
+        return _fail(f"could not write the results: {exc}", EXIT_FAILURE)
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK

@@ -30,6 +30,8 @@ class Camera:
                 f"camera model {self.model} takes {spec.num_params} parameters "
                 f"({', '.join(spec.param_names)}), got shape {self.params.shape}"
             )
+        if not np.all(np.isfinite(self.params)):
+            raise ValueError(f"camera parameters must be finite, got {self.params}")
 
 
 @dataclass

@@ -91,11 +91,6 @@ def test_colmap_id_unsupported(colmap_id):
         camera_model_from_colmap_id(colmap_id)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: models.py camera_model_from_colmap_id matches BAL's placeholder id -1 "
-    "(COLMAP's kInvalidCameraModelId) and returns BAL instead of raising ValueError",
-)
 def test_colmap_id_minus_one_is_not_a_colmap_model():
     with pytest.raises(ValueError):
         camera_model_from_colmap_id(-1)

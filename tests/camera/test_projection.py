@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from raybundle.camera import CAMERA_MODELS, Projection, get_camera_model, img_from_cam, unproject
+from raybundle.camera import (
+    CAMERA_MODELS,
+    Projection,
+    get_camera_model,
+    img_from_cam,
+    project_general,
+    unproject,
+)
 from raybundle.types import Camera
 
 MODELS = sorted(CAMERA_MODELS)
@@ -329,6 +336,15 @@ def test_zero_depth_projects_to_nan(name, rng):
     np.testing.assert_array_equal(uv[good], img_from_cam(camera, points[good]).uv)
 
 
+def test_zero_depth_jacobians_are_nan(rng):
+    camera = random_camera(rng, "OPENCV")
+    points = random_points(rng, 3)
+    points[1, 2] = 0.0
+    proj = img_from_cam(camera, points)
+    assert np.all(np.isnan(proj.d_uv_d_point[1]))
+    assert np.all(np.isnan(proj.d_uv_d_params[1]))
+
+
 # ---------------------------------------------------------------- unproject
 
 
@@ -350,3 +366,65 @@ def test_unproject_result_reprojects(name, rng):
     xy = unproject(camera, uv)
     rays = np.column_stack([xy, np.ones(len(xy))])
     np.testing.assert_allclose(img_from_cam(camera, rays).uv, uv, rtol=0, atol=1e-7)
+
+
+# ---------------------------------------------------------------- project_general (per-point general params)
+
+
+def general_params(camera: Camera) -> np.ndarray:
+    return get_camera_model(camera.model).expand @ camera.params
+
+
+@pytest.mark.parametrize("n", [0, 1, 100])
+def test_project_general_shapes(n, rng):
+    uv = project_general(np.tile(general_params(random_camera(rng, "OPENCV")), (n, 1)), random_points(rng, n))
+    assert uv.shape == (n, 2)
+    assert uv.dtype == np.float64
+
+
+def test_project_general_matches_per_camera_projection(rng):
+    cameras = [random_camera(rng, name) for name in MODELS for _ in range(5)]
+    points = random_points(rng, len(cameras))
+    general = np.array([general_params(c) for c in cameras])
+    uv = project_general(general, points)
+    want = np.array([img_from_cam(c, p[None]).uv[0] for c, p in zip(cameras, points, strict=True)])
+    np.testing.assert_allclose(uv, want, rtol=0, atol=1e-9)
+    for i, c in enumerate(cameras):
+        if c.model in COLMAP_FORMULAS:
+            np.testing.assert_allclose(uv[i], colmap_img_from_cam(c.model, c.params, points[i][None])[0], atol=1e-9)
+
+
+def test_project_general_zero_depth_is_nan(rng):
+    general = np.tile(general_params(random_camera(rng, "OPENCV")), (4, 1))
+    points = random_points(rng, 4)
+    points[2, 2] = 0.0
+    uv = project_general(general, points)
+    assert np.all(np.isnan(uv[2]))
+    assert np.all(np.isfinite(uv[[0, 1, 3]]))
+
+
+@pytest.mark.parametrize(
+    ("general_shape", "points_shape", "match"),
+    [
+        ((5, 8), (5, 2), "points_cam must have shape"),
+        ((5, 8), (5,), "points_cam must have shape"),
+        ((4, 8), (5, 3), "general must have shape"),
+        ((5, 7), (5, 3), "general must have shape"),
+        ((8,), (5, 3), "general must have shape"),
+    ],
+)
+def test_project_general_bad_shapes(general_shape, points_shape, match):
+    with pytest.raises(ValueError, match=match):
+        project_general(np.ones(general_shape), np.ones(points_shape))
+
+
+def test_project_general_non_finite(rng):
+    general = np.tile(general_params(random_camera(rng, "OPENCV")), (3, 1))
+    points = random_points(rng, 3)
+    bad_points = points.copy()
+    bad_points[1, 0] = np.nan
+    with pytest.raises(ValueError, match="points_cam has a non-finite value"):
+        project_general(general, bad_points)
+    general[2, 4] = np.inf
+    with pytest.raises(ValueError, match="general has a non-finite value"):
+        project_general(general, points)

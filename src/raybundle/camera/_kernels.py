@@ -68,6 +68,8 @@ def project_points(g, expand, points_cam, uv, j_pc, j_params):
         ok = project_general(g, points_cam[n], uv[n], j_pc[n], j_g)
         if not ok:
             uv[n, :] = np.nan
+            j_pc[n, :, :] = np.nan
+            j_g[:, :] = np.nan
         for r in range(2):
             for k in range(expand.shape[1]):
                 s = 0.0

@@ -72,7 +72,8 @@ def get_camera_model(name: str) -> CameraModel:
 
 
 def camera_model_from_colmap_id(colmap_id: int) -> CameraModel:
+    """The model with this COLMAP id; ValueError for ids raybundle lacks (−1 is COLMAP's invalid id)."""
     for m in CAMERA_MODELS.values():
-        if m.colmap_id == colmap_id:
+        if colmap_id >= 0 and m.colmap_id == colmap_id:
             return m
     raise ValueError(f"COLMAP camera model id {colmap_id} is not supported")

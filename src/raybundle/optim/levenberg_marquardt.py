@@ -39,72 +39,66 @@ def levenberg_marquardt(evaluator: BundleEvaluator, state: BundleState, options:
     t0 = timer.add("evaluation", timer.start + t0)
     if not np.isfinite(cost):
         return MinimizerResult(state, cost, Termination.FAILURE, "initial cost is not finite (a point lies on a "
-                               "camera plane or a parameter is NaN)", [])
+                               "camera plane)", [])
     lz = Linearized(evaluator, evaluator.linearize(state), options)
     timer.add("jacobian", t0)
     radius = options.initial_trust_region_radius
     decrease_factor = 2.0
-    records = [make_record(0, cost, 0.0, np.nan, 0.0, radius, 0, True, timer, options)]
-    gradient0 = np.nan
+    gradient0 = lz.gradient_max_norm
+    records = [make_record(0, cost, 0.0, gradient0, 0.0, radius, 0, True, timer, options)]
     x_norm = state.norm()
+
+    def done(termination: Termination, message: str) -> MinimizerResult:
+        return MinimizerResult(state, cost, termination, message, records)
+
     while True:
+        if lz.gradient_max_norm <= options.gradient_tolerance:
+            return done(Termination.CONVERGENCE, f"gradient tolerance reached: {lz.gradient_max_norm:.3e} <= "
+                                                 f"{options.gradient_tolerance:.3e}")
         if len(records) > options.max_num_iterations:
-            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum number of iterations "
-                                   f"reached ({options.max_num_iterations})", records)
+            return done(Termination.NO_CONVERGENCE, f"maximum number of iterations reached "
+                                                    f"({options.max_num_iterations})")
         if timer.elapsed() > options.max_solver_time_in_seconds:
-            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum solver time reached",
-                                   records)
-        eta = forcing_term(options, records[-1].gradient_max_norm, gradient0)
+            return done(Termination.NO_CONVERGENCE, "maximum solver time reached")
+        eta = forcing_term(options, lz.gradient_max_norm, gradient0)
         step = compute_step(evaluator, lz, 1.0 / radius, solver, eta, timer)
-        if step is not None and np.isnan(records[-1].gradient_max_norm):
-            records[-1].gradient_max_norm = step.gradient_max_norm
-            if np.isnan(gradient0):
-                gradient0 = step.gradient_max_norm
-            if step.gradient_max_norm <= options.gradient_tolerance:
-                return MinimizerResult(state, cost, Termination.CONVERGENCE, "gradient tolerance reached: "
-                                       f"{step.gradient_max_norm:.3e} <= {options.gradient_tolerance:.3e}", records)
         it = len(records)
-        if step is None or not step.model_cost_change > 0.0:
-            radius /= decrease_factor
-            decrease_factor *= 2.0
-            records.append(make_record(it, cost, 0.0, records[-1].gradient_max_norm, 0.0, radius,
-                                       0 if step is None else step.linear_iterations, False, timer, options))
-            if radius < options.min_trust_region_radius:
-                return MinimizerResult(state, cost, Termination.CONVERGENCE, "minimum trust region radius "
-                                       "reached", records)
-            continue
-        if step.norm <= options.parameter_tolerance * (x_norm + options.parameter_tolerance):
-            return MinimizerResult(state, cost, Termination.CONVERGENCE, "parameter tolerance reached: "
-                                   f"|step| {step.norm:.3e}", records)
-        t0 = timer.elapsed()
-        candidate = evaluator.plus(state, step.dc, step.dp)
-        new_cost, _ = evaluator.residuals(candidate)
-        timer.add("evaluation", timer.start + t0)
-        cost_change = cost - new_cost if np.isfinite(new_cost) else -np.inf
-        rho = cost_change / step.model_cost_change
-        success = bool(np.isfinite(new_cost) and rho > options.min_relative_decrease)
-        converged = bool(np.isfinite(new_cost) and abs(cost_change) <= options.function_tolerance * cost)
-        if success or (converged and cost_change > 0):
+        if step is not None and step.norm <= options.parameter_tolerance * (x_norm + options.parameter_tolerance):
+            return done(Termination.CONVERGENCE, f"parameter tolerance reached: |step| {step.norm:.3e}")
+        success = converged = False
+        cost_change, rho = 0.0, -np.inf
+        if step is not None and step.model_cost_change > 0.0:
+            t0 = timer.elapsed()
+            candidate = evaluator.plus(state, step.dc, step.dp)
+            new_cost, _ = evaluator.residuals(candidate)
+            timer.add("evaluation", timer.start + t0)
+            if np.isfinite(new_cost):
+                cost_change = cost - new_cost
+                rho = cost_change / step.model_cost_change
+                success = rho > options.min_relative_decrease
+                converged = abs(cost_change) <= options.function_tolerance * cost
+        step_norm = 0.0 if step is None else step.norm
+        linear_iterations = 0 if step is None else step.linear_iterations
+        if success or (converged and cost_change > 0.0):
             old_cost, state, cost = cost, candidate, new_cost
             x_norm = state.norm()
             radius = min(options.max_trust_region_radius, radius / max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3))
             decrease_factor = 2.0
-            records.append(make_record(it, cost, old_cost - cost, np.nan, step.norm, radius,
-                                       step.linear_iterations, True, timer, options))
-            if converged:
-                return MinimizerResult(state, cost, Termination.CONVERGENCE, "function tolerance reached: "
-                                       f"|cost change|/cost = {abs(cost_change) / old_cost:.3e} <= "
-                                       f"{options.function_tolerance:.3e}", records)
             t0 = timer.elapsed()
             lz = Linearized(evaluator, evaluator.linearize(state), options)
             timer.add("jacobian", timer.start + t0)
-        else:
-            radius /= decrease_factor
-            decrease_factor *= 2.0
-            records.append(make_record(it, cost, cost_change, records[-1].gradient_max_norm, step.norm, radius,
-                                       step.linear_iterations, False, timer, options))
+            records.append(make_record(it, cost, old_cost - cost, lz.gradient_max_norm, step_norm, radius,
+                                       linear_iterations, True, timer, options))
             if converged:
-                return MinimizerResult(state, cost, Termination.CONVERGENCE, "function tolerance reached", records)
-            if radius < options.min_trust_region_radius:
-                return MinimizerResult(state, cost, Termination.CONVERGENCE, "minimum trust region radius "
-                                       "reached", records)
+                return done(Termination.CONVERGENCE, f"function tolerance reached: |cost change|/cost = "
+                                                     f"{abs(cost_change) / old_cost:.3e} <= "
+                                                     f"{options.function_tolerance:.3e}")
+            continue
+        radius /= decrease_factor
+        decrease_factor *= 2.0
+        records.append(make_record(it, cost, cost_change, lz.gradient_max_norm, step_norm, radius,
+                                   linear_iterations, False, timer, options))
+        if converged:
+            return done(Termination.CONVERGENCE, "function tolerance reached")
+        if radius < options.min_trust_region_radius:
+            return done(Termination.CONVERGENCE, "minimum trust region radius reached")

@@ -24,32 +24,31 @@ def gauss_newton_line_search(evaluator: BundleEvaluator, state: BundleState, opt
                              solver: LinearSolver, timer: Timer) -> MinimizerResult:
     cost, _ = evaluator.residuals(state)
     if not np.isfinite(cost):
-        return MinimizerResult(state, cost, Termination.FAILURE, "initial cost is not finite", [])
+        return MinimizerResult(state, cost, Termination.FAILURE, "initial cost is not finite (a point lies on a "
+                               "camera plane)", [])
     lz = Linearized(evaluator, evaluator.linearize(state), options)
-    records = [make_record(0, cost, 0.0, np.nan, 0.0, 0.0, 0, True, timer, options)]
-    gradient0 = np.nan
+    gradient0 = lz.gradient_max_norm
+    records = [make_record(0, cost, 0.0, gradient0, 0.0, 0.0, 0, True, timer, options)]
+
+    def done(termination: Termination, message: str) -> MinimizerResult:
+        return MinimizerResult(state, cost, termination, message, records)
+
     while True:
+        if lz.gradient_max_norm <= options.gradient_tolerance:
+            return done(Termination.CONVERGENCE, "gradient tolerance reached")
         if len(records) > options.max_num_iterations:
-            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum number of iterations "
-                                   f"reached ({options.max_num_iterations})", records)
+            return done(Termination.NO_CONVERGENCE, f"maximum number of iterations reached "
+                                                    f"({options.max_num_iterations})")
         if timer.elapsed() > options.max_solver_time_in_seconds:
-            return MinimizerResult(state, cost, Termination.NO_CONVERGENCE, "maximum solver time reached",
-                                   records)
-        step = compute_step(evaluator, lz, GN_DAMPING, solver, forcing_term(options, records[-1].gradient_max_norm,
-                                                                            gradient0), timer)
+            return done(Termination.NO_CONVERGENCE, "maximum solver time reached")
+        step = compute_step(evaluator, lz, GN_DAMPING, solver, forcing_term(options, lz.gradient_max_norm, gradient0),
+                            timer)
         if step is None:
-            return MinimizerResult(state, cost, Termination.FAILURE, "the Gauss–Newton system could not be "
-                                   "solved", records)
-        records[-1].gradient_max_norm = step.gradient_max_norm
-        if np.isnan(gradient0):
-            gradient0 = step.gradient_max_norm
-        if step.gradient_max_norm <= options.gradient_tolerance:
-            return MinimizerResult(state, cost, Termination.CONVERGENCE, "gradient tolerance reached", records)
+            return done(Termination.FAILURE, "the Gauss–Newton system could not be solved")
         if step.norm <= options.parameter_tolerance * (state.norm() + options.parameter_tolerance):
-            return MinimizerResult(state, cost, Termination.CONVERGENCE, "parameter tolerance reached", records)
+            return done(Termination.CONVERGENCE, "parameter tolerance reached")
         if not step.directional_derivative < 0.0:
-            return MinimizerResult(state, cost, Termination.FAILURE, "the step is not a descent direction",
-                                   records)
+            return done(Termination.FAILURE, "the step is not a descent direction")
         alpha = 1.0
         for _ in range(MAX_BACKTRACKS):
             candidate = evaluator.plus(state, alpha * step.dc, alpha * step.dp)
@@ -58,11 +57,10 @@ def gauss_newton_line_search(evaluator: BundleEvaluator, state: BundleState, opt
                 break
             alpha *= 0.5
         else:
-            return MinimizerResult(state, cost, Termination.CONVERGENCE, "line search found no decrease",
-                                   records)
+            return done(Termination.CONVERGENCE, "the line search found no decrease")
         old_cost, state, cost = cost, candidate, new_cost
-        records.append(make_record(len(records), cost, old_cost - cost, np.nan, alpha * step.norm, alpha,
-                                   step.linear_iterations, True, timer, options))
-        if old_cost - cost <= options.function_tolerance * old_cost:
-            return MinimizerResult(state, cost, Termination.CONVERGENCE, "function tolerance reached", records)
         lz = Linearized(evaluator, evaluator.linearize(state), options)
+        records.append(make_record(len(records), cost, old_cost - cost, lz.gradient_max_norm, alpha * step.norm,
+                                   alpha, step.linear_iterations, True, timer, options))
+        if old_cost - cost <= options.function_tolerance * old_cost:
+            return done(Termination.CONVERGENCE, "function tolerance reached")

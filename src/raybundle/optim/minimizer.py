@@ -24,7 +24,6 @@ class Step:
     dp: np.ndarray
     model_cost_change: float
     linear_iterations: int
-    gradient_max_norm: float
     directional_derivative: float  # gᵀδ
 
     @property
@@ -54,14 +53,18 @@ class Timer:
 
 
 class Linearized:
-    """A linearisation with the diagonal of JᵀJ that the damping needs."""
+    """A linearisation with its gradient Jᵀr and the diagonal of JᵀJ that the damping needs."""
 
     def __init__(self, evaluator: BundleEvaluator, lin: Linearization, options: SolverOptions) -> None:
         st = evaluator.structure
         self.lin = lin
         self.model_base = 0.5 * float(np.sum(lin.r**2))
-        dc = schur_kernels.camera_diagonal(lin.jc, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.n)
-        dp = schur_kernels.point_diagonal(lin.jp, st.pt_ptr, st.pt_obs)
+        dc, self.gradient_cameras = schur_kernels.camera_diagonal_and_gradient(
+            lin.jc, lin.r, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.n)
+        dp, self.gradient_points = schur_kernels.point_diagonal_and_gradient(
+            lin.jp, lin.r, st.pt_ptr, st.pt_obs, st.point_var)
+        self.gradient_max_norm = max(float(np.max(np.abs(self.gradient_cameras), initial=0.0)),
+                                     float(np.max(np.abs(self.gradient_points), initial=0.0)))
         self.damping_cameras = _lm_diagonal(dc, options)
         self.damping_points = _lm_diagonal(dp, options)
 
@@ -92,14 +95,11 @@ def compute_step(evaluator: BundleEvaluator, lz: Linearized, mu: float, solver: 
     dp = back_substitute(system, dc)
     lin_cost = schur_kernels.linearized_cost(lin.jc, lin.jp, lin.r, dc, dp, st.obs_blocks, st.obs_pt, st.boff,
                                              st.bsize)
-    gp = np.where(evaluator.point_var[:, None], system.gradient_points, 0.0)
-    grad_norm = max(float(np.max(np.abs(system.gradient_cameras), initial=0.0)),
-                    float(np.max(np.abs(gp), initial=0.0)))
-    directional = float(system.gradient_cameras @ dc + np.sum(gp * dp))
+    directional = float(lz.gradient_cameras @ dc + np.sum(lz.gradient_points * dp))
     timer.add("schur", t0)
     if not np.all(np.isfinite(dc)) or not np.all(np.isfinite(dp)):
         return None
-    return Step(dc, dp, lz.model_base - lin_cost, solution.iterations, grad_norm, directional)
+    return Step(dc, dp, lz.model_base - lin_cost, solution.iterations, directional)
 
 
 def make_record(iteration: int, cost: float, cost_change: float, gradient: float, step_norm: float,

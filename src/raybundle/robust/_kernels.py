@@ -27,7 +27,7 @@ def loss_rho(loss_id, a, s):
         return b * math.log(q), 1.0 / q, -1.0 / (b * q * q)
     if loss_id == ARCTAN:
         q = 1.0 + (s / a) * (s / a)
-        return a * math.atan2(s, a), 1.0 / q, -2.0 * s / (a * a * a * q * q)
+        return a * math.atan2(s, a), 1.0 / q, -2.0 * s / (a * a * q * q)
     # TUKEY: constant beyond a, so gross outliers stop pulling altogether.
     if s <= b:
         q = 1.0 - s / b

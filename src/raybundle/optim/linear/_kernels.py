@@ -66,28 +66,34 @@ def block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
 
 
 @nb.njit(cache=True, parallel=True)
-def camera_diagonal(jc, bo_ptr, bo_obs, bo_side, bsize, boff, n):
-    """diag(Jcᵀ·Jc) (n,) of the reduced camera system."""
-    out = np.zeros(n)
+def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n):
+    """diag(Jcᵀ·Jc) (n,) and the gradient Jcᵀ·r (n,) of the reduced camera system."""
+    diag = np.zeros(n)
+    grad = np.zeros(n)
     for a in nb.prange(bsize.shape[0]):
         for idx in range(bo_ptr[a], bo_ptr[a + 1]):
             e = bo_obs[idx]
             c0 = 0 if bo_side[idx] == 0 else 6
             for i in range(bsize[a]):
-                out[boff[a] + i] += jc[e, 0, c0 + i] ** 2 + jc[e, 1, c0 + i] ** 2
-    return out
+                diag[boff[a] + i] += jc[e, 0, c0 + i] ** 2 + jc[e, 1, c0 + i] ** 2
+                grad[boff[a] + i] += jc[e, 0, c0 + i] * r[e, 0] + jc[e, 1, c0 + i] * r[e, 1]
+    return diag, grad
 
 
 @nb.njit(cache=True, parallel=True)
-def point_diagonal(jp, pt_ptr, pt_obs):
-    """diag(Jpᵀ·Jp) (P, 3) per point."""
-    out = np.zeros((pt_ptr.shape[0] - 1, 3))
+def point_diagonal_and_gradient(jp, r, pt_ptr, pt_obs, point_var):
+    """diag(Jpᵀ·Jp) (P, 3) and Jpᵀ·r (P, 3) per point; zero for constant points."""
+    diag = np.zeros((pt_ptr.shape[0] - 1, 3))
+    grad = np.zeros((pt_ptr.shape[0] - 1, 3))
     for p in nb.prange(pt_ptr.shape[0] - 1):
+        if not point_var[p]:
+            continue
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             for a in range(3):
-                out[p, a] += jp[e, 0, a] ** 2 + jp[e, 1, a] ** 2
-    return out
+                diag[p, a] += jp[e, 0, a] ** 2 + jp[e, 1, a] ** 2
+                grad[p, a] += jp[e, 0, a] * r[e, 0] + jp[e, 1, a] * r[e, 1]
+    return diag, grad
 
 
 @nb.njit(cache=True, parallel=True)
