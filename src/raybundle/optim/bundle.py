@@ -6,6 +6,7 @@ import logging
 
 import numba
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.optim.levenberg_marquardt import levenberg_marquardt
@@ -56,7 +57,10 @@ def bundle_adjust(problem: BundleProblem, config: BundleConfig | None = None,
     state = evaluator.initial_state()
     initial_rms = reprojection_rms(evaluator, state)
     minimize = MINIMIZERS[options.minimizer]
-    result = minimize(evaluator, state, options, solver, timer)
+    # numba's threads do the parallel work. A second pool of BLAS threads spinning on the same cores after each
+    # small dense factorisation stalls both (seen here: 1.4 ms solves taking 20–600 ms), so BLAS runs serially.
+    with threadpool_limits(limits=1, user_api="blas"):
+        result = minimize(evaluator, state, options, solver, timer)
     if result.termination is not Termination.FAILURE or result.records:
         evaluator.write_back(result.state, problem)
     final_rms = reprojection_rms(evaluator, result.state)

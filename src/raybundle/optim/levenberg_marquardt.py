@@ -26,10 +26,14 @@ class MinimizerResult:
 
 
 def forcing_term(options: SolverOptions, gradient: float, gradient0: float) -> float:
-    """Inexact-Newton forcing η_k = min(η, ‖g_k‖/‖g_0‖): solve loosely far from the minimum, tightly near it."""
-    if gradient0 <= 0.0:
+    """Inexact-Newton forcing η_k = clip(‖g_k‖/‖g_0‖, eta_min, eta) (Eisenstat & Walker 1996, in spirit).
+
+    Far from the minimum a loose solve is enough; near it the tolerance tightens, but only to ``eta_min``,
+    since a tighter solve costs many CG iterations and buys almost no reduction of the LM iteration count.
+    """
+    if not gradient0 > 0.0:
         return options.eta
-    return float(min(options.eta, max(gradient / gradient0, 1e-10)))
+    return float(min(options.eta, max(gradient / gradient0, options.eta_min)))
 
 
 def levenberg_marquardt(evaluator: BundleEvaluator, state: BundleState, options: SolverOptions,

@@ -24,7 +24,7 @@ class SolverOptions:
     initial/max/min_trust_region_radius, min_relative_decrease: the trust-region schedule.
     min_lm_diagonal, max_lm_diagonal: clamp of diag(JᵀJ) in the LM damping.
     jacobi_scaling: scale Jacobian columns by 1/(1 + ‖column‖) before damping, as Ceres does.
-    max_linear_solver_iterations, eta: PCG cap and the largest inexact-Newton forcing term.
+    max_linear_solver_iterations, eta, eta_min: PCG cap and the range of the inexact-Newton forcing term.
     loss: robust loss on each observation's residual.
     num_threads: numba threads (None: numba's default).
     callbacks: called with each ``IterationRecord`` as it is made.
@@ -46,6 +46,7 @@ class SolverOptions:
     jacobi_scaling: bool = True
     max_linear_solver_iterations: int = 500
     eta: float = 0.1
+    eta_min: float = 0.01
     loss: Loss = field(default_factory=Loss)
     num_threads: int | None = None
     callbacks: list[Callable] = field(default_factory=list)
@@ -65,6 +66,8 @@ class SolverOptions:
         if not 0 < self.min_trust_region_radius <= self.initial_trust_region_radius <= self.max_trust_region_radius:
             raise ValueError("need 0 < min_trust_region_radius <= initial_trust_region_radius "
                              "<= max_trust_region_radius")
+        if not 0 < self.eta_min <= self.eta < 1:
+            raise ValueError("need 0 < eta_min <= eta < 1")
         if self.max_lm_diagonal < self.min_lm_diagonal:
             raise ValueError("max_lm_diagonal must be >= min_lm_diagonal")
         if self.max_linear_solver_iterations < 1:
