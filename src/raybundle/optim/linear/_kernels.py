@@ -65,6 +65,45 @@ def block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
     return np.unique(keys[:k])
 
 
+@nb.njit(cache=True)
+def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr, col):
+    """Every pair of observations of one point that couples two blocks a ≤ b, by its place in the pattern.
+
+    Returns (pattern index of (a, b), position of e and of f in pt_obs, side code 2·side_e + side_f). An
+    observation paired with itself (e = f) also carries the Jcᵀ·Jc term; constant points pair only so.
+    """
+    count = 0
+    for p in range(pt_ptr.shape[0] - 1):
+        n = pt_ptr[p + 1] - pt_ptr[p]
+        count += 4 * (n * n if point_var[p] else n)
+    key = np.empty(count, dtype=np.int64)
+    pos_e = np.empty(count, dtype=np.int32)
+    pos_f = np.empty(count, dtype=np.int32)
+    side = np.empty(count, dtype=np.int8)
+    k = 0
+    for p in range(pt_ptr.shape[0] - 1):
+        for i in range(pt_ptr[p], pt_ptr[p + 1]):
+            e = pt_obs[i]
+            for sa in range(2):
+                a = obs_blocks[e, sa]
+                if a < 0:
+                    continue
+                for j in range(pt_ptr[p], pt_ptr[p + 1]):
+                    if j != i and not point_var[p]:
+                        continue
+                    f = pt_obs[j]
+                    for sb in range(2):
+                        b = obs_blocks[f, sb]
+                        if b < a:
+                            continue
+                        key[k] = _find(row_ptr, col, a, b)
+                        pos_e[k] = i
+                        pos_f[k] = j
+                        side[k] = 2 * sa + sb
+                        k += 1
+    return key[:k], pos_e[:k], pos_f[:k], side[:k]
+
+
 @nb.njit(cache=True, parallel=True)
 def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n):
     """diag(Jcᵀ·Jc) (n,) and the gradient Jcᵀ·r (n,) of the reduced camera system."""
@@ -168,65 +207,55 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
 
 
 @nb.njit(cache=True, parallel=True)
-def build_reduced(jc, r, y, z, obs_blocks, obs_pt, obs_pos, pt_ptr, pt_obs, point_var,
-                  bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot, row_order, data, rhs, gc):
+def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot,
+                  row_order, pair_ptr, pair_e, pair_f, pair_side, data, rhs, gc):
     """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient.
 
-    Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block rows so that the
-    upper-triangular work splits evenly between threads.
+    Each block S_ab is accumulated in a local array over the observation pairs that couple a and b, then
+    stored once. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block
+    rows so that the upper-triangular work splits evenly between threads.
     """
     for q in nb.prange(row_order.shape[0]):
         a = row_order[q]
         na = bsize[a]
         oa = boff[a]
-        for k in range(row_ptr[a], row_ptr[a + 1]):
-            s0 = slot[k]
-            for t in range(na * bsize[col[k]]):
-                data[s0 + t] = 0.0
         for i in range(na):
             rhs[oa + i] = 0.0
             gc[oa + i] = 0.0
         for idx in range(bo_ptr[a], bo_ptr[a + 1]):
             e = bo_obs[idx]
-            ye = obs_pos[e]
             ca = 0 if bo_side[idx] == 0 else 6
             p = obs_pt[e]
+            ye = y[obs_pos[e]]
             for i in range(na):
                 g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
                 gc[oa + i] += g
-                rhs[oa + i] += y[ye, 0, ca + i] * z[p, 0] + y[ye, 1, ca + i] * z[p, 1] + y[ye, 2, ca + i] * z[p, 2] - g
-            for sb in range(2):
-                b = obs_blocks[e, sb]
-                if b < a:
-                    continue
-                cb = 0 if sb == 0 else 6
-                nbk = bsize[b]
-                s0 = slot[_find(row_ptr, col, a, b)]
+                rhs[oa + i] += ye[0, ca + i] * z[p, 0] + ye[1, ca + i] * z[p, 1] + ye[2, ca + i] * z[p, 2] - g
+        for k in range(row_ptr[a], row_ptr[a + 1]):
+            nbk = bsize[col[k]]
+            acc = np.zeros((na, nbk))
+            for t in range(pair_ptr[k], pair_ptr[k + 1]):
+                pe = pair_e[t]
+                pf = pair_f[t]
+                ca = 0 if pair_side[t] < 2 else 6
+                cb = 0 if pair_side[t] % 2 == 0 else 6
                 for i in range(na):
-                    j0 = jc[e, 0, ca + i]
-                    j1 = jc[e, 1, ca + i]
-                    base = s0 + i * nbk
+                    y0 = y[pe, 0, ca + i]
+                    y1 = y[pe, 1, ca + i]
+                    y2 = y[pe, 2, ca + i]
                     for j in range(nbk):
-                        data[base + j] += j0 * jc[e, 0, cb + j] + j1 * jc[e, 1, cb + j]
-            if not point_var[p]:
-                continue
-            for jdx in range(pt_ptr[p], pt_ptr[p + 1]):
-                f = pt_obs[jdx]
-                for sb in range(2):
-                    b = obs_blocks[f, sb]
-                    if b < a:
-                        continue
-                    cb = 0 if sb == 0 else 6
-                    nbk = bsize[b]
-                    s0 = slot[_find(row_ptr, col, a, b)]
+                        acc[i, j] -= y0 * y[pf, 0, cb + j] + y1 * y[pf, 1, cb + j] + y2 * y[pf, 2, cb + j]
+                if pe == pf:
+                    e = pt_obs[pe]
                     for i in range(na):
-                        ya0 = y[ye, 0, ca + i]
-                        ya1 = y[ye, 1, ca + i]
-                        ya2 = y[ye, 2, ca + i]
-                        base = s0 + i * nbk
+                        j0 = jc[e, 0, ca + i]
+                        j1 = jc[e, 1, ca + i]
                         for j in range(nbk):
-                            data[base + j] -= (ya0 * y[jdx, 0, cb + j] + ya1 * y[jdx, 1, cb + j]
-                                               + ya2 * y[jdx, 2, cb + j])
+                            acc[i, j] += j0 * jc[e, 0, cb + j] + j1 * jc[e, 1, cb + j]
+            s0 = slot[k]
+            for i in range(na):
+                for j in range(nbk):
+                    data[s0 + i * nbk + j] = acc[i, j]
 
 
 @nb.njit(cache=True, parallel=True)

@@ -54,6 +54,10 @@ class SchurStructure:
     diag_index: np.ndarray  # (n,) position in storage of each diagonal entry of S
     row_order: np.ndarray  # block rows interleaved first/last, to balance the upper-triangular work
     obs_pos: np.ndarray  # (M,) position of each observation in pt_obs
+    pair_ptr: np.ndarray  # (K+1,) observation pairs of each block of the pattern, grouped:
+    pair_e: np.ndarray  # positions in pt_obs of the pair's observations (int32),
+    pair_f: np.ndarray
+    pair_side: np.ndarray  # and which side of each touches the block (2·side_e + side_f)
     pose_offset: np.ndarray  # (I,) start of each image's pose step in the reduced vector, −1 if constant
     intr_offset: np.ndarray  # (C,) start of each camera's intrinsics step, −1 if constant
 
@@ -115,13 +119,19 @@ class SchurStructure:
         diag_index = np.concatenate(
             [slot[diag_pair[a]] + np.arange(bsize[a]) * (bsize[a] + 1) for a in range(num_blocks)]
         ) if num_blocks else np.zeros(0, dtype=np.int64)
+        key, pair_e, pair_f, pair_side = _kernels.observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr,
+                                                                    cols.astype(np.int64))
+        order = np.argsort(key, kind="stable")
+        pair_ptr = np.zeros(keys.size + 1, dtype=np.int64)
+        np.cumsum(np.bincount(key, minlength=keys.size), out=pair_ptr[1:])
+        pairs = (pair_ptr, pair_e[order], pair_f[order], pair_side[order])
         row_order = np.empty(num_blocks, dtype=np.int64)
         row_order[0::2] = np.arange((num_blocks + 1) // 2)
         row_order[1::2] = np.arange(num_blocks - 1, (num_blocks + 1) // 2 - 1, -1)
         return cls(bsize, boff, int(bsize.sum()), obs_blocks, obs_pt.astype(np.int64), pt_ptr, pt_obs,
                    point_var.astype(np.bool_), bo_ptr, bo_obs.astype(np.int64), bo_side.astype(np.int64),
                    row_ptr, cols.astype(np.int64), slot, int(sizes.sum()), diag_index.astype(np.int64), row_order,
-                   obs_pos, pose_offset, intr_offset)
+                   obs_pos, *pairs, pose_offset, intr_offset)
 
     @property
     def num_blocks(self) -> int:
@@ -200,9 +210,9 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     data = np.empty(st.storage_size)
     rhs = np.empty(st.n)
     gc = np.empty(st.n)
-    _kernels.build_reduced(jc, r, y, z, st.obs_blocks, st.obs_pt, st.obs_pos, st.pt_ptr, st.pt_obs, st.point_var,
-                           st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.row_ptr, st.col, st.slot,
-                           st.row_order, data, rhs, gc)
+    _kernels.build_reduced(jc, r, y, z, st.obs_pt, st.obs_pos, st.pt_obs, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize,
+                           st.boff, st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e, st.pair_f,
+                           st.pair_side, data, rhs, gc)
     data[st.diag_index] += camera_damping
     return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
 
