@@ -208,12 +208,13 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
 
 @nb.njit(cache=True, parallel=True)
 def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot,
-                  row_order, pair_ptr, pair_e, pair_f, pair_side, data, rhs, gc):
+                  row_order, pair_ptr, pair_e, pair_f, pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
     """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient.
 
-    Each block S_ab is accumulated in a local array over the observation pairs that couple a and b, then
-    stored once. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block
-    rows so that the upper-triangular work splits evenly between threads.
+    Each block S_ab is accumulated in a local array, −Y_e·Y_fᵀ over the observation pairs that couple a and b
+    and Jc_eᵀ·Jc_e over the observations that touch both, then stored once. Rows are visited in ``row_order``,
+    which interleaves heavy (early) and light (late) block rows so that the upper-triangular work splits
+    evenly between threads.
     """
     for q in nb.prange(row_order.shape[0]):
         a = row_order[q]
@@ -226,14 +227,15 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
             e = bo_obs[idx]
             ca = 0 if bo_side[idx] == 0 else 6
             p = obs_pt[e]
-            ye = y[obs_pos[e]]
+            pe = obs_pos[e]
             for i in range(na):
                 g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
                 gc[oa + i] += g
-                rhs[oa + i] += ye[0, ca + i] * z[p, 0] + ye[1, ca + i] * z[p, 1] + ye[2, ca + i] * z[p, 2] - g
+                rhs[oa + i] += y[pe, 0, ca + i] * z[p, 0] + y[pe, 1, ca + i] * z[p, 1] + y[pe, 2, ca + i] * z[p, 2] - g
+        acc = np.empty(na * np.max(bsize))
         for k in range(row_ptr[a], row_ptr[a + 1]):
             nbk = bsize[col[k]]
-            acc = np.zeros((na, nbk))
+            acc[: na * nbk] = 0.0
             for t in range(pair_ptr[k], pair_ptr[k + 1]):
                 pe = pair_e[t]
                 pf = pair_f[t]
@@ -243,19 +245,22 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
                     y0 = y[pe, 0, ca + i]
                     y1 = y[pe, 1, ca + i]
                     y2 = y[pe, 2, ca + i]
+                    base = i * nbk
                     for j in range(nbk):
-                        acc[i, j] -= y0 * y[pf, 0, cb + j] + y1 * y[pf, 1, cb + j] + y2 * y[pf, 2, cb + j]
-                if pe == pf:
-                    e = pt_obs[pe]
-                    for i in range(na):
-                        j0 = jc[e, 0, ca + i]
-                        j1 = jc[e, 1, ca + i]
-                        for j in range(nbk):
-                            acc[i, j] += j0 * jc[e, 0, cb + j] + j1 * jc[e, 1, cb + j]
+                        acc[base + j] -= y0 * y[pf, 0, cb + j] + y1 * y[pf, 1, cb + j] + y2 * y[pf, 2, cb + j]
+            for t in range(self_ptr[k], self_ptr[k + 1]):
+                e = pt_obs[self_pos[t]]
+                ca = 0 if self_side[t] < 2 else 6
+                cb = 0 if self_side[t] % 2 == 0 else 6
+                for i in range(na):
+                    j0 = jc[e, 0, ca + i]
+                    j1 = jc[e, 1, ca + i]
+                    base = i * nbk
+                    for j in range(nbk):
+                        acc[base + j] += j0 * jc[e, 0, cb + j] + j1 * jc[e, 1, cb + j]
             s0 = slot[k]
-            for i in range(na):
-                for j in range(nbk):
-                    data[s0 + i * nbk + j] = acc[i, j]
+            for i in range(na * nbk):
+                data[s0 + i] = acc[i]
 
 
 @nb.njit(cache=True, parallel=True)

@@ -58,6 +58,9 @@ class SchurStructure:
     pair_e: np.ndarray  # positions in pt_obs of the pair's observations (int32),
     pair_f: np.ndarray
     pair_side: np.ndarray  # and which side of each touches the block (2·side_e + side_f)
+    self_ptr: np.ndarray  # (K+1,) the same for single observations touching both blocks (the Jcᵀ·Jc term):
+    self_pos: np.ndarray  # position in pt_obs
+    self_side: np.ndarray
     pose_offset: np.ndarray  # (I,) start of each image's pose step in the reduced vector, −1 if constant
     intr_offset: np.ndarray  # (C,) start of each camera's intrinsics step, −1 if constant
 
@@ -121,10 +124,11 @@ class SchurStructure:
         ) if num_blocks else np.zeros(0, dtype=np.int64)
         key, pair_e, pair_f, pair_side = _kernels.observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr,
                                                                     cols.astype(np.int64))
-        order = np.argsort(key, kind="stable")
-        pair_ptr = np.zeros(keys.size + 1, dtype=np.int64)
-        np.cumsum(np.bincount(key, minlength=keys.size), out=pair_ptr[1:])
-        pairs = (pair_ptr, pair_e[order], pair_f[order], pair_side[order])
+        pair_ptr, order = _csr_of(key, keys.size)
+        own = np.flatnonzero(pair_e == pair_f)
+        self_ptr, self_order = _csr_of(key[own], keys.size)
+        pairs = (pair_ptr, pair_e[order], pair_f[order], pair_side[order], self_ptr, pair_e[own][self_order],
+                 pair_side[own][self_order])
         row_order = np.empty(num_blocks, dtype=np.int64)
         row_order[0::2] = np.arange((num_blocks + 1) // 2)
         row_order[1::2] = np.arange(num_blocks - 1, (num_blocks + 1) // 2 - 1, -1)
@@ -212,7 +216,7 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     gc = np.empty(st.n)
     _kernels.build_reduced(jc, r, y, z, st.obs_pt, st.obs_pos, st.pt_obs, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize,
                            st.boff, st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e, st.pair_f,
-                           st.pair_side, data, rhs, gc)
+                           st.pair_side, st.self_ptr, st.self_pos, st.self_side, data, rhs, gc)
     data[st.diag_index] += camera_damping
     return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
 
