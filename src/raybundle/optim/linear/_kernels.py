@@ -14,62 +14,11 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True, inline="always")
-def _find(row_ptr, col, a, b):
-    lo = row_ptr[a]
-    hi = row_ptr[a + 1] - 1
-    while lo <= hi:
-        mid = (lo + hi) >> 1
-        c = col[mid]
-        if c == b:
-            return mid
-        if c < b:
-            lo = mid + 1
-        else:
-            hi = mid - 1
-    return -1
-
-
 @nb.njit(cache=True)
-def block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
-    """Keys a·num_blocks + b (a ≤ b) of every block pair coupled by an observation or a shared point."""
-    count = 0
-    for p in range(pt_ptr.shape[0] - 1):
-        n = pt_ptr[p + 1] - pt_ptr[p]
-        count += 2 * n + (4 * n * n if point_var[p] else 0)
-    keys = np.empty(count, dtype=np.int64)
-    k = 0
-    for p in range(pt_ptr.shape[0] - 1):
-        for i in range(pt_ptr[p], pt_ptr[p + 1]):
-            e = pt_obs[i]
-            a0, a1 = obs_blocks[e, 0], obs_blocks[e, 1]
-            for a in (a0, a1):
-                if a >= 0:
-                    keys[k] = a * num_blocks + a
-                    k += 1
-            if a0 >= 0 and a1 >= 0:
-                keys[k] = min(a0, a1) * num_blocks + max(a0, a1)
-                k += 1
-            if point_var[p]:
-                for j in range(pt_ptr[p], pt_ptr[p + 1]):
-                    f = pt_obs[j]
-                    for sa in range(2):
-                        a = obs_blocks[e, sa]
-                        if a < 0:
-                            continue
-                        for sb in range(2):
-                            b = obs_blocks[f, sb]
-                            if b >= a:
-                                keys[k] = a * num_blocks + b
-                                k += 1
-    return np.unique(keys[:k])
+def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
+    """Every pair of observations of one point that couples two blocks a ≤ b: together they make S's pattern.
 
-
-@nb.njit(cache=True)
-def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr, col):
-    """Every pair of observations of one point that couples two blocks a ≤ b, by its place in the pattern.
-
-    Returns (pattern index of (a, b), position of e and of f in pt_obs, side code 2·side_e + side_f). An
+    Returns (key a·num_blocks + b, position of e and of f in pt_obs, side code 2·side_e + side_f). An
     observation paired with itself (e = f) also carries the Jcᵀ·Jc term; constant points pair only so.
     """
     count = 0
@@ -96,7 +45,7 @@ def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr, col):
                         b = obs_blocks[f, sb]
                         if b < a:
                             continue
-                        key[k] = _find(row_ptr, col, a, b)
+                        key[k] = a * num_blocks + b
                         pos_e[k] = i
                         pos_f[k] = j
                         side[k] = 2 * sa + sb

@@ -110,7 +110,19 @@ class SchurStructure:
         ids = np.flatnonzero(touching)[order]
         bo_obs, bo_side = ids // 2, ids % 2
 
-        keys = _kernels.block_pairs(obs_blocks, pt_ptr, pt_obs, point_var, max(num_blocks, 1))
+        # All coupling observation pairs, grouped by block pair (a, b): the groups are S's upper pattern.
+        raw, pair_e, pair_f, pair_side = _kernels.observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var,
+                                                                    max(num_blocks, 1))
+        order = np.argsort(raw, kind="stable")
+        raw, pair_e, pair_f, pair_side = raw[order], pair_e[order], pair_f[order], pair_side[order]
+        starts = np.flatnonzero(np.r_[True, raw[1:] != raw[:-1]]) if raw.size else np.zeros(0, dtype=np.int64)
+        keys = raw[starts]
+        pair_ptr = np.append(starts, raw.size).astype(np.int64)
+        group = np.repeat(np.arange(keys.size), np.diff(pair_ptr))
+        own = pair_e == pair_f
+        self_ptr = np.zeros(keys.size + 1, dtype=np.int64)
+        np.cumsum(np.bincount(group[own], minlength=keys.size), out=self_ptr[1:])
+        pairs = (pair_ptr, pair_e, pair_f, pair_side, self_ptr, pair_e[own], pair_side[own])
         rows, cols = keys // max(num_blocks, 1), keys % max(num_blocks, 1)
         row_ptr = np.zeros(num_blocks + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=num_blocks), out=row_ptr[1:])
@@ -118,17 +130,10 @@ class SchurStructure:
         slot = np.zeros(keys.size, dtype=np.int64)
         if keys.size:
             slot[1:] = np.cumsum(sizes)[:-1]
-        diag_pair = row_ptr[:-1]  # a ≤ b and the pattern always holds (a, a), so it comes first in its row
-        diag_index = np.concatenate(
-            [slot[diag_pair[a]] + np.arange(bsize[a]) * (bsize[a] + 1) for a in range(num_blocks)]
-        ) if num_blocks else np.zeros(0, dtype=np.int64)
-        key, pair_e, pair_f, pair_side = _kernels.observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, row_ptr,
-                                                                    cols.astype(np.int64))
-        pair_ptr, order = _csr_of(key, keys.size)
-        own = np.flatnonzero(pair_e == pair_f)
-        self_ptr, self_order = _csr_of(key[own], keys.size)
-        pairs = (pair_ptr, pair_e[order], pair_f[order], pair_side[order], self_ptr, pair_e[own][self_order],
-                 pair_side[own][self_order])
+        # a ≤ b and the pattern always holds (a, a), so it comes first in its row.
+        diag_of = np.repeat(slot[row_ptr[:-1]], bsize)
+        within = np.arange(bsize.sum()) - np.repeat(boff, bsize)
+        diag_index = diag_of + within * (np.repeat(bsize, bsize) + 1)
         row_order = np.empty(num_blocks, dtype=np.int64)
         row_order[0::2] = np.arange((num_blocks + 1) // 2)
         row_order[1::2] = np.arange(num_blocks - 1, (num_blocks + 1) // 2 - 1, -1)
@@ -143,26 +148,20 @@ class SchurStructure:
 
     def scalar_pattern(self, full: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(row, col, storage index) of every scalar of S: the upper triangle, or both if ``full``."""
-        rows_list, cols_list, idx_list = [], [], []
         block_rows = np.repeat(np.arange(self.num_blocks), np.diff(self.row_ptr))
-        for a, b, s0 in zip(block_rows, self.col, self.slot, strict=True):
-            na, nbk = self.bsize[a], self.bsize[b]
-            ii, jj = np.divmod(np.arange(na * nbk), nbk)
-            rr, cc, ix = self.boff[a] + ii, self.boff[b] + jj, s0 + np.arange(na * nbk)
-            if a == b and not full:
-                keep = ii <= jj
-                rr, cc, ix = rr[keep], cc[keep], ix[keep]
-            rows_list.append(rr)
-            cols_list.append(cc)
-            idx_list.append(ix)
-            if full and a != b:
-                rows_list.append(cc)
-                cols_list.append(rr)
-                idx_list.append(ix)
-        if not rows_list:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, empty
-        return np.concatenate(rows_list), np.concatenate(cols_list), np.concatenate(idx_list)
+        na, nb = self.bsize[block_rows], self.bsize[self.col]
+        idx = np.arange(self.storage_size)
+        pair = np.repeat(np.arange(self.col.size), na * nb)
+        ii, jj = np.divmod(idx - self.slot[pair], nb[pair])
+        rows = self.boff[block_rows][pair] + ii
+        cols = self.boff[self.col][pair] + jj
+        diagonal = block_rows[pair] == self.col[pair]
+        if not full:
+            keep = ~diagonal | (ii <= jj)
+            return rows[keep], cols[keep], idx[keep]
+        mirror = ~diagonal
+        return (np.concatenate([rows, cols[mirror]]), np.concatenate([cols, rows[mirror]]),
+                np.concatenate([idx, idx[mirror]]))
 
     def sparse_matrix(self, full: bool, fmt: str = "csc") -> tuple[sp.spmatrix, np.ndarray]:
         """An empty-valued sparse S with this pattern and the storage indices that fill its ``data``."""

@@ -174,3 +174,154 @@ def column_structure(xadj, adj, iperm, parent):
         ptr[j + 1] = ptr[j] + cols[j].shape[0]
         rows[ptr[j]:ptr[j + 1]] = cols[j]
     return ptr, rows
+
+
+@nb.njit(cache=True)
+def factor_cost(ptr, rows, width):
+    """Scalar nonzeros of L (diagonal included) and Cholesky flops Σ_col count², for block column structures."""
+    nnz = 0
+    flops = 0.0
+    for j in range(ptr.shape[0] - 1):
+        below = 0
+        for t in range(ptr[j], ptr[j + 1]):
+            below += width[rows[t]]
+        w = width[j]
+        nnz += w * (w + 1) // 2 + w * below
+        for c in range(w):
+            count = w - c + below
+            flops += float(count) * float(count)
+    return nnz, flops
+
+
+@nb.njit(cache=True)
+def _accept(width, zeros, entries, relax_width, relax_zeros):
+    """Whether a merged supernode of ``width`` scalar columns with ``zeros`` of ``entries`` stored values is kept."""
+    frac = zeros / entries
+    for t in range(relax_width.shape[0]):
+        if width <= relax_width[t]:
+            return frac <= relax_zeros[t]
+    return frac <= relax_zeros[relax_zeros.shape[0] - 1]
+
+
+@nb.njit(cache=True)
+def amalgamate(parent, ptr, rows, width, relax_width, relax_zeros):
+    """Group consecutive block columns into supernodes; returns their first blocks (S+1,), ending with B.
+
+    A column j merges into the supernode of j + 1 when j + 1 is its parent and the merge stores few explicit
+    zeros (relax_width (T,) ascending scalar widths, relax_zeros (T,) the zero fraction allowed up to each).
+    A merge without new zeros (a fundamental supernode) is always taken.
+    """
+    nblk = parent.shape[0]
+    below = np.zeros(nblk, dtype=np.int64)
+    for j in range(nblk):
+        for t in range(ptr[j], ptr[j + 1]):
+            below[j] += width[rows[t]]
+    top = np.arange(nblk)  # the last block of each column's supernode: its below rows are the supernode's
+    group_width = width.copy()
+    group_zeros = np.zeros(nblk, dtype=np.int64)
+    for j in range(nblk - 2, -1, -1):
+        if parent[j] != j + 1:
+            continue
+        g = top[j + 1]
+        extra = width[j] * (group_width[g] + below[g] - below[j])
+        new_width = group_width[g] + width[j]
+        new_zeros = group_zeros[g] + extra
+        entries = new_width * (new_width + 1) // 2 + new_width * below[g]
+        if extra == 0 or _accept(new_width, float(new_zeros), float(entries), relax_width, relax_zeros):
+            top[j] = g
+            group_width[g] = new_width
+            group_zeros[g] = new_zeros
+    count = 1
+    for j in range(1, nblk):
+        if top[j] != top[j - 1]:
+            count += 1
+    first = np.empty(count + 1, dtype=np.int64)
+    k = 0
+    for j in range(nblk):
+        if j == 0 or top[j] != top[j - 1]:
+            first[k] = j
+            k += 1
+    first[count] = nblk
+    return first
+
+
+@nb.njit(cache=True)
+def supernode_layout(first, ptr, rows, width, offset):
+    """Row lists and panel offsets of the supernodes (all in permuted numbering).
+
+    first (S+1,): first block of each supernode; ptr, rows: block column structures; width (B,), offset (B,):
+    size and scalar offset of each block. Returns block rows (brow_ptr (S+1,), brow: the supernode's own blocks
+    then the blocks below the last one, ascending), their local scalar row starts (brow_start), scalar rows
+    (row_ptr (S+1,), row), panel offsets val_ptr (S+1,) of the (rows × width) row-major panels, and the
+    supernode of each block (B,).
+    """
+    nsup = first.shape[0] - 1
+    nblk = width.shape[0]
+    brow_ptr = np.zeros(nsup + 1, dtype=np.int64)
+    row_ptr = np.zeros(nsup + 1, dtype=np.int64)
+    val_ptr = np.zeros(nsup + 1, dtype=np.int64)
+    snode_of = np.empty(nblk, dtype=np.int64)
+    for s in range(nsup):
+        b0, b1 = first[s], first[s + 1]
+        last = b1 - 1
+        w = offset[last] + width[last] - offset[b0]
+        nrows = w
+        for t in range(ptr[last], ptr[last + 1]):
+            nrows += width[rows[t]]
+        brow_ptr[s + 1] = brow_ptr[s] + (b1 - b0) + ptr[last + 1] - ptr[last]
+        row_ptr[s + 1] = row_ptr[s] + nrows
+        val_ptr[s + 1] = val_ptr[s] + nrows * w
+        snode_of[b0:b1] = s
+    brow = np.empty(brow_ptr[nsup], dtype=np.int64)
+    brow_start = np.empty(brow_ptr[nsup], dtype=np.int64)
+    row = np.empty(row_ptr[nsup], dtype=np.int64)
+    for s in range(nsup):
+        b0, b1 = first[s], first[s + 1]
+        last = b1 - 1
+        k = brow_ptr[s]
+        r = 0
+        for b in range(b0, b1):
+            brow[k] = b
+            k += 1
+        for t in range(ptr[last], ptr[last + 1]):
+            brow[k] = rows[t]
+            k += 1
+        for t in range(brow_ptr[s], brow_ptr[s + 1]):
+            b = brow[t]
+            brow_start[t] = r
+            for i in range(width[b]):
+                row[row_ptr[s] + r] = offset[b] + i
+                r += 1
+    return brow_ptr, brow, brow_start, row_ptr, row, val_ptr, snode_of
+
+
+@nb.njit(cache=True)
+def assembly_map(row_ptr, col, bsize, iperm, snode_of, first, offset, brow_ptr, brow, brow_start, val_ptr):
+    """Where each block S_ab of the upper pattern (row_ptr (B+1,), col (K,)) lands in the factor's storage.
+
+    Returns dst (K,): the storage index of the block's (0, 0) entry, stride (K,): the panel's row length, and
+    trans (K,): whether S_ab is stored transposed (when b precedes a in the elimination order).
+    """
+    nnz = col.shape[0]
+    dst = np.empty(nnz, dtype=np.int64)
+    stride = np.empty(nnz, dtype=np.int64)
+    trans = np.zeros(nnz, dtype=np.bool_)
+    for a in range(row_ptr.shape[0] - 1):
+        for t in range(row_ptr[a], row_ptr[a + 1]):
+            pa, pb = iperm[a], iperm[col[t]]
+            r, c = pa, pb
+            if pa < pb:
+                r, c = pb, pa
+                trans[t] = True
+            s = snode_of[c]
+            w = offset[first[s + 1] - 1] + bsize_at(first[s + 1] - 1, bsize, iperm) - offset[first[s]]
+            lo, hi = brow_ptr[s], brow_ptr[s + 1] - 1
+            while lo < hi:  # the block row r of the supernode, by bisection
+                mid = (lo + hi) >> 1
+                if brow[mid] < r:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            dst[t] = val_ptr[s] + brow_start[lo] * w + offset[c] - offset[first[s]]
+            stride[t] = w
+    return dst, stride, trans
