@@ -24,6 +24,7 @@ import json
 import math
 import os
 import platform
+import re
 import resource
 import shutil
 import statistics
@@ -52,6 +53,8 @@ INITIAL_COST_RTOL = 1e-6
 DENSE_SCHUR_MAX_UNKNOWNS = 5000  # skip dense_schur when the reduced camera system is larger
 BAL_CAMERA_UNKNOWNS = 9  # 6 pose + f, k1, k2 per BAL camera (one camera per image)
 TOLERANCES = {"1%": 1e-2, "0.1%": 1e-3}
+ZERO_RESIDUAL_RTOL = 1e-9  # best cost below this fraction of the initial cost: a zero-residual problem
+OTHER_LOAD_WARN = 0.10  # note runs during which other processes used more than this fraction of the CPUs
 STARTUP_RUNS = 5
 STARTUP_TARGET_S = 1.5
 PLOT_PROBLEM = "ladybug-49"
@@ -123,6 +126,28 @@ def _clean(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def _columnar(obj):
+    """Copy of the report with each ``history`` (a list of records) stored as columns, to keep the JSON small."""
+    if isinstance(obj, dict):
+        out = {k: _columnar(v) for k, v in obj.items() if k != "history"}
+        if isinstance(obj.get("history"), list):
+            keys = list(dict.fromkeys(k for h in obj["history"] for k in h))
+            out["history"] = {k: [h.get(k) for h in obj["history"]] for k in keys}
+        return out
+    if isinstance(obj, list):
+        return [_columnar(v) for v in obj]
+    return obj
+
+
+_NUMBER_LIST = re.compile(r"\[\s*\n\s*((?:[-+0-9.eEnul]+,\s*\n\s*)*[-+0-9.eEnul]+)\s*\n\s*\]")
+
+
+def _dump_json(report: dict) -> str:
+    """The report as indented JSON, histories as columns and lists of numbers on one line."""
+    text = json.dumps(_clean(_columnar(report)), indent=1)
+    return _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text) + "\n"
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -375,20 +400,18 @@ def _child_warmup(spec: dict) -> dict:
 
 
 def _child_probe(spec: dict) -> dict:
-    """With a warm cache: first solve (loads the kernels) vs second solve of the tiny problem, per solver."""
+    """With a warm cache, in a fresh process: the first solve of the tiny problem (loads the kernels) vs the second."""
     import raybundle
 
-    out = {}
-    for ls in LINEAR_SOLVERS:
-        times = []
-        for _ in range(2):
-            t = time.perf_counter()
-            raybundle.bundle_adjust(raybundle.read_bal(spec["path"]),
-                                    options=_raybundle_options(ls, 5, spec["threads"]))
-            times.append(time.perf_counter() - t)
-        out[ls] = {"first": times[0], "second": times[1], "load": times[0] - times[1]}
+    times = []
+    for _ in range(2):
+        t = time.perf_counter()
+        raybundle.bundle_adjust(raybundle.read_bal(spec["path"]),
+                                options=_raybundle_options(spec["linear_solver"], 5, spec["threads"]))
+        times.append(time.perf_counter() - t)
     hits, misses = _numba_cache_stats()
-    return {"solvers": out, "numba_cache_hits": hits, "numba_cache_misses": misses}
+    return {"first": times[0], "second": times[1], "load": times[0] - times[1],
+            "numba_cache_hits": hits, "numba_cache_misses": misses}
 
 
 CHILDREN = {
@@ -420,25 +443,50 @@ def child_env() -> dict:
     return env
 
 
+def _cpu_busy_seconds() -> float | None:
+    """CPU seconds spent by the whole machine (all cores, all processes) since boot, from /proc/stat."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+    return None
+
+
+def _children_cpu_seconds() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def run_child(spec: dict, workdir: Path, timeout: float) -> dict:
-    """Run one child process; returns its result plus ``process_seconds``, or ``{"error": ...}``."""
+    """Run one child process; returns its result plus ``process_seconds``, or ``{"error": ...}``.
+
+    Also ``other_cpu_fraction``: CPU time that other processes on the machine used while the child ran, as a
+    fraction of all cores (0 on an idle machine; a sign of disturbed timings when large).
+    """
     tag = f"{spec['kind']}-{os.getpid()}-{time.monotonic_ns()}"
     spec = {**spec, "out": str(workdir / f"{tag}.result.json")}
     spec_path = workdir / f"{tag}.spec.json"
     spec_path.write_text(json.dumps(spec))
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(spec_path)]
+    busy0, own0 = _cpu_busy_seconds(), _children_cpu_seconds()
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, env=child_env(), capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout:.0f} s", "process_seconds": time.perf_counter() - t0}
     wall = time.perf_counter() - t0
+    busy1, own1 = _cpu_busy_seconds(), _children_cpu_seconds()
+    other = None
+    if busy0 is not None and busy1 is not None and wall > 0:
+        other = max(0.0, (busy1 - busy0) - (own1 - own0)) / (wall * (os.cpu_count() or 1))
     out = Path(spec["out"])
     if proc.returncode != 0 or not out.exists():
         tail = (proc.stderr or proc.stdout or "").strip().splitlines()[-6:]
-        return {"error": f"exit status {proc.returncode}: " + " / ".join(tail), "process_seconds": wall}
+        return {"error": f"exit status {proc.returncode}: " + " / ".join(tail), "process_seconds": wall,
+                "other_cpu_fraction": other}
     result = json.loads(out.read_text())
     result["process_seconds"] = wall
+    result["other_cpu_fraction"] = other
     out.unlink()
     spec_path.unlink()
     return result
@@ -447,7 +495,7 @@ def run_child(spec: dict, workdir: Path, timeout: float) -> dict:
 def build_problem(name: str, workdir: Path, timeout: float) -> tuple[Path, dict]:
     """The front problem of ``name`` as a BAL file in ``workdir`` (made by a child), and its description."""
     path = workdir / f"{name}-front.txt"
-    desc = run_child({"kind": "build", "name": name, "path": str(path)}, workdir, timeout)
+    desc = run_child({"kind": "build", "name": name, "path": str(path)}, workdir, max(timeout, 600.0))
     if "error" in desc:
         raise RuntimeError(f"could not build problem {name}: {desc['error']}")
     return path, desc
@@ -525,6 +573,7 @@ def analyse_problem(entry: dict) -> None:
 
     # Initial costs: every solver against raybundle's and against the BAL formula on the shared file.
     reference = desc["initial_cost_bal_formula"]
+    zero_residual = best is not None and best <= ZERO_RESIDUAL_RTOL * reference
     ray = [r for s, r in ok.items() if s.startswith("raybundle-")]
     ray_initial = ray[0]["initial_cost"] if ray else None
     for s, r in ok.items():
@@ -537,12 +586,16 @@ def analyse_problem(entry: dict) -> None:
                               f"(rel. {rel:.2e} > {INITIAL_COST_RTOL:g})")
         fb = r.get("final_cost_bal_formula")
         if fb is not None and r["final_cost"] is not None:
-            rel = abs(fb - r["final_cost"]) / max(abs(fb), 1e-300)
-            if rel > 1e-8:
-                checks.append(f"MISMATCH: {s} final cost {r['final_cost']:.9e} != BAL formula of its result "
-                              f"{fb:.9e} (rel. {rel:.2e})")
+            # Relative to the cost, plus round-off of the residuals at the scale of the initial cost.
+            if abs(fb - r["final_cost"]) > 1e-8 * abs(fb) + 1e-12 * reference:
+                checks.append(f"MISMATCH: {s} reported final cost {r['final_cost']:.9e} != BAL formula of its "
+                              f"result {fb:.9e}")
         if r.get("numba_cache_misses"):
             checks.append(f"NOTE: {s} compiled {r['numba_cache_misses']} numba kernel(s) during its timed solve")
+        busy = r.get("other_cpu_fraction")
+        if busy is not None and busy > OTHER_LOAD_WARN:
+            checks.append(f"NOTE: {s} ran while other processes used {100 * busy:.0f}% of the machine's CPU: its "
+                          "timings are disturbed")
         hwm = r.get("vmhwm_mib")
         if hwm is not None and r["peak_mib"] > hwm + 16.0:
             checks.append(f"NOTE: {s} ru_maxrss {r['peak_mib']:.0f} MiB exceeds its VmHWM {hwm:.0f} MiB: part of "
@@ -550,14 +603,19 @@ def analyse_problem(entry: dict) -> None:
     for s, r in runs.items():
         if "error" in r:
             checks.append(f"ERROR: {s}: {r['error']}")
-    if best is not None and best <= 1e-9 * reference:
+    if zero_residual:
         checks.append(f"NOTE: zero-residual problem (best cost {best:.3g} vs initial {reference:.3g}): the "
                       "relative 1% / 0.1% thresholds mean 'down to round-off', so times to them say little")
-    if best is not None:
+        for s, r in ok.items():
+            if r["final_cost"] is not None and r["final_cost"] > ZERO_RESIDUAL_RTOL * reference:
+                checks.append(f"{s} stopped at cost {r['final_cost']:.3g}, short of the zero residual "
+                              f"({r['termination']})")
+    elif best is not None:
         for s, r in ok.items():
             gap = r.get("final_cost_above_best")
-            if gap is not None and gap > 1e-3:
-                checks.append(f"final cost of {s} is {100 * gap:.3g}% above the best ({best_solver})")
+            if gap is not None and gap > TOLERANCES["0.1%"]:
+                checks.append(f"final cost of {s} is {100 * gap:.3g}% above the best ({best_solver}, "
+                              f"{best:.6e}): {r['termination']}")
     entry["checks"] = checks
     entry["initial_costs_agree"] = not any(c.startswith("MISMATCH: ") and "initial" in c for c in checks)
 
@@ -593,7 +651,7 @@ def _ratio(a, b):
 
 def run_startup(timeout: float) -> dict:
     exe = Path(sys.executable).parent / "raybundle"
-    cmd = [str(exe), "ba", str(DATASETS / BAL_PROBLEMS["dubrovnik-1-1"]), "--max-iterations", "0", "--quiet"]
+    cmd = [str(exe), "ba", str(DATASETS / BAL_PROBLEMS["dubrovnik-3-7"]), "--max-iterations", "1", "--quiet"]
     if not exe.exists():
         return {"error": f"{exe} not found", "command": cmd}
     times, codes = [], []
@@ -694,6 +752,10 @@ def _rat(x) -> str:
     return f"{x:.3f}×" if x < 0.1 else f"{x:.2f}×"
 
 
+def _pct(x) -> str:
+    return "—" if x is None else f"{100 * x:.0f}%"
+
+
 def _md(text: str, limit: int = 80) -> str:
     text = " ".join(str(text).split())
     if len(text) > limit:
@@ -701,7 +763,14 @@ def _md(text: str, limit: int = 80) -> str:
     return text.replace("|", "\\|")
 
 
-def _targets(entries: dict) -> list[dict]:
+def _each_solver(entry: dict, peer: str, key: str) -> str:
+    """'; each linear solver: dense_schur 1.2×, ...' for one ratio of the raybundle runs to ``peer``."""
+    parts = [f"{s.removeprefix('raybundle-')} {_rat(row.get(peer, {}).get(key))}"
+             for s, row in entry["ratios"].items()]
+    return f"; each linear solver: {', '.join(parts)}" if parts else ""
+
+
+def _targets(entries: dict, startup: dict | None = None) -> list[dict]:
     """The performance targets, each with met / not met / not evaluated and its numbers."""
     out = []
 
@@ -729,12 +798,13 @@ def _targets(entries: dict) -> list[dict]:
                 pt, bound = p["solve_seconds"], " (pycolmap never reached 0.1%; its whole solve time is used)"
             met = rt is not None and rt <= 0.5 * pt
             add("ladybug-49: time to 0.1% ≤ 0.5× pycolmap's", met,
-                f"{fast}: {_secs(rt)} s vs pycolmap {_secs(pt)} s = {_rat(_ratio(rt, pt))}{bound}")
+                f"{fast}: {_secs(rt)} s vs pycolmap {_secs(pt)} s = {_rat(_ratio(rt, pt))}{bound}"
+                f"{_each_solver(lady, 'pycolmap', 'time_to_0.1%')}")
             ri, pi = r["seconds_per_iteration"], p["seconds_per_iteration"]
             met = ri is not None and pi is not None and ri <= 0.5 * pi
             add("ladybug-49: time per iteration ≤ 0.5× Ceres's", met,
                 f"{fast}: {_f(ri, '.4f')} s/it vs pycolmap/Ceres {_f(pi, '.4f')} s/it = {_rat(_ratio(ri, pi))} "
-                f"(solve seconds / trust-region iterations)")
+                f"(solve seconds / trust-region iterations){_each_solver(lady, 'pycolmap', 'seconds_per_iteration')}")
         if not (ok(r) and ok(s)):
             add("ladybug-49: ≥ 20× faster than SciPy to 0.1%", None, "raybundle or SciPy missing")
         else:
@@ -747,7 +817,8 @@ def _targets(entries: dict) -> list[dict]:
             speedup = st / rt if rt else None
             met = speedup is not None and speedup >= 20.0
             add("ladybug-49: ≥ 20× faster than SciPy to 0.1%", met,
-                f"{fast}: {_secs(rt)} s vs SciPy {_secs(st)} s: {_f(speedup, '.1f')}× faster{bound}")
+                f"{fast}: {_secs(rt)} s vs SciPy {_secs(st)} s: {_f(speedup, '.1f')}× faster{bound}"
+                f"{_each_solver(lady, 'scipy', 'time_to_0.1%')} (raybundle / SciPy)")
 
     syn = entries.get("syn-1000")
     if syn is None:
@@ -769,7 +840,15 @@ def _targets(entries: dict) -> list[dict]:
             else:
                 rs, ps = r["solve_seconds"], p["solve_seconds"]
                 add("syn-1000: total time ≤ 1.0× pycolmap's", rs <= ps,
-                    f"{fast}: {_secs(rs)} s vs pycolmap {_secs(ps)} s = {_rat(_ratio(rs, ps))} (solve seconds)")
+                    f"{fast}: {_secs(rs)} s vs pycolmap {_secs(ps)} s = {_rat(_ratio(rs, ps))} (solve seconds)"
+                    f"{_each_solver(syn, 'pycolmap', 'solve_seconds')}")
+
+    name = f"start-up: `raybundle ba … --max-iterations 1` ≤ {STARTUP_TARGET_S:g} s"
+    if startup is None or "median_seconds" not in startup:
+        add(name, None, "not measured" if startup is None else f"failed: {startup.get('error')}")
+    else:
+        add(name, startup["median_seconds"] <= STARTUP_TARGET_S,
+            f"median {startup['median_seconds']:.3f} s, max {startup['max_seconds']:.3f} s over {STARTUP_RUNS} runs")
     return out
 
 
@@ -781,7 +860,9 @@ def render_markdown(report: dict) -> str:
     lines = [
         "# Bundle adjustment: raybundle vs pycolmap (Ceres) vs the SciPy Cookbook",
         "",
-        f"- **Date**: {env['date']}" + (" — **quick run** (small problems only)" if cfg["quick"] else ""),
+        f"- **Date**: {env['date']}" + (" — **quick run** (small problems only)" if cfg["quick"] else "")
+        + ("" if cfg["quick"] or cfg["problems"] == PROBLEMS else f" — problems: {', '.join(cfg['problems'])}")
+        + ("" if cfg["solvers"] == SOLVERS else f" — solvers: {', '.join(cfg['solvers'])}"),
         f"- **Machine**: {env['cpu']}, {env['logical_cores']} logical cores, "
         f"{_f(env['memory_gib'], '.0f')} GiB RAM, {env['os']}; load average at start "
         f"{', '.join(f'{x:.2f}' for x in env['load_average'] or [])}",
@@ -817,8 +898,14 @@ def render_markdown(report: dict) -> str:
         "*s/iter* = solve s / iters; *t→1%*, *t→0.1%* = seconds from the start of the solve until the accepted "
         "cost is within 1% / 0.1% of the best final cost any solver reached on that problem (from each history; "
         "— if never); *process s* = wall time of the whole child process (interpreter start, imports, reading "
-        "the file, solve, checks); *peak MiB* = `ru_maxrss` of the child (imports included; *base MiB* = after "
-        "imports and reading the problem, before solving); RMS = √(2·cost / observations) px.",
+        "the file, solve, checks); *peak MiB* = `ru_maxrss` of the child (imports and reading the BAL text "
+        "included; *base MiB* = the high-water mark after imports and reading the problem, before solving; "
+        "Linux carries the parent's high-water mark into a child's ru_maxrss, so the parent holds only the "
+        "standard library, "
+        f"{_f(cfg.get('parent_peak_mib_before_children'), '.0f')} MiB); "
+        "*other load* = CPU time used by other processes on the machine while the child ran, as a share of "
+        "all cores (timings with a large share are disturbed); "
+        "RMS = √(2·cost / observations) px.",
     ]
     if warm:
         w = warm.get("seconds", {})
@@ -829,11 +916,12 @@ def render_markdown(report: dict) -> str:
             + ", ".join(f"{k} {_secs(x)} s" for k, x in w.items())
             + f"; {warm.get('numba_cache_misses', '?')} numba kernel(s) compiled, not counted in any timing)."
         )
-    if probe and "solvers" in probe:
-        loads = ", ".join(f"{k} {x['load']:.2f} s" for k, x in probe["solvers"].items())
+    if probe:
+        loads = ", ".join(f"{k} {max(x['load'], 0.0):.2f} s" for k, x in probe.items() if "load" in x)
         lines.append(
             "- **numba cache load**: with a warm cache, the first solve in a fresh process loads raybundle's "
-            f"kernels from numba's cache: {loads} (first minus second solve of the tiny problem). "
+            f"kernels from numba's cache: {loads} (first minus second solve of the tiny problem, one fresh "
+            "process per linear solver). "
             + ("This is *excluded* from raybundle's solve times here (`--preload-kernels`: each child first solves "
                "the tiny problem)." if cfg["preload_kernels"] else
                "This is *included* in raybundle's solve s, t→1% and t→0.1% (as Ceres's library loading is not: it "
@@ -854,22 +942,23 @@ def render_markdown(report: dict) -> str:
             f"({SOLVER_LABELS.get(e['best_solver'], e['best_solver'])}).",
             "",
             "| solver | initial cost | final cost | RMS px | iters | solve s | s/iter | t→1% | t→0.1% | process s | "
-            "peak MiB | base MiB | termination |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+            "peak MiB | base MiB | other load | termination |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
         ]
         for s, r in e["runs"].items():
             label = SOLVER_LABELS.get(s, s)
             if "skipped" in r:
-                lines.append(f"| {label} | skipped: {_md(r['skipped'])} |" + " |" * 11)
+                lines.append(f"| {label} | skipped: {_md(r['skipped'])} |" + " |" * 12)
                 continue
             if "error" in r:
-                lines.append(f"| {label} | **error**: {_md(r['error'], 120)} |" + " |" * 11)
+                lines.append(f"| {label} | **error**: {_md(r['error'], 120)} |" + " |" * 12)
                 continue
             lines.append(
                 f"| {label} | {r['initial_cost']:.6e} | {r['final_cost']:.6e} | {_f(r['final_rms_px'], '.4f')} | "
                 f"{r['iterations']} | {_secs(r['solve_seconds'])} | {_f(r['seconds_per_iteration'], '.4f')} | "
                 f"{_secs(r['time_to']['1%'])} | {_secs(r['time_to']['0.1%'])} | {_secs(r['process_seconds'])} | "
-                f"{r['peak_mib']:.0f} | {_f(r.get('baseline_mib'), '.0f')} | {_md(r['termination'])} |"
+                f"{r['peak_mib']:.0f} | {_f(r.get('baseline_mib'), '.0f')} | {_pct(r.get('other_cpu_fraction'))} | "
+                f"{_md(r['termination'])} |"
             )
         lines.append("")
 
@@ -938,8 +1027,9 @@ def plot_convergence(entry: dict, path: Path) -> None:
     for s, r in entry["runs"].items():
         if "history" not in r or not r["history"]:
             continue
-        t = np.array([h["elapsed_seconds"] for h in r["history"]])
-        gap = np.array([h["cost"] for h in r["history"]]) - best
+        # Accepted points, then the final cost held until the solve returned.
+        t = np.array([h["elapsed_seconds"] for h in r["history"]] + [r["solve_seconds"]])
+        gap = np.array([h["cost"] for h in r["history"]] + [r["history"][-1]["cost"]]) - best
         keep = gap > 0  # the solver that found the best cost ends at zero, which a log axis cannot show
         label = SOLVER_LABELS.get(s, s) + ("" if keep.all() else " (reaches the best)")
         ax.step(t[keep], gap[keep], where="post", marker=".", label=label)
@@ -997,8 +1087,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--quick", action="store_true", help=f"only {','.join(QUICK_PROBLEMS)} (for development)")
     p.add_argument("--repeat", type=int, default=1, help="runs per (problem, solver); reports the median by solve time")
     p.add_argument("--timeout", type=float, default=3600.0, help="seconds allowed per child process")
-    p.add_argument("--preload-kernels", action="store_true",
-                   help="let each raybundle child load its numba kernels (tiny solve) before the timed solve")
+    p.add_argument("--no-preload-kernels", dest="preload_kernels", action="store_false",
+                   help="count the loading of raybundle's cached numba kernels in its solve times (by default each "
+                        "raybundle child loads them with a tiny solve first, as pycolmap's children load its library "
+                        "at import; the loading is part of the start-up figure)")
     p.add_argument("--no-startup", action="store_true", help="skip the CLI start-up measurement")
     args = p.parse_args(argv)
     if args.repeat < 1:
@@ -1037,26 +1129,28 @@ def main(argv=None) -> int:
             report["warmup"] = warm
             print(f"[warm-up] numba cache: {_secs(warm.get('process_seconds'))} s "
                   f"({warm.get('numba_cache_misses', warm.get('error'))} kernels compiled)", flush=True)
-            probe = run_child({"kind": "probe", "path": str(warm_bal), "threads": THREADS}, workdir, args.timeout)
+            probe = {s.removeprefix("raybundle-"): run_child(
+                {"kind": "probe", "path": str(warm_bal), "threads": THREADS,
+                 "linear_solver": s.removeprefix("raybundle-")}, workdir, args.timeout)
+                for s in args.solver_list if s.startswith("raybundle-")}
             report["kernel_load_probe"] = probe
-            if "solvers" in probe:
-                print("[warm-up] kernel load per fresh process: " + ", ".join(
-                    f"{k} {v['load']:.2f} s" for k, v in probe["solvers"].items()), flush=True)
+            print("[warm-up] first-solve overhead in a fresh process (kernel load): " + ", ".join(
+                f"{k} {v['load']:.2f} s" if "load" in v else f"{k} error" for k, v in probe.items()), flush=True)
         entries = [run_problem(name, args.solver_list, args, workdir, warm_bal) for name in args.problem_list]
         report["problems"] = entries
         if not args.no_startup:
             st = run_startup(args.timeout)
             report["startup"] = st
             if "median_seconds" in st:
-                print(f"[start-up] raybundle ba --max-iterations 0: median {st['median_seconds']:.3f} s, "
+                print(f"[start-up] raybundle ba --max-iterations 1: median {st['median_seconds']:.3f} s, "
                       f"max {st['max_seconds']:.3f} s", flush=True)
             else:
                 print(f"[start-up] failed: {st.get('error')}", flush=True)
     by_name = {e["name"]: e for e in entries}
-    report["targets"] = _targets(by_name)
+    report["targets"] = _targets(by_name, report.get("startup"))
 
     md = render_markdown(report)
-    _atomic_write_text(out_dir / "bundle_adjustment.json", json.dumps(_clean(report), indent=1) + "\n")
+    _atomic_write_text(out_dir / "bundle_adjustment.json", _dump_json(report))
     _atomic_write_text(out_dir / "bundle_adjustment.md", md)
     written = [out_dir / "bundle_adjustment.md", out_dir / "bundle_adjustment.json"]
     plot_name = next((n for n in (PLOT_PROBLEM, "ladybug-shrink") if n in by_name), None)
@@ -1068,7 +1162,7 @@ def main(argv=None) -> int:
     print(f"wrote {', '.join(map(str, written))}" + (f" (plot: {plot_name})" if plot_name else ""))
     bad = [c for e in entries for c in e["checks"] if c.startswith(("MISMATCH", "ERROR"))]
     if bad:
-        print(f"{len(bad)} consistency problem(s); see the notes in the report", file=sys.stderr)
+        print(f"{len(bad)} error(s) or mismatch(es); see the notes in the report", file=sys.stderr)
         return 1
     return 0
 
