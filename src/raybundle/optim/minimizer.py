@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle.optim import _kernels as _eval_kernels  # noqa: F401  (compiled with the package)
 from raybundle.optim.evaluate import BundleEvaluator, Linearization
 from raybundle.optim.linear import _kernels as schur_kernels
 from raybundle.optim.linear.base import LinearSolver

@@ -13,39 +13,37 @@ class SchurJacobi:
 
     def __init__(self, structure: SchurStructure) -> None:
         self.structure = structure
-        rows, cols = [], []
-        for a in range(structure.num_blocks):
-            k, o = structure.bsize[a], structure.boff[a]
-            ii, jj = np.divmod(np.arange(k * k), k)
-            rows.append(o + ii)
-            cols.append(o + jj)
-        rows_all = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
-        cols_all = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
-        self.matrix = sp.csr_matrix((np.zeros(rows_all.size), (rows_all, cols_all)), shape=(structure.n,) * 2)
-        # Position in the concatenated block values of each entry of the CSR data.
-        order = sp.csr_matrix((np.arange(1, rows_all.size + 1, dtype=np.float64), (rows_all, cols_all)),
+        bsize, boff = structure.bsize, structure.boff
+        squares = bsize * bsize
+        # The diagonal blocks laid end to end, and for each size class where its blocks sit in S's storage.
+        self.value_start = np.concatenate([[0], np.cumsum(squares)[:-1]]).astype(np.int64)
+        self.classes = []
+        for k in np.unique(bsize):
+            blocks = np.flatnonzero(bsize == k)
+            within = np.arange(k * k)
+            self.classes.append((int(k), structure.slot[structure.row_ptr[blocks]][:, None] + within,
+                                 self.value_start[blocks][:, None] + within))
+        owner = np.repeat(np.arange(bsize.size), squares)
+        within = np.arange(int(squares.sum())) - np.repeat(self.value_start, squares)
+        rows = boff[owner] + within // bsize[owner]
+        cols = boff[owner] + within % bsize[owner]
+        order = sp.csr_matrix((np.arange(1, rows.size + 1, dtype=np.float64), (rows, cols)),
                               shape=(structure.n,) * 2)
         order.sort_indices()
-        self.matrix.sort_indices()
         self.perm = order.data.astype(np.int64) - 1
+        self.matrix = order.copy()
+        self.values = np.empty(rows.size)
 
     def update(self, system: ReducedSystem) -> bool:
-        blocks = system.diagonal_blocks()
-        values = np.empty(sum(b.size for b in blocks))
-        starts = np.concatenate([[0], np.cumsum([b.size for b in blocks])]).astype(np.int64)
-        sizes = self.structure.bsize
-        for k in np.unique(sizes):
-            idx = np.flatnonzero(sizes == k)
-            stack = np.stack([blocks[i] for i in idx])
+        for k, storage, target in self.classes:
+            stack = system.data[storage].reshape(-1, k, k)
             stack = 0.5 * (stack + np.transpose(stack, (0, 2, 1)))
             try:
-                inv = np.linalg.inv(stack)
+                self.values[target] = np.linalg.inv(stack).reshape(-1, k * k)
             except np.linalg.LinAlgError:
                 return False
-            for j, i in enumerate(idx):
-                values[starts[i]:starts[i + 1]] = inv[j].ravel()
-        self.matrix.data = values[self.perm]
-        return bool(np.all(np.isfinite(values)))
+        self.matrix.data = self.values[self.perm]
+        return bool(np.all(np.isfinite(self.values)))
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         return self.matrix @ x

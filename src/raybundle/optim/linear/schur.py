@@ -193,12 +193,6 @@ class ReducedSystem:
         _kernels.scatter_dense_upper(st.row_ptr, st.col, st.slot, st.bsize, st.boff, self.data, out)
         return out
 
-    def diagonal_blocks(self) -> list[np.ndarray]:
-        """The diagonal blocks S_aa, each (bsize[a], bsize[a])."""
-        st = self.structure
-        diag = st.slot[st.row_ptr[:-1]]
-        return [self.data[s0:s0 + k * k].reshape(k, k) for s0, k in zip(diag, st.bsize, strict=True)]
-
 
 def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping) -> ReducedSystem | None:
     """Eliminate the points and build S + diag(camera_damping); None if a damped point block is singular."""

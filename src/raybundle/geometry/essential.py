@@ -1,0 +1,302 @@
+"""Calibrated two-view geometry: the essential matrix, its minimal and linear solvers, and relative pose.
+
+For normalised camera coordinates y = K⁻¹·x (homogeneous, last coordinate 1) of one scene point and the relative
+pose cam2_from_cam1 (x2 = R·x1 + t), y2ᵀ·E·y1 = 0 with E = [t]×·R (Hartley & Zisserman, *Multiple View Geometry*,
+2nd ed., §9.6).
+
+- ``essential_from_fundamental``: E = K2ᵀ·F·K1 (H&Z eq. 9.12), projected onto the essential matrices.
+- ``essential_5point``: the minimal 5-point solver of H. Stewénius, C. Engels and D. Nistér, "Recent
+  developments on direct relative orientation", ISPRS J. Photogrammetry and Remote Sensing 60(4), 2006. E is
+  sought in the 4-dimensional null space of the epipolar constraints; det E = 0 and 2·E·Eᵀ·E − tr(E·Eᵀ)·E = 0
+  (D. Nistér, "An efficient solution to the five-point relative pose problem", IEEE TPAMI 26(6), 2004) give 10
+  cubics in 3 unknowns, solved by Gauss–Jordan elimination and the eigenvectors of a 10×10 action matrix.
+- ``essential_8point``: the normalised 8-point algorithm (H&Z Alg. 11.1) on normalised coordinates, projected.
+- ``decompose_essential``: the four poses (R, ±t), (R', ±t) of E = U·diag(1, 1, 0)·Vᵀ (H&Z §9.6.2, Result 9.19).
+- ``select_pose_by_cheirality``: the candidate that puts most points in front of both cameras (H&Z §9.6.3), from
+  linear (DLT) triangulation (H&Z §12.2) and COLMAP's depth window (0, 1000·‖t‖).
+
+Every E returned has singular values (1, 1, 0), so ‖E‖_F = √2, with its sign chosen so that its largest-magnitude
+entry is positive; every candidate translation has ‖t‖ = 1. The camera-2 centre in the camera-1 frame is −Rᵀ·t.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from raybundle._validation import as_array
+from raybundle.geometry.epipolar import (
+    DegenerateConfigurationError,
+    _check_pair,
+    _design,
+    _eight_point,
+    _homogeneous,
+    _null_space,
+    _sampson,
+    _unit,
+)
+from raybundle.geometry.rigid import Rigid3
+
+__all__ = [
+    "CheiralityResult",
+    "TwoViewTriangulation",
+    "decompose_essential",
+    "essential_5point",
+    "essential_8point",
+    "essential_from_fundamental",
+    "essential_sampson_error",
+    "select_pose_by_cheirality",
+    "triangulate_two_view",
+]
+
+# A singular value below this fraction of the largest counts as zero.
+_RANK_TOL = 1e-10
+# An eigenvalue of the 5-point action matrix whose imaginary part is below this fraction of 1 + |λ| is real.
+_REAL_EIG_TOL = 1e-8
+# An action-matrix eigenvector whose entry for the monomial 1 is below this fraction of its largest entry is a
+# solution at infinity.
+_INFINITY_TOL = 1e-12
+# Points triangulated farther than this many baselines count as at infinity (COLMAP's CheckCheirality).
+_MAX_DEPTH_BASELINES = 1000.0
+
+# Monomials in (x, y, z) as exponent triples, in the graded reverse lexicographic order of Stewénius et al.: the
+# 10 cubics that Gauss–Jordan elimination makes leading, then the quotient-ring basis x², xy, y², xz, yz, z², x,
+# y, z, 1.
+_LINEAR = ((1, 0, 0), (0, 1, 0), (0, 0, 1), (0, 0, 0))
+_QUOTIENT_BASIS = ((2, 0, 0), (1, 1, 0), (0, 2, 0), (1, 0, 1), (0, 1, 1), (0, 0, 2), (1, 0, 0), (0, 1, 0), (0, 0, 1),
+                   (0, 0, 0))
+_ALL_CUBIC = ((3, 0, 0), (2, 1, 0), (1, 2, 0), (0, 3, 0), (2, 0, 1), (1, 1, 1), (0, 2, 1), (1, 0, 2), (0, 1, 2),
+              (0, 0, 3), *_QUOTIENT_BASIS)
+
+
+def _product_table(a: tuple, b: tuple, c: tuple) -> np.ndarray:
+    """One-hot (len a, len b, len c) table: monomial a[i]·b[j] is c[k]."""
+    index = {m: k for k, m in enumerate(c)}
+    table = np.zeros((len(a), len(b), len(c)))
+    for i, ma in enumerate(a):
+        for j, mb in enumerate(b):
+            table[i, j, index[tuple(p + q for p, q in zip(ma, mb, strict=True))]] = 1.0
+    return table
+
+
+_LINEAR_TIMES_LINEAR = _product_table(_LINEAR, _LINEAR, _QUOTIENT_BASIS)  # (4, 4, 10)
+_LINEAR_TIMES_QUADRATIC = _product_table(_LINEAR, _QUOTIENT_BASIS, _ALL_CUBIC)  # (4, 10, 20)
+
+
+def _action_layout() -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """How x·b_i reduces for each basis monomial b_i: (row, leading cubic) pairs and (row, basis column) pairs."""
+    basis = {m: k for k, m in enumerate(_QUOTIENT_BASIS)}
+    leading = {m: k for k, m in enumerate(_ALL_CUBIC[:10])}
+    reduced, unit = [], []
+    for i, (a, b, c) in enumerate(_QUOTIENT_BASIS):
+        m = (a + 1, b, c)
+        if m in basis:
+            unit.append((i, basis[m]))
+        else:
+            reduced.append((i, leading[m]))
+    return reduced, unit
+
+
+_ACTION_REDUCED, _ACTION_UNIT = _action_layout()
+
+
+class TwoViewTriangulation(NamedTuple):
+    """Points triangulated from two views: points (N, 3) in the camera-1 frame, depth1 (N,), depth2 (N,).
+
+    Depths are z in each camera's frame. Points at infinity (parallel rays) come out with huge or non-finite
+    coordinates and depths.
+    """
+
+    points: np.ndarray
+    depth1: np.ndarray
+    depth2: np.ndarray
+
+
+class CheiralityResult(NamedTuple):
+    """The pose cam2_from_cam1 chosen from an essential matrix's four candidates.
+
+    rotation (3, 3), translation (3,) with ‖t‖ = 1, in_front (N,) bool: the points in front of both cameras under
+    this pose, counts (4,) int: how many points each candidate of ``decompose_essential`` puts in front.
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    in_front: np.ndarray
+    counts: np.ndarray
+
+
+def _project_essential(M: np.ndarray, name: str) -> np.ndarray:
+    """The nearest matrix to M with singular values (1, 1, 0), sign fixed; rank M < 2 raises."""
+    U, s, Vt = np.linalg.svd(M)
+    if not s[1] > _RANK_TOL * s[0]:
+        raise DegenerateConfigurationError(f"{name} has rank < 2, so it has no nearest essential matrix")
+    return np.sqrt(2.0) * _unit((U * np.array([1.0, 1.0, 0.0])) @ Vt)
+
+
+def essential_from_fundamental(F, K1, K2) -> np.ndarray:
+    """Essential matrix of a fundamental matrix and the two calibrations: F, K1, K2 (3, 3) -> E (3, 3).
+
+    E = K2ᵀ·F·K1 (H&Z eq. 9.12), projected to singular values (1, 1, 0). F maps pixels of camera 1 (calibration
+    K1) to lines in camera 2 (K2). Raises ValueError for bad shapes or values and DegenerateConfigurationError when
+    K2ᵀ·F·K1 has rank < 2.
+    """
+    F = as_array("F", F, (3, 3))
+    K1 = as_array("K1", K1, (3, 3))
+    K2 = as_array("K2", K2, (3, 3))
+    return _project_essential(K2.T @ F @ K1, "K2ᵀ·F·K1")
+
+
+def essential_8point(y1, y2) -> np.ndarray:
+    """Essential matrix by the normalised 8-point algorithm: y1, y2 (N, 2) normalised coordinates -> E (3, 3).
+
+    N ≥ 8; the linear solution (H&Z Alg. 11.1) is projected to singular values (1, 1, 0). Raises as
+    ``fundamental_8point`` does: ValueError for N < 8 or non-finite values, DegenerateConfigurationError for
+    collinear points, a planar scene or pure rotation.
+    """
+    y1, y2 = _check_pair("y1", y1, "y2", y2, 8)
+    return _project_essential(_eight_point(y1, y2, ("y1", "y2")), "the 8-point solution")
+
+
+def _constraint_matrix(L: np.ndarray) -> np.ndarray:
+    """Coefficients (10, 20) over _ALL_CUBIC of det E and 2·E·Eᵀ·E − tr(E·Eᵀ)·E for E = Σ_a L[..., a]·(x, y, z, 1)_a.
+
+    L (3, 3, 4) holds the linear coefficients of each entry of E.
+    """
+    EEt = np.einsum("ija,kjb,abq->ikq", L, L, _LINEAR_TIMES_LINEAR)  # (3, 3, 10)
+    trace = np.trace(EEt)  # (10,)
+    EEtE = np.einsum("ikq,kla,aqr->ilr", EEt, L, _LINEAR_TIMES_QUADRATIC)
+    trace_E = np.einsum("q,ila,aqr->ilr", trace, L, _LINEAR_TIMES_QUADRATIC)
+    # det E = row0 · (row1 × row2).
+    P = np.einsum("ja,kb,abq->jkq", L[1], L[2], _LINEAR_TIMES_LINEAR)  # products E1j·E2k, (3, 3, 10)
+    cross = np.stack([P[1, 2] - P[2, 1], P[2, 0] - P[0, 2], P[0, 1] - P[1, 0]])  # (3, 10)
+    det = np.einsum("ja,jq,aqr->r", L[0], cross, _LINEAR_TIMES_QUADRATIC)
+    return np.vstack([det, (2.0 * EEtE - trace_E).reshape(9, 20)])
+
+
+def essential_5point(y1, y2) -> list[np.ndarray]:
+    """Essential matrices through 5 correspondences (Stewénius et al. 2006): y1, y2 (N, 2) -> list of E (3, 3).
+
+    y1, y2 are normalised camera coordinates, N ≥ 5: exactly 5 is the minimal problem; for N > 5 the 4 smallest
+    right singular vectors of the design matrix span the search space (least squares). Returns the real
+    solutions, up to 10 (usually 2 to 6), in no particular order, each with singular values (1, 1, 0). Raises
+    ValueError for N < 5 or non-finite values and DegenerateConfigurationError when the design matrix has rank
+    < 5 (e.g. repeated points) or the elimination template is singular.
+    """
+    y1, y2 = _check_pair("y1", y1, "y2", y2, 5)
+    s, basis = _null_space(_design(_homogeneous(y1), _homogeneous(y2)), 4)
+    if s[4] <= _RANK_TOL * s[0]:
+        raise DegenerateConfigurationError(f"the design matrix of y1, y2 has rank < 5 (σ5/σ1 = {s[4] / s[0]:.2e})")
+    L = np.moveaxis(basis.reshape(4, 3, 3), 0, -1)  # E = x·X + y·Y + z·Z + W
+    M = _constraint_matrix(L)
+    try:
+        B = np.linalg.solve(M[:, :10], M[:, 10:])
+    except np.linalg.LinAlgError:
+        raise DegenerateConfigurationError("the 5-point elimination template is singular") from None
+    if not np.all(np.isfinite(B)):
+        raise DegenerateConfigurationError("the 5-point elimination template is singular")
+    # Row i of the action matrix expresses x·b_i in the basis b: a basis monomial, or a leading cubic m reduced by
+    # its eliminated row, m = −B[m]·b. Then action·b(p) = x(p)·b(p) at each solution p.
+    action = np.zeros((10, 10))
+    for row, k in _ACTION_REDUCED:
+        action[row] = -B[k]
+    for row, col in _ACTION_UNIT:
+        action[row, col] = 1.0
+    eigvals, eigvecs = np.linalg.eig(action)
+    real = np.abs(eigvals.imag) <= _REAL_EIG_TOL * (1.0 + np.abs(eigvals.real))
+    V = eigvecs[:, real].real
+    finite = np.abs(V[9]) > _INFINITY_TOL * np.max(np.abs(V), axis=0)
+    V = V[:, finite]
+    xyz1 = np.vstack([V[6:9] / V[9], np.ones(V.shape[1])])  # (4, K): (x, y, z, 1) at each solution
+    return [np.sqrt(2.0) * _unit(E) for E in np.einsum("ija,ak->kij", L, xyz1)]
+
+
+def decompose_essential(E) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The four candidate poses cam2_from_cam1 of an essential matrix: E (3, 3) -> [(R (3, 3), t (3,))] × 4.
+
+    With E = U·diag(1, 1, 0)·Vᵀ (det U = det V = +1) and W = [[0, −1, 0], [1, 0, 0], [0, 0, 1]], the candidates
+    are (U·W·Vᵀ, u3), (U·W·Vᵀ, −u3), (U·Wᵀ·Vᵀ, u3), (U·Wᵀ·Vᵀ, −u3) (H&Z Result 9.19): det R = +1, ‖t‖ = 1, and
+    [t]×·R ∝ E. The camera-2 centre of each is C = −Rᵀ·t. Only one puts the scene in front of both cameras; see
+    ``select_pose_by_cheirality``. Raises DegenerateConfigurationError when rank E < 2.
+    """
+    E = as_array("E", E, (3, 3))
+    U, s, Vt = np.linalg.svd(E)
+    if not s[1] > _RANK_TOL * s[0]:
+        raise DegenerateConfigurationError("E has rank < 2 and is not an essential matrix")
+    # Flipping the null-space column (singular value ≈ 0) keeps U·diag(1, 1, 0)·Vᵀ and makes U, V rotations.
+    if np.linalg.det(U) < 0.0:
+        U[:, 2] = -U[:, 2]
+    if np.linalg.det(Vt) < 0.0:
+        Vt[2] = -Vt[2]
+    W = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    Ra, Rb = U @ W @ Vt, U @ W.T @ Vt
+    t = U[:, 2].copy()
+    return [(Ra, t), (Ra.copy(), -t), (Rb, t.copy()), (Rb.copy(), -t)]
+
+
+def triangulate_two_view(R, t, y1, y2) -> TwoViewTriangulation:
+    """Linear (DLT) triangulation (H&Z §12.2) from normalised coordinates: R (3, 3), t (3,), y1, y2 (N, 2).
+
+    Cameras [I | 0] and [R | t] (cam2_from_cam1). Returns ``TwoViewTriangulation(points (N, 3) in the camera-1
+    frame, depth1 (N,), depth2 (N,))``; it unpacks as a tuple. Each point is the smallest right singular vector of
+    its row-normalised 4×4 system. Parallel rays give points at infinity: huge or non-finite coordinates, without
+    warnings. Raises ValueError unless R is a rotation. A minimal helper: the general multi-view triangulation lives
+    in ``raybundle.geometry.triangulation``.
+    """
+    pose = Rigid3(as_array("R", R, (3, 3)), as_array("t", t, (3,)))
+    y1, y2 = _check_pair("y1", y1, "y2", y2, 0)
+    if len(y1) == 0:
+        return TwoViewTriangulation(np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([pose.rotation, pose.translation[:, None]])
+    A = np.stack(
+        [
+            y1[:, :1] * P1[2] - P1[0],
+            y1[:, 1:] * P1[2] - P1[1],
+            y2[:, :1] * P2[2] - P2[0],
+            y2[:, 1:] * P2[2] - P2[1],
+        ],
+        axis=1,
+    )  # (N, 4, 4)
+    A /= np.linalg.norm(A, axis=2, keepdims=True)
+    Xh = np.linalg.svd(A)[2][:, 3, :]  # (N, 4)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        X = Xh[:, :3] / Xh[:, 3:]
+        depth2 = X @ pose.rotation[2] + pose.translation[2]
+    return TwoViewTriangulation(X, X[:, 2].copy(), depth2)
+
+
+def select_pose_by_cheirality(E, y1, y2, max_depth: float = _MAX_DEPTH_BASELINES) -> CheiralityResult:
+    """The candidate pose of E that puts most points in front of both cameras: E (3, 3), y1, y2 (N, 2).
+
+    Each of the four candidates of ``decompose_essential`` (‖t‖ = 1) triangulates the normalised coordinates y1,
+    y2; a point counts as in front when 0 < depth < max_depth in both cameras (max_depth in baselines, default
+    1000 as in COLMAP, so that points at infinity do not vote). Returns ``CheiralityResult(rotation (3, 3),
+    translation (3,), in_front (N,) bool, counts (4,) int)``; ties go to the earlier candidate. For pure rotation
+    (no parallax) no point is in front of any candidate: counts is all 0 and in_front all False, so check
+    ``counts.max()``. Raises ValueError for bad shapes, non-finite values or max_depth ≤ 0, and
+    DegenerateConfigurationError when rank E < 2.
+    """
+    max_depth = float(max_depth)
+    if not max_depth > 0.0:
+        raise ValueError(f"max_depth must be positive, got {max_depth}")
+    y1, y2 = _check_pair("y1", y1, "y2", y2, 0)
+    candidates = decompose_essential(E)
+    masks = []
+    for R, t in candidates:
+        _, d1, d2 = triangulate_two_view(R, t, y1, y2)
+        masks.append((d1 > 0.0) & (d1 < max_depth) & (d2 > 0.0) & (d2 < max_depth))
+    counts = np.array([int(m.sum()) for m in masks], dtype=np.int64)
+    best = int(np.argmax(counts))
+    R, t = candidates[best]
+    return CheiralityResult(R, t, masks[best], counts)
+
+
+def essential_sampson_error(E, y1, y2) -> np.ndarray:
+    """Squared Sampson distance in normalised units: E (3, 3), y1, y2 (N, 2) normalised coordinates -> (N,).
+
+    The same formula as ``sampson_error``; multiply by focal² (for equal focal lengths f, exactly f²) to get px².
+    """
+    E = as_array("E", E, (3, 3))
+    y1, y2 = _check_pair("y1", y1, "y2", y2, 0)
+    return _sampson(E, y1, y2)

@@ -1,0 +1,173 @@
+"""Plane-to-plane homographies x2 ~ H·x1: estimation, transfer and its error.
+
+``homography_dlt`` is the normalised direct linear transformation of Hartley & Zisserman, 2nd ed., Alg. 4.2: each
+point set is moved by a similarity to centroid 0 and mean distance √2 (§4.4.4), the 2N × 9 system of eq. 4.3
+(two rows of x2 × H·x1 = 0 per correspondence) is solved by SVD, and the result is denormalised,
+H = T2⁻¹·H̃·T1. ``homography_transfer_error`` is the symmetric transfer error of H&Z eq. 4.7 (or the one-sided
+transfer error of eq. 4.6), in squared pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from raybundle._validation import as_array
+from raybundle.geometry.epipolar import DegenerateConfigurationError
+
+__all__ = [
+    "DegenerateConfigurationError",
+    "HomographyOptions",
+    "apply_homography",
+    "homography_dlt",
+    "homography_transfer_error",
+    "isotropic_normalization",
+]
+
+# H is scaled so that H[2, 2] = 1 unless |H[2, 2]| is below this fraction of ‖H‖_F; then ‖H‖_F = 1.
+_MIN_H22 = 1e-10
+# apply/transfer treat H as singular when σ_min / σ_max of H falls below this.
+_MIN_CONDITION = 1e-12
+
+
+@dataclass
+class HomographyOptions:
+    """How ``homography_dlt`` recognises degenerate input.
+
+    degeneracy_tolerance: in the normalised coordinates (mean distance √2), three points of a minimal
+        (4-point) sample are collinear when their triangle's area is below this; the linear system has no
+        unique solution when its second-smallest singular value is below this fraction of the largest; and
+        the estimate is singular when its σ_min / σ_max is below this (1e-8).
+    """
+
+    degeneracy_tolerance: float = 1e-8
+
+    def check(self) -> None:
+        """Raise ValueError for a bad tolerance."""
+        if not (np.isfinite(self.degeneracy_tolerance) and self.degeneracy_tolerance >= 0.0):
+            raise ValueError(f"degeneracy_tolerance must be finite and >= 0, got {self.degeneracy_tolerance}")
+
+
+def isotropic_normalization(points) -> np.ndarray:
+    """The similarity T (k+1, k+1) moving points (N, k) to centroid 0 and mean distance √k (H&Z §4.4.4).
+
+    Raises DegenerateConfigurationError when all points coincide, ValueError for bad input.
+    """
+    x = as_array("points", points, (None, None))
+    n, k = x.shape
+    if n == 0:
+        raise ValueError("points must not be empty")
+    centroid = x.mean(axis=0)
+    mean_dist = float(np.mean(np.linalg.norm(x - centroid, axis=1)))
+    if not mean_dist > 1e-300:
+        raise DegenerateConfigurationError("all points coincide")
+    s = np.sqrt(k) / mean_dist
+    T = np.eye(k + 1)
+    T[:k, :k] *= s
+    T[:k, k] = -s * centroid
+    return T
+
+
+def _transform(T: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return x @ T[:-1, :-1].T + T[:-1, -1]
+
+
+def _check_minimal_collinear(name: str, x: np.ndarray, tol: float) -> None:
+    """Raise DegenerateConfigurationError if three of four normalised points are (nearly) collinear."""
+    for i, j, k in combinations(range(len(x)), 3):
+        a, b = x[j] - x[i], x[k] - x[i]
+        area = 0.5 * abs(a[0] * b[1] - a[1] * b[0])
+        if area < tol:
+            raise DegenerateConfigurationError(
+                f"{name}[{i}], {name}[{j}] and {name}[{k}] are collinear; "
+                "a homography needs 4 points with no 3 collinear"
+            )
+
+
+def _scale_homography(H: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(H)
+    if abs(H[2, 2]) > _MIN_H22 * norm:
+        return H / H[2, 2]
+    H = H / norm
+    return H if H.flat[np.argmax(np.abs(H))] > 0 else -H
+
+
+def homography_dlt(x1, x2, options: HomographyOptions | None = None) -> np.ndarray:
+    """Homography H (3, 3) with x2 ~ H·x1 by the normalised DLT (Hartley & Zisserman, Alg. 4.2).
+
+    x1, x2 (N, 2) corresponding points, N ≥ 4 (least squares in the algebraic error when N > 4).
+    H is scaled so that H[2, 2] = 1, or ‖H‖_F = 1 (largest entry positive) when H[2, 2] ≈ 0.
+    Raises ValueError for bad shapes, N < 4 or non-finite values, and DegenerateConfigurationError (a
+    ValueError) when three of four minimal points are collinear, when the points do not determine H uniquely
+    (e.g. all collinear), or when the estimate is singular.
+    """
+    opts = HomographyOptions() if options is None else options
+    opts.check()
+    a = as_array("x1", x1, (None, 2))
+    b = as_array("x2", x2, (a.shape[0], 2))
+    n = a.shape[0]
+    if n < 4:
+        raise ValueError(f"homography_dlt needs at least 4 correspondences, got {n}")
+    tol = opts.degeneracy_tolerance
+    T1, T2 = isotropic_normalization(a), isotropic_normalization(b)
+    p, q = _transform(T1, a), _transform(T2, b)
+    if n == 4:
+        _check_minimal_collinear("x1", p, tol)
+        _check_minimal_collinear("x2", q, tol)
+    ph = np.column_stack([p, np.ones(n)])
+    A = np.zeros((max(2 * n, 9), 9))
+    A[0 : 2 * n : 2, 3:6] = -ph
+    A[0 : 2 * n : 2, 6:9] = q[:, 1:2] * ph
+    A[1 : 2 * n : 2, 0:3] = ph
+    A[1 : 2 * n : 2, 6:9] = -q[:, 0:1] * ph
+    _, s, vh = np.linalg.svd(A, full_matrices=False)
+    if s[-2] < tol * s[0]:
+        raise DegenerateConfigurationError(
+            "the correspondences do not determine a unique homography (collinear or repeated points)"
+        )
+    Hn = vh[-1].reshape(3, 3)
+    sv = np.linalg.svd(Hn, compute_uv=False)
+    if sv[-1] < tol * sv[0]:
+        raise DegenerateConfigurationError(
+            "the estimated homography is singular: the correspondences are degenerate (collinear in one image?)"
+        )
+    return _scale_homography(np.linalg.solve(T2, Hn @ T1))
+
+
+def _homography(name: str, H) -> np.ndarray:
+    return as_array(name, H, (3, 3))
+
+
+def _apply(H: np.ndarray, x: np.ndarray) -> np.ndarray:
+    y = x @ H[:, :2].T + H[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return y[:, :2] / y[:, 2:]
+
+
+def apply_homography(H, x) -> np.ndarray:
+    """Map points x (N, 2) by H (3, 3): returns H·x dehomogenised, (N, 2).
+
+    Points that H maps to infinity come back non-finite (inf or NaN).
+    """
+    return _apply(_homography("H", H), as_array("x", x, (None, 2)))
+
+
+def homography_transfer_error(H, x1, x2, symmetric: bool = True) -> np.ndarray:
+    """Squared transfer errors in px² (N,) of correspondences x1, x2 (N, 2) under x2 ~ H·x1, H (3, 3).
+
+    symmetric: ‖x2 − H·x1‖² + ‖x1 − H⁻¹·x2‖² (H&Z eq. 4.7); otherwise the one-sided ‖x2 − H·x1‖² (eq. 4.6).
+    Points mapped to infinity have error inf. Raises ValueError for bad shapes, non-finite values, or a singular
+    H when symmetric.
+    """
+    Hm = _homography("H", H)
+    a = as_array("x1", x1, (None, 2))
+    b = as_array("x2", x2, (a.shape[0], 2))
+    err = np.sum((b - _apply(Hm, a)) ** 2, axis=1)
+    if symmetric:
+        sv = np.linalg.svd(Hm, compute_uv=False)
+        if not sv[-1] > _MIN_CONDITION * sv[0]:
+            raise ValueError("H is singular, so the symmetric transfer error is undefined; use symmetric=False")
+        err = err + np.sum((a - _apply(np.linalg.inv(Hm), b)) ** 2, axis=1)
+    return np.where(np.isfinite(err), err, np.inf)
