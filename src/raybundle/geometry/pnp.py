@@ -132,9 +132,14 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     return Pose(R, t)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two (3,) vectors (np.cross costs tens of microseconds per call at this size)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _adjugate(M: np.ndarray) -> np.ndarray:
     """adj(M) of a 3 × 3 matrix: columns r1 × r2, r2 × r0, r0 × r1 of its rows r0, r1, r2."""
-    return np.column_stack([np.cross(M[1], M[2]), np.cross(M[2], M[0]), np.cross(M[0], M[1])])
+    return np.column_stack([_cross(M[1], M[2]), _cross(M[2], M[0]), _cross(M[0], M[1])])
 
 
 def _pencil_roots(D1: np.ndarray, D2: np.ndarray) -> list[np.ndarray]:
@@ -172,7 +177,7 @@ def _split_planes(D0: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndar
     bases = []
     for sign in (1.0, -1.0):
         normal = np.sqrt(sigma[sp]) * E[:, sp] - sign * np.sqrt(-sigma[sn]) * E[:, sn]
-        m = np.cross(e0, normal)
+        m = _cross(e0, normal)
         bases.append((e0, m / np.linalg.norm(m)))
     return min(sigma[sp], -sigma[sn]), bases
 
@@ -212,7 +217,7 @@ def p3p(points3d, bearings) -> list[Pose]:
         raise ValueError(f"bearings[{int(np.argmin(norms))}] has zero length")
     y = y / norms[:, None]
     d12, d13 = X[0] - X[1], X[0] - X[2]
-    cross = np.cross(d12, d13)
+    cross = _cross(d12, d13)
     if np.linalg.norm(cross) <= 1e-12 * np.linalg.norm(d12) * np.linalg.norm(d13) or not np.any(cross):
         raise DegenerateConfigurationError("the three world points are collinear or coincide")
     pairs = ((0, 1), (0, 2), (1, 2))
@@ -261,7 +266,7 @@ def p3p(points3d, bearings) -> list[Pose]:
     for lam in depths:
         P = lam[:, None] * y
         e12, e13 = P[0] - P[1], P[0] - P[2]
-        R = _nearest_rotation(np.column_stack([e12, e13, np.cross(e12, e13)]) @ np.linalg.inv(Xm))
+        R = _nearest_rotation(np.column_stack([e12, e13, _cross(e12, e13)]) @ np.linalg.inv(Xm))
         poses.append(Pose(R, P.mean(axis=0) - R @ X.mean(axis=0)))
     return poses
 
