@@ -393,3 +393,108 @@ def refine_points(
         converged=converged,
         num_observations=num_obs,
     )
+
+
+# --- calibrated views with camera models -------------------------------------------------------------------------
+
+__all__ += ["TriangulatedPoints", "triangulate_points"]
+
+
+@dataclass
+class TriangulatedPoints(TriangulationResult):
+    """A ``TriangulationResult`` from ``triangulate_points``, with the measures SfM filters points on.
+
+    Its reprojection errors are RMS distances in pixels of the (distorted) images. triangulation_angle (N,): the
+    largest angle in radians between two of a point's viewing rays (0 when seen once, NaN for untriangulated
+    points); in_front (V, N) bool: the point lies in front of view v (positive depth; False for NaN points);
+    observed (V, N) bool: which views see which point.
+    """
+
+    triangulation_angle: np.ndarray
+    in_front: np.ndarray
+    observed: np.ndarray
+
+    @property
+    def cheirality_ok(self) -> np.ndarray:
+        """(N,) bool: the point is triangulated and lies in front of every view that observes it."""
+        return np.all(self.in_front | ~self.observed, axis=0) & np.all(np.isfinite(self.points), axis=1)
+
+
+def triangulate_points(
+    cams_from_world, cameras, points2d, refine: bool = True, options: PointRefinementOptions | None = None
+) -> TriangulatedPoints:
+    """Triangulate points seen in V ≥ 2 calibrated views with any camera model (distortion included).
+
+    cams_from_world: V ``Rigid3`` poses (x_cam = R·x_world + t); cameras: V ``Camera`` intrinsics;
+    points2d (V, N, 2): observed pixels, NaN in both coordinates where a view misses a point. Observations are
+    undistorted with ``raybundle.camera.unproject``, triangulated by ``triangulate_dlt`` in normalised coordinates
+    (P = [R | t]) and, when ``refine``, refined by ``refine_points`` on undistorted pixels with each camera's
+    pinhole K (the observed pixels themselves for cameras without distortion), ``options`` controlling it.
+    Returns ``TriangulatedPoints`` (N rows); rows seen in fewer than two views, or at infinity, are NaN.
+    Raises TypeError for a pose that is not a Rigid3 or a camera that is not a Camera, and ValueError for fewer
+    than two views, mismatched lengths, bad shapes, infinite or partly-NaN observations, or bad options.
+    """
+    from raybundle.camera.models import get_camera_model
+    from raybundle.camera.projection import img_from_cam, unproject
+    from raybundle.geometry.rigid import Rigid3
+    from raybundle.types import Camera
+
+    poses, cams = list(cams_from_world), list(cameras)
+    for i, pose in enumerate(poses):
+        if not isinstance(pose, Rigid3):
+            raise TypeError(f"cams_from_world[{i}] must be a Rigid3, got {type(pose).__name__}")
+    for i, cam in enumerate(cams):
+        if not isinstance(cam, Camera):
+            raise TypeError(f"cameras[{i}] must be a Camera, got {type(cam).__name__}")
+    V = len(poses)
+    if V < 2:
+        raise ValueError(f"triangulation needs at least 2 views, got {V}")
+    if len(cams) != V:
+        raise ValueError(f"cams_from_world and cameras must have the same length, got {V} and {len(cams)}")
+    if options is not None:
+        options.check()
+    x, seen = _observations("points2d", points2d, (V, None, 2))
+    N = x.shape[1]
+    R = np.stack([p.rotation for p in poses])
+    t = np.stack([p.translation for p in poses])
+
+    K = np.tile(np.eye(3), (V, 1, 1))
+    normalized = np.full_like(x, np.nan)
+    undistorted = x.copy()
+    for v, cam in enumerate(cams):
+        g = get_camera_model(cam.model).expand @ cam.params  # fx, fy, cx, cy, k1, k2, p1, p2
+        K[v, 0, 0], K[v, 1, 1], K[v, 0, 2], K[v, 1, 2] = g[:4]
+        normalized[v, seen[v]] = unproject(cam, x[v, seen[v]])
+        if np.any(g[4:] != 0.0):
+            undistorted[v, seen[v]] = normalized[v, seen[v]] * g[:2] + g[2:4]
+
+    X0 = triangulate_dlt(np.concatenate([R, t[:, :, None]], axis=2), normalized)
+    if refine:
+        refined = refine_points(R, t, K, X0, undistorted, options=options)
+        X, converged = refined.points, refined.converged
+    else:
+        X, converged = X0, np.zeros(N, dtype=bool)
+
+    num_obs = seen.sum(axis=0)
+
+    def pixel_rms(points: np.ndarray) -> np.ndarray:
+        ok = np.all(np.isfinite(points), axis=1)
+        err2 = np.zeros(N)
+        for v, cam in enumerate(cams):
+            use = ok & seen[v]
+            if np.any(use):
+                d = img_from_cam(cam, points[use] @ R[v].T + t[v]).uv - x[v, use]
+                err2[use] += np.einsum("ij,ij->i", d, d)
+        return np.where(ok, _rms(err2, num_obs), np.nan)
+
+    angle = triangulation_angle(-np.einsum("vji,vj->vi", R, t), X, observed=seen)
+    return TriangulatedPoints(
+        points=X,
+        reprojection_error=pixel_rms(X),
+        initial_reprojection_error=pixel_rms(X0),
+        converged=converged,
+        num_observations=num_obs,
+        triangulation_angle=angle,
+        in_front=cheirality(R, t, X),
+        observed=seen,
+    )
