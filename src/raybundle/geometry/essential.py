@@ -10,6 +10,7 @@ pose cam2_from_cam1 (x2 = R·x1 + t), y2ᵀ·E·y1 = 0 with E = [t]×·R (Hartle
   sought in the 4-dimensional null space of the epipolar constraints; det E = 0 and 2·E·Eᵀ·E − tr(E·Eᵀ)·E = 0
   (D. Nistér, "An efficient solution to the five-point relative pose problem", IEEE TPAMI 26(6), 2004) give 10
   cubics in 3 unknowns, solved by Gauss–Jordan elimination and the eigenvectors of a 10×10 action matrix.
+  ``essential_5point_batch`` solves many samples in one call; both run as numba kernels (``_kernels``).
 - ``essential_8point``: the normalised 8-point algorithm (H&Z Alg. 11.1) on normalised coordinates, projected.
 - ``decompose_essential``: the four poses (R, ±t), (R', ±t) of E = U·diag(1, 1, 0)·Vᵀ (H&Z §9.6.2, Result 9.19).
 - ``select_pose_by_cheirality``: the candidate that puts most points in front of both cameras (H&Z §9.6.3), from
@@ -26,13 +27,11 @@ from typing import NamedTuple
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.geometry import _kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
     _check_pair,
-    _design,
     _eight_point,
-    _homogeneous,
-    _null_space,
     _sampson,
     _unit,
 )
@@ -40,9 +39,11 @@ from raybundle.geometry.rigid import Rigid3
 
 __all__ = [
     "CheiralityResult",
+    "EssentialBatch",
     "TwoViewTriangulation",
     "decompose_essential",
     "essential_5point",
+    "essential_5point_batch",
     "essential_8point",
     "essential_from_fundamental",
     "essential_sampson_error",
@@ -52,11 +53,6 @@ __all__ = [
 
 # A singular value below this fraction of the largest counts as zero.
 _RANK_TOL = 1e-10
-# An eigenvalue of the 5-point action matrix whose imaginary part is below this fraction of 1 + |λ| is real.
-_REAL_EIG_TOL = 1e-8
-# An action-matrix eigenvector whose entry for the monomial 1 is below this fraction of its largest entry is a
-# solution at infinity.
-_INFINITY_TOL = 1e-12
 # Points triangulated farther than this many baselines count as at infinity (COLMAP's CheckCheirality).
 _MAX_DEPTH_BASELINES = 1000.0
 
@@ -70,21 +66,18 @@ _ALL_CUBIC = ((3, 0, 0), (2, 1, 0), (1, 2, 0), (0, 3, 0), (2, 0, 1), (1, 1, 1), 
               (0, 0, 3), *_QUOTIENT_BASIS)
 
 
-def _product_table(a: tuple, b: tuple, c: tuple) -> np.ndarray:
-    """One-hot (len a, len b, len c) table: monomial a[i]·b[j] is c[k]."""
+def _product_index(a: tuple, b: tuple, c: tuple) -> np.ndarray:
+    """Index table (len a, len b) int64: monomial a[i]·b[j] is c[table[i, j]]."""
     index = {m: k for k, m in enumerate(c)}
-    table = np.zeros((len(a), len(b), len(c)))
-    for i, ma in enumerate(a):
-        for j, mb in enumerate(b):
-            table[i, j, index[tuple(p + q for p, q in zip(ma, mb, strict=True))]] = 1.0
-    return table
+    return np.array([[index[tuple(p + q for p, q in zip(ma, mb, strict=True))] for mb in b] for ma in a],
+                    dtype=np.int64)
 
 
-_LINEAR_TIMES_LINEAR = _product_table(_LINEAR, _LINEAR, _QUOTIENT_BASIS)  # (4, 4, 10)
-_LINEAR_TIMES_QUADRATIC = _product_table(_LINEAR, _QUOTIENT_BASIS, _ALL_CUBIC)  # (4, 10, 20)
+_LINEAR_TIMES_LINEAR = _product_index(_LINEAR, _LINEAR, _QUOTIENT_BASIS)  # (4, 4)
+_LINEAR_TIMES_QUADRATIC = _product_index(_LINEAR, _QUOTIENT_BASIS, _ALL_CUBIC)  # (4, 10)
 
 
-def _action_layout() -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+def _action_layout() -> tuple[np.ndarray, np.ndarray]:
     """How x·b_i reduces for each basis monomial b_i: (row, leading cubic) pairs and (row, basis column) pairs."""
     basis = {m: k for k, m in enumerate(_QUOTIENT_BASIS)}
     leading = {m: k for k, m in enumerate(_ALL_CUBIC[:10])}
@@ -95,10 +88,13 @@ def _action_layout() -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
             unit.append((i, basis[m]))
         else:
             reduced.append((i, leading[m]))
-    return reduced, unit
+    return np.array(reduced, dtype=np.int64), np.array(unit, dtype=np.int64)
 
 
-_ACTION_REDUCED, _ACTION_UNIT = _action_layout()
+_ACTION_REDUCED, _ACTION_UNIT = _action_layout()  # (6, 2), (4, 2)
+_5POINT_TABLES = (_LINEAR_TIMES_LINEAR, _LINEAR_TIMES_QUADRATIC, _ACTION_REDUCED, _ACTION_UNIT)
+# The most real solutions of the 5-point problem: the degree of its ideal.
+_MAX_5POINT_SOLUTIONS = 10
 
 
 class TwoViewTriangulation(NamedTuple):
@@ -111,6 +107,13 @@ class TwoViewTriangulation(NamedTuple):
     points: np.ndarray
     depth1: np.ndarray
     depth2: np.ndarray
+
+
+class EssentialBatch(NamedTuple):
+    """Solutions of ``essential_5point_batch``: E (S, 10, 3, 3), of which E[s, :counts[s]] are set; counts (S,)."""
+
+    E: np.ndarray
+    counts: np.ndarray
 
 
 class CheiralityResult(NamedTuple):
@@ -158,22 +161,6 @@ def essential_8point(y1, y2) -> np.ndarray:
     return _project_essential(_eight_point(y1, y2, ("y1", "y2")), "the 8-point solution")
 
 
-def _constraint_matrix(L: np.ndarray) -> np.ndarray:
-    """Coefficients (10, 20) over _ALL_CUBIC of det E and 2·E·Eᵀ·E − tr(E·Eᵀ)·E for E = Σ_a L[..., a]·(x, y, z, 1)_a.
-
-    L (3, 3, 4) holds the linear coefficients of each entry of E.
-    """
-    EEt = np.einsum("ija,kjb,abq->ikq", L, L, _LINEAR_TIMES_LINEAR)  # (3, 3, 10)
-    trace = np.trace(EEt)  # (10,)
-    EEtE = np.einsum("ikq,kla,aqr->ilr", EEt, L, _LINEAR_TIMES_QUADRATIC)
-    trace_E = np.einsum("q,ila,aqr->ilr", trace, L, _LINEAR_TIMES_QUADRATIC)
-    # det E = row0 · (row1 × row2).
-    P = np.einsum("ja,kb,abq->jkq", L[1], L[2], _LINEAR_TIMES_LINEAR)  # products E1j·E2k, (3, 3, 10)
-    cross = np.stack([P[1, 2] - P[2, 1], P[2, 0] - P[0, 2], P[0, 1] - P[1, 0]])  # (3, 10)
-    det = np.einsum("ja,jq,aqr->r", L[0], cross, _LINEAR_TIMES_QUADRATIC)
-    return np.vstack([det, (2.0 * EEtE - trace_E).reshape(9, 20)])
-
-
 def essential_5point(y1, y2) -> list[np.ndarray]:
     """Essential matrices through 5 correspondences (Stewénius et al. 2006): y1, y2 (N, 2) -> list of E (3, 3).
 
@@ -184,31 +171,32 @@ def essential_5point(y1, y2) -> list[np.ndarray]:
     < 5 (e.g. repeated points) or the elimination template is singular.
     """
     y1, y2 = _check_pair("y1", y1, "y2", y2, 5)
-    s, basis = _null_space(_design(_homogeneous(y1), _homogeneous(y2)), 4)
-    if s[4] <= _RANK_TOL * s[0]:
-        raise DegenerateConfigurationError(f"the design matrix of y1, y2 has rank < 5 (σ5/σ1 = {s[4] / s[0]:.2e})")
-    L = np.moveaxis(basis.reshape(4, 3, 3), 0, -1)  # E = x·X + y·Y + z·Z + W
-    M = _constraint_matrix(L)
-    try:
-        B = np.linalg.solve(M[:, :10], M[:, 10:])
-    except np.linalg.LinAlgError:
-        raise DegenerateConfigurationError("the 5-point elimination template is singular") from None
-    if not np.all(np.isfinite(B)):
+    out = np.empty((_MAX_5POINT_SOLUTIONS, 3, 3))
+    status, ratio, count = _kernels.essential_5point(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL,
+                                                     *_5POINT_TABLES, out)
+    if status == _kernels.RANK_DEFICIENT:
+        raise DegenerateConfigurationError(f"the design matrix of y1, y2 has rank < 5 (σ5/σ1 = {ratio:.2e})")
+    if status == _kernels.SINGULAR_TEMPLATE:
         raise DegenerateConfigurationError("the 5-point elimination template is singular")
-    # Row i of the action matrix expresses x·b_i in the basis b: a basis monomial, or a leading cubic m reduced by
-    # its eliminated row, m = −B[m]·b. Then action·b(p) = x(p)·b(p) at each solution p.
-    action = np.zeros((10, 10))
-    for row, k in _ACTION_REDUCED:
-        action[row] = -B[k]
-    for row, col in _ACTION_UNIT:
-        action[row, col] = 1.0
-    eigvals, eigvecs = np.linalg.eig(action)
-    real = np.abs(eigvals.imag) <= _REAL_EIG_TOL * (1.0 + np.abs(eigvals.real))
-    V = eigvecs[:, real].real
-    finite = np.abs(V[9]) > _INFINITY_TOL * np.max(np.abs(V), axis=0)
-    V = V[:, finite]
-    xyz1 = np.vstack([V[6:9] / V[9], np.ones(V.shape[1])])  # (4, K): (x, y, z, 1) at each solution
-    return [np.sqrt(2.0) * _unit(E) for E in np.einsum("ija,ak->kij", L, xyz1)]
+    return list(out[:count])
+
+
+def essential_5point_batch(y1, y2) -> EssentialBatch:
+    """``essential_5point`` on S samples at once: y1, y2 (S, N, 2) normalised coordinates, N ≥ 5.
+
+    Returns ``EssentialBatch(E (S, 10, 3, 3), counts (S,) int)``: sample s has solutions E[s, :counts[s]] (the
+    rest is unset). A degenerate sample (rank < 5, singular template) gets counts[s] = 0 instead of raising.
+    Raises ValueError for bad shapes, N < 5 or non-finite values.
+    """
+    y1 = as_array("y1", y1, (None, None, 2))
+    y2 = as_array("y2", y2, y1.shape)
+    if y1.shape[1] < 5:
+        raise ValueError(f"y1 and y2 need at least 5 points per sample, got {y1.shape[1]}")
+    out = np.empty((len(y1), _MAX_5POINT_SOLUTIONS, 3, 3))
+    counts = np.zeros(len(y1), dtype=np.int64)
+    _kernels.essential_5point_batch(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL, *_5POINT_TABLES,
+                                    out, counts)
+    return EssentialBatch(out, counts)
 
 
 def decompose_essential(E) -> list[tuple[np.ndarray, np.ndarray]]:

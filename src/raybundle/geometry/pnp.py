@@ -9,7 +9,8 @@
   D1, D2 (differences of the distance constraints); a degenerate member D0 = D1 + γ·D2 of their pencil (a root
   of the cubic det(D1 + γ·D2) = 0) factors into two planes through the origin; intersecting each plane with D2
   gives up to four depth vectors, which are scaled by the distance constraints, polished by Gauss–Newton, and
-  turned into poses by aligning the camera-frame and world-frame triangles.
+  turned into poses by aligning the camera-frame and world-frame triangles. ``p3p_batch`` solves many samples in
+  one call; both run as numba kernels (``_kernels``).
 - ``refine_pose``: Levenberg–Marquardt on the reprojection error (Nielsen's damping schedule; Madsen, Nielsen &
   Tingleff 2004, §3.2) with the analytic Jacobians of ``raybundle.camera.img_from_cam``, the left-multiplicative
   rotation update R ← exp([δθ]×)·R, t ← t + δt of the bundle adjuster, optionally also the focal length.
@@ -28,6 +29,7 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import img_from_cam
+from raybundle.geometry import _kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
@@ -35,19 +37,21 @@ from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix, skew
 from raybundle.types import Camera
 
 __all__ = [
+    "P3PBatch",
     "Pose",
     "PoseRefinement",
     "PoseRefinementOptions",
     "ResectionOptions",
     "p3p",
+    "p3p_batch",
     "pnp_dlt",
     "refine_pose",
 ]
 
 # Marquardt's damping scales diag(JᵀJ) clamped to this range (Ceres's min_lm_diagonal, max_lm_diagonal).
 _LM_DIAGONAL = (1e-6, 1e32)
-# Gauss–Newton polish of the P3P depths.
-_P3P_REFINE_ITERATIONS = 5
+# The most poses P3P returns: two planes of the degenerate conic, each meeting the other quadric twice.
+_MAX_P3P_SOLUTIONS = 4
 
 
 class Pose(NamedTuple):
@@ -66,11 +70,17 @@ class Pose(NamedTuple):
         return Rigid3(self.R, self.t)
 
 
+class P3PBatch(NamedTuple):
+    """Poses of ``p3p_batch``: R (S, 4, 3, 3), t (S, 4, 3), of which [s, :counts[s]] are set; counts (S,) int."""
+
+    R: np.ndarray
+    t: np.ndarray
+    counts: np.ndarray
+
+
 def _nearest_rotation(M: np.ndarray) -> np.ndarray:
     """The rotation (det +1) nearest to M (3, 3) in the Frobenius norm."""
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
+    return _kernels.nearest_rotation(np.ascontiguousarray(M, dtype=np.float64))
 
 
 @dataclass
@@ -132,76 +142,6 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     return Pose(R, t)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b of two (3,) vectors (np.cross costs tens of microseconds per call at this size)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _adjugate(M: np.ndarray) -> np.ndarray:
-    """adj(M) of a 3 × 3 matrix: columns r1 × r2, r2 × r0, r0 × r1 of its rows r0, r1, r2."""
-    return np.column_stack([_cross(M[1], M[2]), _cross(M[2], M[0]), _cross(M[0], M[1])])
-
-
-def _pencil_roots(D1: np.ndarray, D2: np.ndarray) -> list[np.ndarray]:
-    """Degenerate members D0 = D1 + γ·D2 (real γ, plus D2 itself when det D2 ≈ 0), each scaled to ‖D0‖ = 1."""
-    # det(A + γB) = det A + γ·tr(adj(A)·B) + γ²·tr(adj(B)·A) + γ³·det B for 3 × 3 matrices.
-    c = np.array([np.linalg.det(D2), np.trace(_adjugate(D2) @ D1), np.trace(_adjugate(D1) @ D2), np.linalg.det(D1)])
-    members = []
-    if abs(c[0]) <= 1e-12 * np.max(np.abs(c)):
-        members.append(D2)
-    for root in np.roots(c) if np.any(c) else []:
-        if abs(root.imag) > 1e-6 * max(1.0, abs(root)):
-            continue
-        g = root.real
-        for _ in range(3):  # Newton polish on the cubic
-            dp = (3.0 * c[0] * g + 2.0 * c[1]) * g + c[2]
-            if dp == 0.0:
-                break
-            g -= (((c[0] * g + c[1]) * g + c[2]) * g + c[3]) / dp
-        members.append(D1 + g * D2)
-    return [m / np.linalg.norm(m) for m in members if np.linalg.norm(m) > 0.0]
-
-
-def _split_planes(D0: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]] | None:
-    """The two planes of a degenerate indefinite quadric D0 (3, 3) as orthonormal bases (e0, m) of each plane.
-
-    Returns (how clearly indefinite, bases), or None when D0 is semi-definite (no real plane pair).
-    """
-    sigma, E = np.linalg.eigh(D0)
-    k = int(np.argmin(np.abs(sigma)))
-    others = [i for i in range(3) if i != k]
-    sp, sn = max(others, key=lambda i: sigma[i]), min(others, key=lambda i: sigma[i])
-    if not (sigma[sp] > 0.0 > sigma[sn]):
-        return None
-    e0 = E[:, k]
-    bases = []
-    for sign in (1.0, -1.0):
-        normal = np.sqrt(sigma[sp]) * E[:, sp] - sign * np.sqrt(-sigma[sn]) * E[:, sn]
-        m = _cross(e0, normal)
-        bases.append((e0, m / np.linalg.norm(m)))
-    return min(sigma[sp], -sigma[sn]), bases
-
-
-def _homogeneous_quadratic_roots(A: float, B: float, C: float) -> list[tuple[float, float]]:
-    """Real (α, β) ≠ 0 up to scale with A·α² + 2B·αβ + C·β² = 0."""
-    scale = max(abs(A), abs(B), abs(C))
-    if scale == 0.0:
-        return []
-    A, B, C = A / scale, B / scale, C / scale
-    disc = B * B - A * C
-    if disc < -1e-12:
-        return []
-    root = np.sqrt(max(disc, 0.0))
-    q = -(B + (root if B >= 0.0 else -root))
-    if A == 0.0 and C == 0.0:  # 2B·αβ = 0
-        return [(1.0, 0.0), (0.0, 1.0)]
-    if q == 0.0:  # B = 0 and A·C = 0: a double root on an axis
-        return [(1.0, 0.0)] if abs(A) < abs(C) else [(0.0, 1.0)]
-    if abs(A) >= abs(C):  # t = α/β from A·t² + 2B·t + C = 0
-        return [(q / A, 1.0), (C / q, 1.0)]
-    return [(1.0, q / C), (1.0, A / q)]  # u = β/α from C·u² + 2B·u + A = 0
-
-
 def p3p(points3d, bearings) -> list[Pose]:
     """All poses (up to four) that map three world points onto three bearing rays (Lambda Twist, ECCV 2018).
 
@@ -212,84 +152,35 @@ def p3p(points3d, bearings) -> list[Pose]:
     """
     X = as_array("points3d", points3d, (3, 3))
     y = as_array("bearings", bearings, (3, 3))
-    norms = np.linalg.norm(y, axis=1)
-    if np.any(norms == 0.0):
-        raise ValueError(f"bearings[{int(np.argmin(norms))}] has zero length")
-    y = y / norms[:, None]
-    d12, d13 = X[0] - X[1], X[0] - X[2]
-    cross = _cross(d12, d13)
-    if np.linalg.norm(cross) <= 1e-12 * np.linalg.norm(d12) * np.linalg.norm(d13) or not np.any(cross):
+    R = np.empty((_MAX_P3P_SOLUTIONS, 3, 3))
+    t = np.empty((_MAX_P3P_SOLUTIONS, 3))
+    status, index, count = _kernels.p3p(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t)
+    if status == _kernels.ZERO_BEARING:
+        raise ValueError(f"bearings[{index}] has zero length")
+    if status == _kernels.COLLINEAR:
         raise DegenerateConfigurationError("the three world points are collinear or coincide")
-    pairs = ((0, 1), (0, 2), (1, 2))
-    cosines = np.array([y[i] @ y[j] for i, j in pairs])
-    if np.any(np.abs(cosines) >= 1.0 - 1e-15):
+    if status == _kernels.PARALLEL:
         raise DegenerateConfigurationError("two bearings are parallel")
-    a = np.array([np.sum((X[i] - X[j]) ** 2) for i, j in pairs])
-    # Λᵀ·M_ij·Λ = λi² + λj² − 2·cos_ij·λi·λj = a_ij.
-    Ms = []
-    for (i, j), c in zip(pairs, cosines, strict=True):
-        M = np.zeros((3, 3))
-        M[i, i] = M[j, j] = 1.0
-        M[i, j] = M[j, i] = -c
-        Ms.append(M)
-    M12, M13, M23 = Ms
-    D1 = a[2] * M12 - a[0] * M23
-    D2 = a[2] * M13 - a[1] * M23
-    D1 /= np.linalg.norm(D1)
-    D2 /= np.linalg.norm(D2)
-    best = None
-    for D0 in _pencil_roots(D1, D2):
-        split = _split_planes(D0)
-        if split is not None and (best is None or split[0] > best[0]):
-            best = split
-    if best is None:
-        return []
-    M_sum = M12 + M13 + M23
-    depths: list[np.ndarray] = []
-    for e0, m in best[1]:
-        A_ = e0 @ D2 @ e0
-        B_ = e0 @ D2 @ m
-        C_ = m @ D2 @ m
-        for alpha, beta in _homogeneous_quadratic_roots(A_, B_, C_):
-            lam = alpha * e0 + beta * m
-            denom = lam @ M_sum @ lam
-            if not denom > 0.0:
-                continue
-            lam *= np.sqrt(a.sum() / denom)
-            if lam.sum() < 0.0:
-                lam = -lam
-            lam = _refine_depths(lam, Ms, a)
-            if np.all(lam > 0.0) and not any(np.allclose(lam, other, rtol=1e-9, atol=0.0) for other in depths):
-                depths.append(lam)
-    Xm = np.column_stack([d12, d13, cross])
-    poses = []
-    for lam in depths:
-        P = lam[:, None] * y
-        e12, e13 = P[0] - P[1], P[0] - P[2]
-        R = _nearest_rotation(np.column_stack([e12, e13, _cross(e12, e13)]) @ np.linalg.inv(Xm))
-        poses.append(Pose(R, P.mean(axis=0) - R @ X.mean(axis=0)))
-    return poses
+    return [Pose(R[k], t[k]) for k in range(count)]
 
 
-def _refine_depths(lam: np.ndarray, Ms: list[np.ndarray], a: np.ndarray) -> np.ndarray:
-    """Gauss–Newton on the three distance constraints Λᵀ·M_ij·Λ = a_ij, keeping only improving steps."""
+def p3p_batch(points3d, bearings) -> P3PBatch:
+    """``p3p`` on S samples at once: points3d (S, 3, 3) world points, bearings (S, 3, 3) rays, one per row.
 
-    def residual(v: np.ndarray) -> np.ndarray:
-        return np.array([v @ M @ v for M in Ms]) - a
-
-    r = residual(lam)
-    for _ in range(_P3P_REFINE_ITERATIONS):
-        J = 2.0 * np.stack([M @ lam for M in Ms])
-        try:
-            step = np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            break
-        cand = lam - step
-        r_cand = residual(cand)
-        if not np.sum(r_cand**2) < np.sum(r**2):
-            break
-        lam, r = cand, r_cand
-    return lam
+    Returns ``P3PBatch(R (S, 4, 3, 3), t (S, 4, 3), counts (S,) int)``: sample s has the poses (R[s, k], t[s, k])
+    for k < counts[s] (the rest is unset). A degenerate sample (collinear points, parallel bearings) gets
+    counts[s] = 0 instead of raising. Raises ValueError for bad shapes, non-finite values or a zero-length bearing.
+    """
+    X = as_array("points3d", points3d, (None, 3, 3))
+    y = as_array("bearings", bearings, X.shape)
+    zero = np.argwhere(np.all(y == 0.0, axis=2))
+    if len(zero):
+        raise ValueError(f"bearings[{int(zero[0, 0])}, {int(zero[0, 1])}] has zero length")
+    R = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3, 3))
+    t = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3))
+    counts = np.zeros(len(X), dtype=np.int64)
+    _kernels.p3p_batch(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t, counts)
+    return P3PBatch(R, t, counts)
 
 
 @dataclass
