@@ -57,7 +57,7 @@ __all__ = [
     "run_scipy",
 ]
 
-DEFAULT_PROBLEM = Path("/work/shared/datasets/bal/ladybug-problem-49-7776-pre.txt")
+DEFAULT_PROBLEM = Path(__file__).resolve().parents[2] / "shared/datasets/bal/ladybug-problem-49-7776-pre.txt"
 
 # COLMAP <-> BAL camera frames: BAL looks down -z with +y up, COLMAP looks down +z with +y down.
 _FLIP = np.diag([1.0, -1.0, -1.0])

@@ -26,13 +26,11 @@ import os
 import platform
 import re
 import resource
-import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from importlib import metadata
 from pathlib import Path
 
 # The parent process imports only the standard library until every child has run: on Linux a child's
@@ -43,9 +41,20 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))  # _peers
+    sys.path.insert(0, str(HERE))  # _peers, _common
 
-DATASETS = Path("/work/shared/datasets/bal")
+from _common import (  # noqa: E402  (needs the path above)
+    _atomic_write_text,
+    _cpu_model,
+    _git,
+    _memory_gib,
+    _pct,
+    _ratio,
+    _version,
+)
+
+# The real data lies beside the checkout (../shared/datasets), as in the tests.
+DATASETS = Path(os.environ.get("RAYBUNDLE_DATASETS", REPO.parent / "shared" / "datasets")) / "bal"
 THREADS = 2
 MAX_NUM_ITERATIONS = 100
 CERES_FUNCTION_TOLERANCE = 1e-6  # Ceres's default; raybundle's SolverOptions default is the same
@@ -148,26 +157,6 @@ def _dump_json(report: dict) -> str:
     """The report as indented JSON, histories as columns and lists of numbers on one line."""
     text = json.dumps(_clean(_columnar(report)), indent=1)
     return _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text) + "\n"
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def write_bal_arrays(path: Path, cameras, points, cam_idx, pt_idx, xy) -> None:
@@ -645,10 +634,6 @@ def analyse_problem(entry: dict) -> None:
     entry["ratios"] = ratios
 
 
-def _ratio(a, b):
-    return a / b if a is not None and b not in (None, 0) else None
-
-
 def run_startup(timeout: float) -> dict:
     exe = Path(sys.executable).parent / "raybundle"
     cmd = [str(exe), "ba", str(DATASETS / BAL_PROBLEMS["dubrovnik-3-7"]), "--max-iterations", "1", "--quiet"]
@@ -671,37 +656,6 @@ def run_startup(timeout: float) -> dict:
 # ---------------------------------------------------------------------------
 # Environment description
 # ---------------------------------------------------------------------------
-
-
-def _cpu_model() -> str:
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
-
-
-def _memory_gib() -> float | None:
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                return int(line.split()[1]) / 1024**2
-    return None
-
-
-def _git(*args: str) -> str | None:
-    git = shutil.which("git")
-    if git is None:
-        return None
-    proc = subprocess.run([git, "-C", str(REPO), *args], capture_output=True, text=True, check=False)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
-def _version(dist: str) -> str | None:
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return None
 
 
 def environment(workdir: Path, timeout: float) -> dict:
@@ -750,10 +704,6 @@ def _rat(x) -> str:
     if x is None:
         return "—"
     return f"{x:.3f}×" if x < 0.1 else f"{x:.2f}×"
-
-
-def _pct(x) -> str:
-    return "—" if x is None else f"{100 * x:.0f}%"
 
 
 def _md(text: str, limit: int = 80) -> str:

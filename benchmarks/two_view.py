@@ -45,13 +45,10 @@ import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
 import re  # noqa: E402
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
-from importlib import metadata  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
@@ -60,6 +57,18 @@ import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))  # _common
+
+from _common import (  # noqa: E402  (needs the path above)
+    _atomic_write_text,
+    _cpu_model,
+    _git,
+    _memory_gib,
+    _pct,
+    _ratio,
+    _version,
+)
 
 # ---------------------------------------------------------------------------
 # Configuration
@@ -151,57 +160,6 @@ def _dump_json(report: dict) -> str:
     """The report as indented JSON with lists of numbers on one line."""
     text = json.dumps(_clean(report), indent=1)
     return _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text) + "\n"
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def _cpu_model() -> str:
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
-
-
-def _memory_gib() -> float | None:
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                return int(line.split()[1]) / 1024**2
-    return None
-
-
-def _git(*args: str) -> str | None:
-    git = shutil.which("git")
-    if git is None:
-        return None
-    proc = subprocess.run([git, "-C", str(REPO), *args], capture_output=True, text=True, check=False)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
-def _version(dist: str) -> str | None:
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return None
 
 
 def _cpu_busy_seconds() -> float | None:
@@ -742,10 +700,6 @@ def auc_difference(cell: dict, a: str, b: str, threshold: float = 5.0) -> dict:
 # ---------------------------------------------------------------------------
 
 
-def _ratio(a, b):
-    return a / b if a is not None and b not in (None, 0) else None
-
-
 def time_ratios(cells: list[dict]) -> list[dict]:
     rows = []
     for c in cells:
@@ -822,10 +776,6 @@ def _f(x, spec: str = ".3f", none: str = "—") -> str:
 
 def _ms(x) -> str:
     return "—" if x is None else (f"{1e3 * x:.2f}" if x < 0.1 else f"{1e3 * x:.1f}")
-
-
-def _pct(x) -> str:
-    return "—" if x is None else f"{100 * x:.0f}%"
 
 
 def _rat(x) -> str:
