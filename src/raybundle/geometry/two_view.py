@@ -160,14 +160,8 @@ class TwoViewOptions:
         )
 
 
-@dataclass(frozen=True, eq=False)
-class FundamentalResult:
-    """A robust fundamental matrix: F (3, 3) with x2ᵀ·F·x1 = 0 and ‖F‖_F = 1, or None when RANSAC failed;
-    inlier_mask (N,) bool; ransac: the ``RansacResult`` (iterations, score, success, message)."""
-
-    F: np.ndarray | None
-    inlier_mask: np.ndarray
-    ransac: RansacResult
+class _RobustFit:
+    """Properties shared by the RANSAC results below, which all have ``ransac`` and ``inlier_mask`` fields."""
 
     @property
     def success(self) -> bool:
@@ -179,7 +173,17 @@ class FundamentalResult:
 
 
 @dataclass(frozen=True, eq=False)
-class EssentialResult:
+class FundamentalResult(_RobustFit):
+    """A robust fundamental matrix: F (3, 3) with x2ᵀ·F·x1 = 0 and ‖F‖_F = 1, or None when RANSAC failed;
+    inlier_mask (N,) bool; ransac: the ``RansacResult`` (iterations, score, success, message)."""
+
+    F: np.ndarray | None
+    inlier_mask: np.ndarray
+    ransac: RansacResult
+
+
+@dataclass(frozen=True, eq=False)
+class EssentialResult(_RobustFit):
     """A robust essential matrix and the pose it gives.
 
     E (3, 3) with y2ᵀ·E·y1 = 0 on normalised coordinates and singular values (1, 1, 0), or None when RANSAC
@@ -194,30 +198,14 @@ class EssentialResult:
     in_front: np.ndarray
     ransac: RansacResult
 
-    @property
-    def success(self) -> bool:
-        return self.ransac.success
-
-    @property
-    def num_inliers(self) -> int:
-        return int(np.count_nonzero(self.inlier_mask))
-
 
 @dataclass(frozen=True, eq=False)
-class HomographyResult:
+class HomographyResult(_RobustFit):
     """A robust homography: H (3, 3) with x2 ~ H·x1, or None when RANSAC failed; inlier_mask (N,) bool; ransac."""
 
     H: np.ndarray | None
     inlier_mask: np.ndarray
     ransac: RansacResult
-
-    @property
-    def success(self) -> bool:
-        return self.ransac.success
-
-    @property
-    def num_inliers(self) -> int:
-        return int(np.count_nonzero(self.inlier_mask))
 
 
 @dataclass(frozen=True, eq=False)
