@@ -34,6 +34,7 @@ from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix, skew
+from raybundle.geometry.triangulation import PointRefinementOptions
 from raybundle.types import Camera
 
 __all__ = [
@@ -184,7 +185,7 @@ def p3p_batch(points3d, bearings) -> P3PBatch:
 
 
 @dataclass
-class PoseRefinementOptions:
+class PoseRefinementOptions(PointRefinementOptions):
     """How ``refine_pose`` minimises the reprojection error (names and meanings follow Ceres).
 
     max_num_iterations: Levenberg–Marquardt iterations (steps tried, accepted or not) (20).
@@ -198,22 +199,13 @@ class PoseRefinementOptions:
     """
 
     max_num_iterations: int = 20
-    function_tolerance: float = 1e-10
-    gradient_tolerance: float = 1e-10
-    parameter_tolerance: float = 1e-10
-    initial_damping: float = 1e-4
     min_relative_decrease: float = 1e-3
 
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
-        if not isinstance(self.max_num_iterations, int | np.integer) or self.max_num_iterations < 0:
-            raise ValueError(f"max_num_iterations must be an int >= 0, got {self.max_num_iterations!r}")
-        for name in ("function_tolerance", "gradient_tolerance", "parameter_tolerance", "min_relative_decrease"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
-        if not (np.isfinite(self.initial_damping) and self.initial_damping > 0.0):
-            raise ValueError(f"initial_damping must be finite and > 0, got {self.initial_damping}")
+        super().check()
+        if not (np.isfinite(self.min_relative_decrease) and self.min_relative_decrease >= 0.0):
+            raise ValueError(f"min_relative_decrease must be finite and >= 0, got {self.min_relative_decrease}")
 
 
 @dataclass
