@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
 import os
 import platform
 import shutil
@@ -71,3 +72,20 @@ def _pct(x) -> str:
 
 def _ratio(a, b):
     return a / b if a is not None and b not in (None, 0) else None
+
+
+def base_environment(packages: list[str], extra_versions: dict | None = None) -> dict:
+    """What every benchmark report states about the run: date, machine, Python, package versions and git state."""
+    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "date": _dt.datetime.now(_dt.UTC).astimezone().isoformat(timespec="seconds"),
+        "cpu": _cpu_model(),
+        "logical_cores": os.cpu_count(),
+        "memory_gib": _memory_gib(),
+        "os": f"{platform.system()} {platform.release()}",
+        "python": platform.python_version(),
+        "versions": {**{p: _version(p) for p in packages}, **(extra_versions or {})},
+        "git_commit": _git("rev-parse", "--short", "HEAD"),
+        "git_dirty": bool(dirty) if dirty is not None else None,
+        "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
+    }

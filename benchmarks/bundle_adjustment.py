@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import datetime as _dt
 import json
 import math
 import os
-import platform
 import re
 import resource
 import statistics
@@ -45,12 +43,9 @@ if str(HERE) not in sys.path:
 
 from _common import (  # noqa: E402  (needs the path above)
     _atomic_write_text,
-    _cpu_model,
-    _git,
-    _memory_gib,
     _pct,
     _ratio,
-    _version,
+    base_environment,
 )
 
 # The real data lies beside the checkout (../shared/datasets), as in the tests.
@@ -661,28 +656,9 @@ def run_startup(timeout: float) -> dict:
 def environment(workdir: Path, timeout: float) -> dict:
     """Machine, versions (from package metadata; Ceres's from a child process) and thread settings."""
     ceres = run_child({"kind": "versions"}, workdir, timeout).get("ceres")
-    dirty = _git("status", "--porcelain", "--untracked-files=no")
-    return {
-        "date": _dt.datetime.now(_dt.UTC).astimezone().isoformat(timespec="seconds"),
-        "cpu": _cpu_model(),
-        "logical_cores": os.cpu_count(),
-        "memory_gib": _memory_gib(),
-        "os": f"{platform.system()} {platform.release()}",
-        "python": platform.python_version(),
-        "versions": {
-            "raybundle": _version("raybundle"),
-            "numpy": _version("numpy"),
-            "scipy": _version("scipy"),
-            "numba": _version("numba"),
-            "pycolmap": _version("pycolmap"),
-            "ceres": ceres,
-        },
-        "git_commit": _git("rev-parse", "--short", "HEAD"),
-        "git_dirty": bool(dirty) if dirty is not None else None,
-        "threads": THREADS,
-        "thread_env": THREAD_ENV,
-        "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
-    }
+    env = base_environment(["raybundle", "numpy", "scipy", "numba", "pycolmap"], {"ceres": ceres})
+    env.update({"threads": THREADS, "thread_env": THREAD_ENV})
+    return env
 
 
 # ---------------------------------------------------------------------------

@@ -39,11 +39,9 @@ for _name, _value in THREAD_ENV.items():  # before numpy / numba / cv2 create th
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import dataclasses  # noqa: E402
-import datetime as _dt  # noqa: E402
 import inspect  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
-import platform  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -62,12 +60,11 @@ if str(HERE) not in sys.path:
 
 from _common import (  # noqa: E402  (needs the path above)
     _atomic_write_text,
-    _cpu_model,
     _git,
-    _memory_gib,
     _pct,
     _ratio,
     _version,
+    base_environment,
 )
 
 # ---------------------------------------------------------------------------
@@ -178,30 +175,15 @@ def _own_cpu_seconds() -> float:
 
 
 def environment() -> dict:
-    dirty = _git("status", "--porcelain", "--untracked-files=no")
-    return {
-        "date": _dt.datetime.now(_dt.UTC).astimezone().isoformat(timespec="seconds"),
-        "cpu": _cpu_model(),
-        "logical_cores": os.cpu_count(),
-        "memory_gib": _memory_gib(),
-        "os": f"{platform.system()} {platform.release()}",
-        "python": platform.python_version(),
-        "versions": {
-            "raybundle": _version("raybundle"),
-            "numpy": _version("numpy"),
-            "scipy": _version("scipy"),
-            "numba": _version("numba"),
-            "opencv": cv2.__version__,
-            "opencv_dist": _version("opencv-python-headless"),
-        },
-        "git_commit": _git("rev-parse", "--short", "HEAD"),
-        "git_dirty": bool(dirty) if dirty is not None else None,
+    env = base_environment(["raybundle", "numpy", "scipy", "numba"],
+                           {"opencv": cv2.__version__, "opencv_dist": _version("opencv-python-headless")})
+    env.update({
         "git_status_geometry": _git("status", "--porcelain", "--", "src/raybundle/geometry"),
         "threads": {"cv2.getNumThreads()": cv2.getNumThreads(), "numba.get_num_threads()": numba.get_num_threads(),
                     "numba.config.NUMBA_NUM_THREADS": numba.config.NUMBA_NUM_THREADS},
         "thread_env": {k: os.environ.get(k) for k in THREAD_ENV},
-        "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
-    }
+    })
+    return env
 
 
 # ---------------------------------------------------------------------------
