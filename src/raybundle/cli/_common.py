@@ -1,0 +1,42 @@
+"""Pieces shared by the subcommands: exit codes, argument types, output-path checks, error printing."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative number, got {text}")
+    return value
+
+
+def prepare_output(flag: str, path: str) -> str | None:
+    """Create the folder of an output path; return an error message if the path cannot be written."""
+    import os
+
+    if os.path.isdir(path):
+        return f"{flag} {path}: is a folder, expected a file name"
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    except OSError as exc:
+        return f"{flag} {path}: cannot create its folder ({exc.strerror or exc})"
+    if not os.access(os.path.dirname(os.path.abspath(path)), os.W_OK):
+        return f"{flag} {path}: its folder is not writable"
+    return None
+
+
+def fail(message: str, code: int) -> int:
+    print(f"raybundle: error: {message}", file=sys.stderr)
+    return code
