@@ -1,0 +1,1 @@
+"""Structure from motion: the reconstruction model, tracks and the incremental mapper."""
