@@ -179,6 +179,17 @@ def test_local_optimization_helps_with_few_samples():
     assert total[True] < total[False], total
 
 
+def test_lo_without_refit_only_refines():
+    """lo_refit=False: every estimate() call is a minimal sample, LO and the final polish are refine() alone."""
+    result, truth, est = fit(0.5, lo_refit=False)
+    assert result.success
+    assert est.estimate_calls == len(est.samples) + est.refine_calls  # refine() re-fits via estimate() here
+    assert est.refine_calls >= 2  # at least one LO and the final polish
+    angle, offset = line_errors(result.model)
+    assert angle < 0.01 and offset < 0.1
+    assert np.mean(result.inlier_mask[truth]) > 0.95
+
+
 def test_picks_best_of_several_models_per_sample():
     points, _ = make_line_data(0.3)
 
@@ -334,6 +345,7 @@ def test_model_with_too_few_inliers_is_not_a_success():
         ("min_iterations", 20000),  # above max_iterations
         ("lo_iterations", -1),
         ("local_optimization", 1),
+        ("lo_refit", "no"),
         ("seed", -1),
         ("seed", 1.5),
     ],

@@ -61,6 +61,8 @@ def unproject(camera: Camera, uv, iterations: int = 20) -> np.ndarray:
     g = get_camera_model(camera.model).expand @ camera.params
     general = np.broadcast_to(g, (pix.shape[0], 8)).copy()
     xy = np.column_stack([(pix[:, 0] - g[2]) / g[0], (pix[:, 1] - g[3]) / g[1]])
+    if not np.any(g[4:]):
+        return xy  # no distortion: the affine inverse is exact
     uv_k = np.empty_like(pix)
     j_xy = np.empty((pix.shape[0], 2, 2))
     for _ in range(iterations):

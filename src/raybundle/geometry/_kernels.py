@@ -922,3 +922,29 @@ def p3p_batch(X, bearings, R_out, t_out, counts):
     (0 when the sample is degenerate)."""
     for s in range(X.shape[0]):
         _, _, counts[s] = p3p(X[s], bearings[s], R_out[s], t_out[s])
+
+
+# --- epipolar scoring -----------------------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def sampson_squared(M, x1, x2, out):
+    """Squared Sampson distance (N,) of x1, x2 (N, 2) under M (3, 3) (F, or E on normalised coordinates).
+
+    (x2ᵀ·M·x1)² / (l2₀² + l2₁² + l1₀² + l1₁²) with l2 = M·x1, l1 = Mᵀ·x2; 0/0 gives 0 and x/0 gives inf.
+    """
+    for i in range(x1.shape[0]):
+        a0, a1 = x1[i, 0], x1[i, 1]
+        b0, b1 = x2[i, 0], x2[i, 1]
+        l20 = M[0, 0] * a0 + M[0, 1] * a1 + M[0, 2]
+        l21 = M[1, 0] * a0 + M[1, 1] * a1 + M[1, 2]
+        l22 = M[2, 0] * a0 + M[2, 1] * a1 + M[2, 2]
+        l10 = M[0, 0] * b0 + M[1, 0] * b1 + M[2, 0]
+        l11 = M[0, 1] * b0 + M[1, 1] * b1 + M[2, 1]
+        r = b0 * l20 + b1 * l21 + l22
+        num = r * r
+        den = l20 * l20 + l21 * l21 + l10 * l10 + l11 * l11
+        if den > 0.0:
+            out[i] = num / den
+        else:
+            out[i] = np.inf if num > 0.0 else 0.0

@@ -23,7 +23,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
-from raybundle.camera.projection import img_from_cam, unproject
+from raybundle.camera.projection import unproject
+from raybundle.geometry import _pose_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import Pose, PoseRefinement, PoseRefinementOptions, p3p, pnp_dlt, refine_pose
 from raybundle.geometry.rigid import Rigid3
@@ -55,14 +56,16 @@ def _squared_errors(pose: Pose, points3d: np.ndarray, points2d: np.ndarray, came
     pose (R, t) cam_from_world; points3d (N, 3) world points; points2d (N, 2) pixels; camera any model. The inputs
     are not re-validated (this is the inner loop of RANSAC); use ``estimate_absolute_pose`` for checked input.
     """
+    return _general_squared_errors(pose, points3d, points2d, get_camera_model(camera.model).expand @ camera.params)
+
+
+def _general_squared_errors(pose: Pose, points3d: np.ndarray, points2d: np.ndarray, general: np.ndarray):
+    """``_squared_errors`` with the camera given by its general parameters (8,); inputs C-contiguous float64."""
+    out = np.empty(points3d.shape[0])
     R, t = pose
-    pc = points3d @ np.asarray(R).T + np.asarray(t)
-    front = pc[:, 2] > 0.0
-    err = np.full(points3d.shape[0], np.inf)
-    if np.any(front):
-        d = img_from_cam(camera, pc[front]).uv - points2d[front]
-        err[front] = np.einsum("ij,ij->i", d, d)
-    return err
+    _pose_kernels.pose_squared_errors(general, np.ascontiguousarray(R, dtype=float),
+                                      np.ascontiguousarray(t, dtype=float), points3d, points2d, out)
+    return out
 
 
 @register_estimator("absolute_pose")
@@ -91,6 +94,7 @@ class AbsolutePoseEstimator:
         self.points3d = as_array("points3d", points3d, (None, 3))
         self.points2d = as_array("points2d", points2d, (self.points3d.shape[0], 2))
         self.camera = camera
+        self.general = get_camera_model(camera.model).expand @ camera.params
         self.normalized = unproject(camera, self.points2d)
         rays = np.column_stack([self.normalized, np.ones(self.points3d.shape[0])])
         with np.errstate(invalid="ignore"):
@@ -139,7 +143,7 @@ class AbsolutePoseEstimator:
 
     def residuals(self, model: Pose) -> np.ndarray:
         """Squared reprojection errors (N,) in px² of every correspondence under ``model``; +inf behind it."""
-        return _squared_errors(model, self.points3d, self.points2d, self.camera)
+        return _general_squared_errors(model, self.points3d, self.points2d, self.general)
 
     def refine(self, model: Pose, inlier_indices: np.ndarray) -> Pose | None:
         """``model`` refined by Levenberg–Marquardt on the inliers (K,) int; None when that is not possible."""
@@ -192,6 +196,8 @@ class AbsolutePoseOptions:
             confidence=self.confidence,
             max_iterations=self.max_iterations,
             local_optimization=self.local_optimization,
+            # A refined P3P hypothesis beats a DLT fit on the inliers, and one LM refinement costs ~0.1 ms.
+            lo_refit=False,
             seed=self.seed,
         )
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.geometry import _kernels
 
 __all__ = [
     "DegenerateConfigurationError",
@@ -154,9 +155,12 @@ def _residuals_and_lines(M: np.ndarray, x1: np.ndarray, x2: np.ndarray):
 
 
 def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Squared Sampson distance of validated points under M (F or E)."""
-    r, l2, l1 = _residuals_and_lines(M, x1, x2)
-    return _safe_ratio(r * r, l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2)
+    """Squared Sampson distance of validated points (N, 2) under M (F or E); a numba kernel, as RANSAC scores
+    thousands of models."""
+    out = np.empty(x1.shape[0])
+    _kernels.sampson_squared(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
+                             np.ascontiguousarray(x2), out)
+    return out
 
 
 def normalize_points(x) -> tuple[np.ndarray, np.ndarray]:

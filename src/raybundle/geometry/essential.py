@@ -171,6 +171,11 @@ def essential_5point(y1, y2) -> list[np.ndarray]:
     < 5 (e.g. repeated points) or the elimination template is singular.
     """
     y1, y2 = _check_pair("y1", y1, "y2", y2, 5)
+    return _essential_5point_checked(y1, y2)
+
+
+def _essential_5point_checked(y1: np.ndarray, y2: np.ndarray) -> list[np.ndarray]:
+    """``essential_5point`` on validated input (RANSAC's inner loop skips the checks)."""
     out = np.empty((_MAX_5POINT_SOLUTIONS, 3, 3))
     status, ratio, count = _kernels.essential_5point(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL,
                                                      *_5POINT_TABLES, out)

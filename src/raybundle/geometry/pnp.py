@@ -28,12 +28,11 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
-from raybundle.camera.projection import img_from_cam
-from raybundle.geometry import _kernels
+from raybundle.geometry import _kernels, _pose_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix, skew
+from raybundle.geometry.rotation import skew
 from raybundle.geometry.triangulation import PointRefinementOptions
 from raybundle.types import Camera
 
@@ -53,6 +52,12 @@ __all__ = [
 _LM_DIAGONAL = (1e-6, 1e32)
 # The most poses P3P returns: two planes of the degenerate conic, each meeting the other quadric twice.
 _MAX_P3P_SOLUTIONS = 4
+_REFINE_MESSAGES = {
+    _pose_kernels.MAX_ITERATIONS: "maximum number of iterations reached",
+    _pose_kernels.GRADIENT_TOLERANCE: "gradient tolerance reached",
+    _pose_kernels.PARAMETER_TOLERANCE: "parameter tolerance reached",
+    _pose_kernels.FUNCTION_TOLERANCE: "function tolerance reached",
+}
 
 
 class Pose(NamedTuple):
@@ -260,7 +265,6 @@ def refine_pose(
     start = Rigid3(R, t)
     X = as_array("points3d", points3d, (None, 3))
     obs = as_array("points2d", points2d, (X.shape[0], 2))
-    n_params = 7 if refine_focal else 6
     need = 4 if refine_focal else 3
     if X.shape[0] < need:
         raise ValueError(f"refine_pose needs at least {need} correspondences, got {X.shape[0]}")
@@ -281,64 +285,23 @@ def refine_pose(
         params[focal_idx] = f * ratios
         return Camera(camera.model, params, camera.width, camera.height)
 
-    def evaluate(Rm: np.ndarray, tv: np.ndarray, f: float):
-        rotated = X @ Rm.T
-        proj = img_from_cam(camera_with(f), rotated + tv)
-        r = (proj.uv - obs).ravel()
-        return r, proj, rotated
-
-    def jacobian(proj, rotated: np.ndarray) -> np.ndarray:
-        Jp = proj.d_uv_d_point  # (N, 2, 3)
-        blocks = [Jp @ -skew(rotated), Jp]  # d pc / d δθ = −[R·X]×, d pc / d δt = I
-        if refine_focal:
-            blocks.append((proj.d_uv_d_params[:, :, focal_idx] @ ratios)[..., None])
-        return np.concatenate(blocks, axis=2).reshape(-1, n_params)
-
-    Rm, tv, f = start.rotation.copy(), start.translation.copy(), f0
-    r, proj, rotated = evaluate(Rm, tv, f)
-    if not np.all(np.isfinite(r)):
+    expand = spec.expand
+    g0 = expand @ params0
+    # (fx, fy) of the general model per unit focal: refining f keeps fy/fx, as the numpy models define f.
+    focal_ratio = g0[:2] / f0 if refine_focal else np.ones(2)
+    Rm, tv = start.rotation.copy(), start.translation.copy()
+    settings = np.array([opts.max_num_iterations, opts.function_tolerance, opts.gradient_tolerance,
+                         opts.parameter_tolerance, opts.initial_damping, opts.min_relative_decrease], dtype=float)
+    info = np.empty(5)
+    _pose_kernels.refine_pose_lm(g0, focal_ratio, refine_focal, np.ascontiguousarray(X), np.ascontiguousarray(obs),
+                                 Rm, tv, settings, info)
+    f, cost0, cost, it, status = float(info[0]), info[1], info[2], int(info[3]), int(info[4])
+    if status == _pose_kernels.BAD_START:
         raise ValueError("some points lie on the camera plane (depth 0) at the starting pose")
     n_obs = X.shape[0]
-    cost = 0.5 * float(r @ r)
-    initial_rms = float(np.sqrt(2.0 * cost / n_obs))
-    lam, nu = opts.initial_damping, 2.0
-    J = jacobian(proj, rotated)
-    converged, message, it = False, "maximum number of iterations reached", 0
-    while it < opts.max_num_iterations:
-        g = J.T @ r
-        if np.max(np.abs(g)) <= opts.gradient_tolerance:
-            converged, message = True, "gradient tolerance reached"
-            break
-        H = J.T @ J
-        D = np.clip(np.diag(H), *_LM_DIAGONAL)
-        it += 1
-        step = -np.linalg.solve(H + lam * np.diag(D), g)
-        x_norm = np.linalg.norm(np.concatenate([matrix_to_rotvec(Rm), tv, [f] if refine_focal else []]))
-        if np.linalg.norm(step) <= opts.parameter_tolerance * (x_norm + opts.parameter_tolerance):
-            converged, message = True, "parameter tolerance reached"
-            break
-        R_new = rotvec_to_matrix(step[:3]) @ Rm
-        t_new = tv + step[3:6]
-        f_new = f + step[6] if refine_focal else f
-        accepted = False
-        if f_new > 0.0 or not refine_focal:
-            r_new, proj_new, rotated_new = evaluate(R_new, t_new, f_new)
-            cost_new = 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else np.inf
-            predicted = 0.5 * float(step @ (lam * D * step - g))
-            rho = (cost - cost_new) / predicted if predicted > 0.0 else -np.inf
-            accepted = bool(np.isfinite(cost_new) and rho > opts.min_relative_decrease)
-        if accepted:
-            decrease = cost - cost_new
-            Rm, tv, f, r, cost = R_new, t_new, f_new, r_new, cost_new
-            J = jacobian(proj_new, rotated_new)
-            lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-            if decrease <= opts.function_tolerance * (cost + decrease):
-                converged, message = True, "function tolerance reached"
-                break
-        else:
-            lam *= nu
-            nu *= 2.0
+    initial_rms = float(np.sqrt(2.0 * cost0 / n_obs))
+    converged = status != _pose_kernels.MAX_ITERATIONS
+    message = _REFINE_MESSAGES[status]
     return PoseRefinement(
         R=Rm,
         t=tv,

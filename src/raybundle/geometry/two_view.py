@@ -39,15 +39,14 @@ from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
+    _sampson,
     fundamental_7point,
     fundamental_8point,
-    sampson_error,
 )
 from raybundle.geometry.essential import (
+    _essential_5point_checked,
     decompose_essential,
-    essential_5point,
     essential_8point,
-    essential_sampson_error,
     select_pose_by_cheirality,
     triangulate_two_view,
 )
@@ -297,7 +296,7 @@ class FundamentalEstimator:
 
     def residuals(self, F) -> np.ndarray:
         """Squared Sampson distance (N,) in px²."""
-        return sampson_error(F, self.x1, self.x2)
+        return _sampson(F, self.x1, self.x2)  # the data were validated once, in __init__
 
 
 @register_estimator("essential")
@@ -333,14 +332,14 @@ class EssentialEstimator:
             except _SAMPLE_ERRORS:
                 pass
         try:
-            models.extend(essential_5point(a, b))
+            models.extend(_essential_5point_checked(a, b))
         except _SAMPLE_ERRORS:
             pass
         return [E for E in models if np.all(np.isfinite(E))]
 
     def residuals(self, E) -> np.ndarray:
         """Squared Sampson distance (N,) scaled to px² by focal²."""
-        return essential_sampson_error(E, self.y1, self.y2) * (self.focal * self.focal)
+        return _sampson(E, self.y1, self.y2) * (self.focal * self.focal)
 
     def refine(self, E, inlier_indices) -> np.ndarray | None:
         """E refined on the inliers (K,) by Levenberg–Marquardt over the pose; None when it cannot be refined."""
@@ -436,8 +435,13 @@ def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _collinear(x: np.ndarray) -> bool:
     """Whether points (K, 2) lie on one line (or coincide): σ2 / σ1 of the centred points below _COLLINEAR_TOL."""
-    sv = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
-    return not sv[1] > _COLLINEAR_TOL * sv[0]
+    # σ2/σ1 from the eigenvalues of the 2 × 2 scatter matrix in closed form: an SVD per RANSAC sample cost more
+    # than the 5-point solver.
+    d = x - x.mean(axis=0)
+    a, b, c = float(d[:, 0] @ d[:, 0]), float(d[:, 0] @ d[:, 1]), float(d[:, 1] @ d[:, 1])
+    lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
+    lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0  # det / λmax: no cancellation
+    return not lam_min > _COLLINEAR_TOL * _COLLINEAR_TOL * lam_max
 
 
 # Triangles (i, j, k) of a 4-point sample, written as vertex i and edges to j and k.

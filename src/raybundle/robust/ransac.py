@@ -93,6 +93,9 @@ class RansacOptions:
     local_optimization: run LO-RANSAC on every new best model. Default True.
     lo_iterations: inner LO iterations, each a non-minimal fit on a random subset of the current inliers of size
         min(#inliers, 7·min_sample_size). Default 10.
+    lo_refit: let LO (and the final polish) re-estimate the model non-minimally on inliers. False leaves only the
+        estimator's ``refine``: right for models whose refined minimal solution beats any linear non-minimal fit
+        and whose refinement is cheap (absolute pose: P3P then Levenberg–Marquardt). Default True.
     seed: an int or None (fresh entropy) for ``numpy.random.default_rng``, or a ``numpy.random.Generator`` that is
         drawn from (and so advanced). Default 0: reproducible.
     """
@@ -103,6 +106,7 @@ class RansacOptions:
     max_iterations: int = 10000
     local_optimization: bool = True
     lo_iterations: int = 10
+    lo_refit: bool = True
     seed: int | np.random.Generator | None = 0
 
     def check(self) -> None:
@@ -119,8 +123,9 @@ class RansacOptions:
             raise ValueError(
                 f"min_iterations ({self.min_iterations}) must not exceed max_iterations ({self.max_iterations})"
             )
-        if not isinstance(self.local_optimization, bool | np.bool_):
-            raise ValueError(f"local_optimization must be a bool, got {self.local_optimization!r}")
+        for name in ("local_optimization", "lo_refit"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         seed = self.seed
         if not (seed is None or isinstance(seed, np.random.Generator) or (_is_int(seed) and seed >= 0)):
             raise ValueError(f"seed must be None, a non-negative integer or a numpy Generator, got {seed!r}")
@@ -217,14 +222,15 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
             continue
         best = improved
         if options.local_optimization:
-            best = _local_optimization(scorer, best, s, options.lo_iterations, lo_rng)
+            best = (_local_optimization(scorer, best, s, options.lo_iterations, lo_rng) if options.lo_refit
+                    else scorer.refined(best))
         needed = required_iterations(
             best.num_inliers / num_data, s, options.confidence, options.min_iterations, options.max_iterations
         )
 
     if best is None:
         return _failure(num_data, iterations, f"no model found in {iterations} samples (all were degenerate)")
-    best = _final_optimization(scorer, best, s)
+    best = _final_optimization(scorer, best, s) if options.lo_refit else scorer.refined(best)
 
     k = best.num_inliers
     stop = "the confidence was reached" if iterations < options.max_iterations else "max_iterations was reached"

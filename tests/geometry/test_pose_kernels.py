@@ -1,0 +1,24 @@
+"""The numba absolute-pose kernels against the numpy projection they replace in RANSAC's inner loop."""
+
+import numpy as np
+
+from raybundle.camera.models import get_camera_model
+from raybundle.camera.projection import img_from_cam
+from raybundle.geometry import _pose_kernels
+from raybundle.geometry.rotation import rotvec_to_matrix
+from raybundle.types import Camera
+
+
+def test_pose_squared_errors_match_numpy_projection_with_distortion():
+    rng = np.random.default_rng(3)
+    camera = Camera("OPENCV", np.array([700.0, 710.0, 320.0, 240.0, -0.1, 0.02, 1e-3, -2e-3]), 640, 480)
+    R, t = rotvec_to_matrix(np.array([0.1, -0.2, 0.05])), np.array([0.3, -0.1, 5.0])
+    X = rng.uniform(-2.0, 2.0, (200, 3))
+    X[:5] = (np.array([0.0, 0.0, -1.0]) - t) @ R  # camera-frame depth −1: behind the camera
+    uv = rng.uniform(0.0, 640.0, (200, 2))
+    out = np.empty(200)
+    general = get_camera_model(camera.model).expand @ camera.params
+    _pose_kernels.pose_squared_errors(general, R, t, X, uv, out)
+    expected = np.sum((img_from_cam(camera, X @ R.T + t).uv - uv) ** 2, axis=1)
+    assert np.all(np.isinf(out[:5]))
+    np.testing.assert_allclose(out[5:], expected[5:], rtol=1e-12)
