@@ -928,10 +928,11 @@ def p3p_batch(X, bearings, R_out, t_out, counts):
 
 
 @nb.njit(cache=True)
-def sampson_squared(M, x1, x2, out):
-    """Squared Sampson distance (N,) of x1, x2 (N, 2) under M (3, 3) (F, or E on normalised coordinates).
+def sampson_signed(M, x1, x2, out):
+    """Signed Sampson distance (N,) of x1, x2 (N, 2) under M (3, 3) (F, or E on normalised coordinates).
 
-    (x2ᵀ·M·x1)² / (l2₀² + l2₁² + l1₀² + l1₁²) with l2 = M·x1, l1 = Mᵀ·x2; 0/0 gives 0 and x/0 gives inf.
+    (x2ᵀ·M·x1) / sqrt(l2₀² + l2₁² + l1₀² + l1₁²) with l2 = M·x1, l1 = Mᵀ·x2; 0/0 gives 0 and x/0 gives ±inf.
+    Its square is the squared Sampson distance that RANSAC scores; the sign lets least squares refine with it.
     """
     for i in range(x1.shape[0]):
         a0, a1 = x1[i, 0], x1[i, 1]
@@ -942,9 +943,10 @@ def sampson_squared(M, x1, x2, out):
         l10 = M[0, 0] * b0 + M[1, 0] * b1 + M[2, 0]
         l11 = M[0, 1] * b0 + M[1, 1] * b1 + M[2, 1]
         r = b0 * l20 + b1 * l21 + l22
-        num = r * r
         den = l20 * l20 + l21 * l21 + l10 * l10 + l11 * l11
         if den > 0.0:
-            out[i] = num / den
+            out[i] = r / math.sqrt(den)
+        elif r == 0.0:
+            out[i] = 0.0
         else:
-            out[i] = np.inf if num > 0.0 else 0.0
+            out[i] = math.copysign(np.inf, r)

@@ -154,13 +154,18 @@ def _residuals_and_lines(M: np.ndarray, x1: np.ndarray, x2: np.ndarray):
     return np.einsum("ij,ij->i", x2h, l2), l2, l1
 
 
-def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Squared Sampson distance of validated points (N, 2) under M (F or E); a numba kernel, as RANSAC scores
+def _signed_sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Signed Sampson distance of validated points (N, 2) under M (F or E); a numba kernel, as RANSAC scores
     thousands of models."""
     out = np.empty(x1.shape[0])
-    _kernels.sampson_squared(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
-                             np.ascontiguousarray(x2), out)
+    _kernels.sampson_signed(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
+                            np.ascontiguousarray(x2), out)
     return out
+
+
+def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Squared Sampson distance of validated points (N, 2) under M (F or E)."""
+    return np.square(_signed_sampson(M, x1, x2))
 
 
 def normalize_points(x) -> tuple[np.ndarray, np.ndarray]:

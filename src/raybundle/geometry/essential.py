@@ -93,6 +93,8 @@ def _action_layout() -> tuple[np.ndarray, np.ndarray]:
 
 _ACTION_REDUCED, _ACTION_UNIT = _action_layout()  # (6, 2), (4, 2)
 _5POINT_TABLES = (_LINEAR_TIMES_LINEAR, _LINEAR_TIMES_QUADRATIC, _ACTION_REDUCED, _ACTION_UNIT)
+# Rays meeting at an angle whose squared sine is below this are parallel for the cheirality vote (θ < 1e-5 rad).
+_PARALLEL_SIN2 = 1e-10
 # The most real solutions of the 5-point problem: the degree of its ideal.
 _MAX_5POINT_SOLUTIONS = 10
 
@@ -259,6 +261,25 @@ def triangulate_two_view(R, t, y1, y2) -> TwoViewTriangulation:
     return TwoViewTriangulation(X, X[:, 2].copy(), depth2)
 
 
+def _ray_depths(R: np.ndarray, t: np.ndarray, y1: np.ndarray, y2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depths (N,), (N,) in cameras 1 and 2 of the points closest to both rays, by least squares on
+    d1·R·f1 − d2·f2 = −t with f = (y, 1) (the mid-point method, H&Z §12.5), in closed form per point.
+
+    Only the signs and sizes of the depths matter for the cheirality vote, and this 2 × 2 solve is ~100× cheaper
+    than a 4 × 4 SVD per point; parallel rays give non-finite or huge depths, which the vote rejects.
+    """
+    f1 = np.column_stack([y1, np.ones(len(y1))]) @ R.T  # R·f1
+    f2 = np.column_stack([y2, np.ones(len(y2))])
+    a = np.einsum("ij,ij->i", f1, f1)
+    b = np.einsum("ij,ij->i", f1, f2)
+    c = np.einsum("ij,ij->i", f2, f2)
+    p, q = -(f1 @ t), f2 @ t
+    det = a * c - b * b  # = a·c·sin²(angle between the rays)
+    # Parallel rays make both numerator and det vanish, and their round-off ratio is arbitrary: mark them NaN.
+    det = np.where(det > _PARALLEL_SIN2 * a * c, det, np.nan)
+    return (c * p + b * q) / det, (b * p + a * q) / det
+
+
 def select_pose_by_cheirality(E, y1, y2, max_depth: float = _MAX_DEPTH_BASELINES) -> CheiralityResult:
     """The candidate pose of E that puts most points in front of both cameras: E (3, 3), y1, y2 (N, 2).
 
@@ -277,7 +298,7 @@ def select_pose_by_cheirality(E, y1, y2, max_depth: float = _MAX_DEPTH_BASELINES
     candidates = decompose_essential(E)
     masks = []
     for R, t in candidates:
-        _, d1, d2 = triangulate_two_view(R, t, y1, y2)
+        d1, d2 = _ray_depths(R, t, y1, y2)
         masks.append((d1 > 0.0) & (d1 < max_depth) & (d2 > 0.0) & (d2 < max_depth))
     counts = np.array([int(m.sum()) for m in masks], dtype=np.int64)
     best = int(np.argmax(counts))

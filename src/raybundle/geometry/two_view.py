@@ -40,6 +40,7 @@ from raybundle.camera import get_camera_model, unproject
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
     _sampson,
+    _signed_sampson,
     fundamental_7point,
     fundamental_8point,
 )
@@ -315,8 +316,6 @@ class EssentialEstimator:
         if not (_is_real(focal) and math.isfinite(focal) and focal > 0):
             raise ValueError(f"focal must be positive and finite, got {focal!r}")
         self.focal = float(focal)
-        self._h1 = np.column_stack([self.y1, np.ones(len(self.y1))])
-        self._h2 = np.column_stack([self.y2, np.ones(len(self.y2))])
 
     def estimate(self, data_indices) -> list[np.ndarray]:
         """E matrices through the indexed correspondences (K,): 5-point for K = 5; 8-point and 5-point least
@@ -351,18 +350,14 @@ class EssentialEstimator:
         except _SAMPLE_ERRORS:
             return None
         basis = np.linalg.svd(t0[None, :])[2][1:]  # (2, 3), orthonormal to t0
-        h1, h2 = self._h1[idx], self._h2[idx]
+        y1, y2 = self.y1[idx], self.y2[idx]
 
         def pose_essential(p: np.ndarray) -> np.ndarray:
             t = t0 + p[3:] @ basis
             return skew(t / np.linalg.norm(t)) @ (rotvec_to_matrix(p[:3]) @ R0)
 
         def signed_sampson(p: np.ndarray) -> np.ndarray:
-            M = pose_essential(p)
-            l2, l1 = h1 @ M.T, h2 @ M
-            r = np.einsum("ij,ij->i", h2, l2)
-            den = l2[:, 0] ** 2 + l2[:, 1] ** 2 + l1[:, 0] ** 2 + l1[:, 1] ** 2
-            return r / np.sqrt(np.maximum(den, 1e-300))
+            return _signed_sampson(pose_essential(p), y1, y2)
 
         try:
             fit = least_squares(signed_sampson, np.zeros(5), method="lm", max_nfev=_REFINE_MAX_NFEV)
