@@ -119,6 +119,17 @@ class Point3D:
         self.track_keypoints = as_array("track_keypoints", self.track_keypoints,
                                         (self.track_image_ids.shape[0],), dtype=np.int64).copy()
 
+    @classmethod
+    def _trusted(cls, xyz: np.ndarray, color: np.ndarray, error: float, track_image_ids: np.ndarray,
+                 track_keypoints: np.ndarray) -> Point3D:
+        """Build without the checks of ``__post_init__``, from arrays of the right shapes and dtypes that
+        the caller owns (readers validate whole files with array operations first; checking each point
+        again costs more than the parsing)."""
+        point = cls.__new__(cls)
+        point.__dict__.update(xyz=xyz, color=color, error=float(error), track_image_ids=track_image_ids,
+                              track_keypoints=track_keypoints)
+        return point
+
     @property
     def track_length(self) -> int:
         return int(self.track_image_ids.shape[0])
@@ -578,13 +589,20 @@ class Reconstruction:
         p_counts = np.bincount(obs.point, minlength=problem.num_points)
         p_starts = np.concatenate([[0], np.cumsum(p_counts)])
         pid_of_point = np.full(problem.num_points, -1, dtype=np.int64)
+        if colors is None:
+            colors = np.broadcast_to(np.array(_DEFAULT_COLOR, np.uint8), (problem.num_points, 3))
+        elif np.any(colors < 0) or np.any(colors > 255) or not np.all(np.isfinite(colors)):
+            raise ValueError("colors must lie in [0, 255]")
+        else:
+            colors = np.rint(colors).astype(np.uint8)
         for p in range(problem.num_points):
             rows = p_order[p_starts[p]:p_starts[p + 1]]
             if rows.size == 0:
                 continue
             pid = rec._next_point_id
-            color = _DEFAULT_COLOR if colors is None else colors[p]
-            rec.points[pid] = Point3D(problem.points[p], color, UNKNOWN_ERROR, obs.image[rows] + 1, kp_of_obs[rows])
+            color = colors[p].copy()
+            rec.points[pid] = Point3D._trusted(problem.points[p].copy(), color, UNKNOWN_ERROR,
+                                               obs.image[rows] + 1, kp_of_obs[rows])
             pid_of_point[p] = pid
             rec._next_point_id = pid + 1
         for i in range(n_img):
