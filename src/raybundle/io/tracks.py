@@ -70,7 +70,7 @@ def _read_mat(path: Path) -> np.ndarray:
         data = scipy.io.loadmat(path, variable_names=["Xs", "Ys"])
     except NotImplementedError as exc:  # scipy's message for v7.3 files
         raise InputError(path, "MATLAB v7.3 (HDF5) files are not supported; save with -v7") from exc
-    except (ValueError, TypeError, OSError) as exc:
+    except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, EOFError) as exc:
         raise InputError(path, f"not a readable MATLAB file ({exc})") from exc
     missing = [k for k in ("Xs", "Ys") if k not in data]
     if missing:
