@@ -239,6 +239,19 @@ def test_hotel_rank3_fit(hotel_w):
     extent = np.linalg.svd(res.shape - res.shape.mean(axis=0), compute_uv=False)
     assert extent[2] > 0.3 * extent[0]  # a house, not a flat card: measured 0.50
     assert np.ptp(res.shape, axis=0).max() < 1000  # the image is 512 px wide; no blow-up along the depth
+    # Planar facets: frame 0 looks at a corner of the model house, so the points left and right of the centre lie
+    # near two walls. Fit a plane to the closest 80% of each half; the right wall is flat to a few pixels (median
+    # 4.1 px measured) and the walls meet at 79° (a right angle in the model, bent by the perspective the affine
+    # model cannot express). A wrong metric upgrade shears the depth and changes that angle freely.
+    normals = []
+    for half in (res.shape[:, 0] < -30, res.shape[:, 0] > 30):
+        x = res.shape[half]
+        dist = np.abs((x - np.median(x, axis=0)) @ np.linalg.svd(x - np.median(x, axis=0))[2][2])
+        inl = x[dist < np.percentile(dist, 80)]
+        normals.append(np.linalg.svd(inl - inl.mean(axis=0))[2][2])
+        dist = np.abs((x - inl.mean(axis=0)) @ normals[-1])
+    assert np.median(dist) < 8.0
+    assert 65 < np.degrees(np.arccos(abs(normals[0] @ normals[1]))) < 95
 
 
 def test_hotel_missing_data(hotel_w):

@@ -10,8 +10,9 @@ Fitzgibbon, CVPR 2005, review the method and its slow convergence), started from
 Layout: ``W (2F, P)`` stacks the u (x) coordinates of frames 0..F−1 in rows 0..F−1 and their v (y) coordinates in
 rows F..2F−1, as Tomasi & Kanade's W = [U; V] and the ``[Xs; Ys]`` of the MATLAB track files. The model is
 ``u[f, p] = i_f · X_p + t_f[0]`` and ``v[f, p] = j_f · X_p + t_f[1]``. The shape is defined up to a rotation
-(fixed here so that frame 0 has i_0 = (1, 0, 0), j_0 = (0, 1, 0)) and, under orthography, a reflection through the
-image plane (the depth reversal ambiguity), which no method can resolve from the images.
+(fixed here by the rotation that best maps frame 0's i_0, j_0 onto (1, 0, 0), (0, 1, 0): exactly for noise-free
+data, so the world axes are frame 0's camera axes, x right, y down, z forward) and, under orthography, a
+reflection through the image plane (the depth reversal ambiguity), which no method can resolve from the images.
 """
 
 from __future__ import annotations

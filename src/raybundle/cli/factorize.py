@@ -1,0 +1,123 @@
+"""``raybundle factorize``: affine shape and motion from a measurement matrix (Tomasi–Kanade)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("factorize", help="orthographic shape and motion by factorization of tracked points",
+                       description="Tomasi–Kanade factorization of a measurement matrix (.mat with Xs/Ys, .npy or "
+                                   ".txt). Writes OUT/shape.ply, OUT/motion.json and OUT/shape.png. Tracks with "
+                                   "missing entries (NaN) use the iterative (ALS) variant.")
+    p.add_argument("tracks", help="measurement matrix: .mat (Xs, Ys: frames × points), .npy or .txt (2F × P)")
+    p.add_argument("-o", "--output", required=True, help="output folder (created if needed)")
+    p.add_argument("--camera", default="orthographic", choices=["orthographic", "scaled_orthographic"])
+    p.add_argument("--missing", action="store_true",
+                   help="use the iterative missing-data variant even for complete tracks (automatic with NaNs)")
+    p.add_argument("--max-iterations", type=positive_int, default=500, help="ALS sweeps of the missing-data variant")
+    p.add_argument("--json", action="store_true", help="print the JSON summary (motion.json) on standard output")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(run=run_factorize)
+
+
+def _write_ply(path: str, points) -> None:
+    """ASCII PLY of points (N, 3). TODO(lead): switch to raybundle.io.ply.write_ply."""
+    import numpy as np
+
+    from raybundle.io.atomic import atomic_write
+
+    with atomic_write(path, "w") as fh:
+        fh.write(f"ply\nformat ascii 1.0\nelement vertex {len(points)}\n"
+                 "property double x\nproperty double y\nproperty double z\nend_header\n")
+        np.savetxt(fh, points, fmt="%.17g")
+
+
+def _write_views(path: str, points, title: str) -> None:
+    """PNG of points (N, 3) seen from the front (frame 0's view), the top and the side."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from raybundle.io.atomic import atomic_write
+
+    fig = Figure(figsize=(12, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    # Axes follow the camera convention of frame 0: x right, y down, z forward (depth up to a reflection).
+    for k, (name, a, b) in enumerate((("front (x, y)", 0, 1), ("top (x, z)", 0, 2), ("side (z, y)", 2, 1))):
+        ax = fig.add_subplot(1, 3, k + 1)
+        ax.scatter(points[:, a], points[:, b], s=4, c=points[:, 2], cmap="viridis")
+        ax.set(title=name, xlabel="xyz"[a], ylabel="xyz"[b], aspect="equal")
+        if b == 1:
+            ax.invert_yaxis()
+    fig.suptitle(title)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)
+
+
+def run_factorize(args) -> int:
+    import numpy as np
+
+    from raybundle.errors import InputError
+    from raybundle.factorization import FactorizationOptions, factorize, factorize_missing
+    from raybundle.io.atomic import atomic_write
+    from raybundle.io.tracks import read_tracks
+
+    out = args.output
+    if os.path.exists(out) and not os.path.isdir(out):
+        return fail(f"-o {out}: exists and is not a folder", EXIT_BAD_INPUT)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        return fail(f"-o {out}: cannot create the folder ({exc.strerror or exc})", EXIT_BAD_INPUT)
+    try:
+        tracks = read_tracks(args.tracks)
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    say = (lambda *a, **k: None) if args.quiet or args.json else print
+    iterative = args.missing or not tracks.complete
+    say(f"{args.tracks}: {tracks.num_frames} frames, {tracks.num_points} points, "
+        f"{int(tracks.mask.sum())} observations ({100 * (1 - tracks.mask.mean()):.1f}% missing)")
+    options = FactorizationOptions(camera=args.camera, max_num_iterations=args.max_iterations)
+    try:
+        res = factorize_missing(tracks.w, tracks.mask, options) if iterative else factorize(tracks.w, options)
+    except ValueError as exc:
+        return fail(f"{args.tracks}: {exc}", EXIT_BAD_INPUT)
+    if not np.all(np.isfinite(res.shape)):
+        return fail("the factorization produced non-finite points", EXIT_FAILURE)
+    report = {
+        "input": args.tracks,
+        "method": "als" if iterative else "svd",
+        "camera": args.camera,
+        "num_frames": res.num_frames,
+        "num_points": res.num_points,
+        "num_observations": int(tracks.mask.sum()),
+        "residual_rms_px": res.residual_rms_px,
+        "singular_values": res.singular_values.tolist(),
+        "used_pd_fallback": res.used_pd_fallback,
+        "iterations": res.iterations,
+        "converged": res.converged,
+        "frames": [{"i": res.rows_i[f].tolist(), "j": res.rows_j[f].tolist(),
+                    "translation": res.translation[f].tolist(), "scale": float(res.scales[f])}
+                   for f in range(res.num_frames)],
+    }
+    try:
+        _write_ply(os.path.join(out, "shape.ply"), res.shape)
+        with atomic_write(os.path.join(out, "motion.json")) as fh:
+            json.dump(report, fh, indent=2)
+        _write_views(os.path.join(out, "shape.png"), res.shape,
+                     f"{os.path.basename(args.tracks)}: {res.num_points} points, {res.num_frames} frames, "
+                     f"residual RMS {res.residual_rms_px:.3f} px")
+    except OSError as exc:
+        return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    notes = [n for n, on in (("metric upgrade clipped L to positive definite", res.used_pd_fallback),
+                             (f"ALS did not converge in {res.iterations} sweeps", not res.converged)) if on]
+    say(f"{'ALS' if iterative else 'SVD'} factorization ({args.camera}): residual RMS {res.residual_rms_px:.4f} px"
+        + (f", {res.iterations} sweeps" if iterative else "") + "".join(f"; {n}" for n in notes))
+    say(f"singular values: {', '.join(f'{s:.6g}' for s in res.singular_values[:5])}")
+    say(f"wrote {out}/shape.ply, motion.json, shape.png")
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return EXIT_OK
