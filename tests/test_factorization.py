@@ -228,10 +228,14 @@ def hotel_w(datasets):
 def test_hotel_rank3_fit(hotel_w):
     res = factorize(hotel_w)
     print(f"hotel: residual RMS {res.residual_rms_px:.4f} px, singular values {res.singular_values[:5]}")
-    # Measured 3.2647 px (2D RMS; 2.308 px per coordinate). The sequence is perspective, so the affine model
-    # leaves a systematic residual well above the tracker's sub-pixel noise; the band allows other BLAS rounding
-    # and nothing else: a wrong registration or a lost row gives tens of pixels.
+    # Measured 3.2647 px (2D RMS; 2.308 px per coordinate; numpy's own rank-3 SVD truncation gives the same to
+    # 1e-15, see benchmarks/results/factorization.md). A few bad tracks dominate it (one is off by up to 116 px;
+    # without the 10 worst the refit gives 0.87 px) and perspective adds the rest, while the median point fits to
+    # 0.55 px. The band allows other BLAS rounding and nothing else: a wrong registration or a lost row gives
+    # tens of pixels.
     assert 3.2 < res.residual_rms_px < 3.33
+    err = np.hypot(*(hotel_w - res.reproject()).reshape(2, 51, 491))
+    assert np.median(err) < 0.7
     sv = res.singular_values
     assert sv[2] > 0.03 * sv[0] and sv[2] > 1.5 * sv[3]  # measured 0.050 and 1.90: a real third dimension
     assert not res.used_pd_fallback

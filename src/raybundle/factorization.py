@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from raybundle._validation import as_array
 
@@ -222,6 +223,30 @@ def _expand_mask(mask, w: np.ndarray) -> np.ndarray:
     return mask
 
 
+def _als(wz: np.ndarray, wt: np.ndarray, a: np.ndarray, options: FactorizationOptions):
+    """ALS sweeps from a (2F, 4) = [M | t]; wz (2F, P) the data with gaps zeroed, wt (2F, P) 1 where observed.
+
+    Returns [M | t] (2F, 4), [S | 1] (P, 4), the number of sweeps and whether the tolerance was met.
+    """
+    cost = np.inf
+    converged, it = False, 0
+    for it in range(1, int(options.max_num_iterations) + 1):  # noqa: B007 (it is reported)
+        # Points: min over X_p of Σ_r obs (w_rp − m_r·X_p − t_r)²  — one 3×3 normal system per point.
+        m, tr = a[:, :3], a[:, 3]
+        h = (wt.T @ (m[:, :, None] * m[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)
+        s = np.linalg.solve(h, ((wz - wt * tr[:, None]).T @ m)[..., None])[..., 0]
+        # Rows: min over [m_r, t_r] of Σ_p obs (w_rp − m_r·X_p − t_r)²  — one 4×4 normal system per row.
+        b = np.column_stack([s, np.ones(s.shape[0])])  # (P, 4)
+        h = (wt @ (b[:, :, None] * b[:, None, :]).reshape(-1, 16)).reshape(-1, 4, 4)
+        a = np.linalg.solve(h, (wz @ b)[..., None])[..., 0]
+        new_cost = float(np.sum((wt * (wz - a @ b.T)) ** 2))
+        if np.isfinite(cost) and cost - new_cost <= options.function_tolerance * cost:
+            converged = True
+            break
+        cost = new_cost
+    return a, b, it, converged
+
+
 def factorize_missing(w, mask, options: FactorizationOptions | None = None) -> Factorization:
     """Factorization of a measurement matrix with missing entries, by alternating least squares.
 
@@ -247,22 +272,10 @@ def factorize_missing(w, mask, options: FactorizationOptions | None = None) -> F
     u, sv, _ = np.linalg.svd(filled - t[:, None], full_matrices=False)
     _check_rank(sv, options)
     a = np.column_stack([u[:, :3] * sv[:3], t])  # (2F, 4) = [M | t]
-    cost = np.inf
-    converged, it = False, 0
-    for it in range(1, int(options.max_num_iterations) + 1):  # noqa: B007 (it is reported)
-        # Points: min over X_p of Σ_r obs (w_rp − m_r·X_p − t_r)²  — one 3×3 normal system per point.
-        m, tr = a[:, :3], a[:, 3]
-        h = (wt.T @ (m[:, :, None] * m[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)
-        s = np.linalg.solve(h, ((wz - wt * tr[:, None]).T @ m)[..., None])[..., 0]
-        # Rows: min over [m_r, t_r] of Σ_p obs (w_rp − m_r·X_p − t_r)²  — one 4×4 normal system per row.
-        b = np.column_stack([s, np.ones(s.shape[0])])  # (P, 4)
-        h = (wt @ (b[:, :, None] * b[:, None, :]).reshape(-1, 16)).reshape(-1, 4, 4)
-        a = np.linalg.solve(h, (wz @ b)[..., None])[..., 0]
-        new_cost = float(np.sum((wt * (wz - a @ b.T)) ** 2))
-        if np.isfinite(cost) and cost - new_cost <= options.function_tolerance * cost:
-            converged = True
-            break
-        cost = new_cost
+    # Each sweep is a handful of small BLAS calls; on shared cores a BLAS thread pool waking for each of them costs
+    # far more than the work (hotel, 30% missing: 0.03 s serial, 2.7 s with 2 threads under load), as in bundle.py.
+    with threadpool_limits(limits=1, user_api="blas"):
+        a, b, it, converged = _als(wz, wt, a, options)
     if not converged:
         logger.warning("factorize_missing: no convergence after %d sweeps", it)
     # Centre the shape so that t is the image of its centroid, then upgrade the 3-column block as for complete data.
