@@ -42,3 +42,73 @@ def list_images(folder: str | os.PathLike) -> list[str]:
         raise MissingInputError(folder, "no such folder")
     return sorted(os.path.join(folder, n) for n in os.listdir(folder)
                   if n.lower().endswith(IMAGE_EXTENSIONS) and os.path.isfile(os.path.join(folder, n)))
+
+
+# EXIF tags (EXIF 2.32, CIPA DC-008): the Exif sub-IFD pointer and the focal-length tags inside it.
+_EXIF_IFD = 0x8769
+_FOCAL_LENGTH = 0x920A
+_FOCAL_LENGTH_35MM = 0xA405
+_FOCAL_PLANE_X_RESOLUTION = 0xA20E
+_FOCAL_PLANE_RESOLUTION_UNIT = 0xA210
+_PIXEL_X_DIMENSION = 0xA002
+_PIXEL_Y_DIMENSION = 0xA003
+# FocalPlaneResolutionUnit: 2 inch (the default), 3 centimetre, 4 millimetre, 5 micrometre; in millimetres.
+_RESOLUTION_UNIT_MM = {1: 25.4, 2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
+
+
+def exif_focal_length_px(path: str | os.PathLike, width: int, height: int) -> float | None:
+    """The focal length in pixels that the image's EXIF tags imply, or None when they do not give one.
+
+    width, height: the image size in pixels. In order of preference:
+    - FocalLengthIn35mmFilm f35 (mm): f_px = f35 / 36 · max(width, height), taking the long side of the image as
+      the 36 mm side of a full-frame sensor;
+    - FocalLength f (mm) with FocalPlaneXResolution r (pixels per FocalPlaneResolutionUnit): f_px = f · r / unit,
+      rescaled by max(width, height) / max(PixelXDimension, PixelYDimension) when the file was resized after the
+      tags were written.
+    Tags that are missing, zero or not finite are skipped; a file Pillow cannot parse gives None. Raises
+    MissingInputError when the file does not exist and ValueError for a non-positive width or height.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MissingInputError(path)
+    if not (int(width) > 0 and int(height) > 0):
+        raise ValueError(f"width and height must be positive, got {width} x {height}")
+    try:
+        with Image.open(path) as img:
+            exif = img.getexif()
+            tags = dict(exif)
+            tags.update(exif.get_ifd(_EXIF_IFD))
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError):
+        return None  # unparsable metadata means no prior, not a bad image: read_image judges the pixels
+    long_side = float(max(int(width), int(height)))
+    f35 = _positive(tags.get(_FOCAL_LENGTH_35MM))
+    if f35 is not None:
+        return f35 / 36.0 * long_side
+    focal_mm = _positive(tags.get(_FOCAL_LENGTH))
+    resolution = _positive(tags.get(_FOCAL_PLANE_X_RESOLUTION))
+    unit_mm = _RESOLUTION_UNIT_MM.get(_int_or_none(tags.get(_FOCAL_PLANE_RESOLUTION_UNIT, 2)))
+    if focal_mm is None or resolution is None or unit_mm is None:
+        return None
+    f_px = focal_mm * resolution / unit_mm
+    tagged = [_positive(tags.get(_PIXEL_X_DIMENSION)), _positive(tags.get(_PIXEL_Y_DIMENSION))]
+    if all(v is not None for v in tagged):
+        f_px *= long_side / max(tagged)
+    return f_px
+
+
+def _positive(value) -> float | None:
+    """A finite positive float from an EXIF value (int, float or Pillow rational), else None."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError, ZeroDivisionError):
+        return None
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def _int_or_none(value) -> int | None:
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return None

@@ -1,0 +1,217 @@
+"""Feature extraction over an image set: SIFT per image in a process pool, with a per-image cache in a workspace.
+
+Each image is decoded by ``raybundle.io.images.read_image``, described by ``detect_features`` and stored by
+``raybundle.io.workspace.FeatureCache``; its size and EXIF focal-length prior (``exif_focal_length_px``) are kept
+beside the keypoints. An image that cannot be read is reported by name and skipped; the others go on.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from raybundle.errors import InputError, MissingInputError
+from raybundle.features.detect import FeatureOptions, Keypoints, detect_features
+from raybundle.io.images import exif_focal_length_px, read_image
+from raybundle.io.workspace import CachedFeatures, FeatureCache, Fingerprint
+from raybundle.types import Camera
+
+__all__ = ["FeatureSet", "ImageFeatures", "extract_features"]
+
+log = logging.getLogger(__name__)
+
+# Errors that mean "this image cannot be used", as opposed to a bug: the file is missing, unreadable or not an
+# image, or OpenCV rejects its pixels.
+_IMAGE_ERRORS = (InputError, OSError, cv2.error)
+# COLMAP's guess when an image has no focal-length prior: 1.2 × the long side (a ~53° horizontal field of view).
+DEFAULT_FOCAL_FACTOR = 1.2
+
+ProgressCallback = Callable[[int, int], None]
+
+
+@dataclass(eq=False)
+class ImageFeatures:
+    """One image's features: path as given; width, height in pixels; focal_length_prior_px from EXIF or None;
+    keypoints; from_cache: True when read from the workspace instead of computed."""
+
+    path: str
+    width: int
+    height: int
+    focal_length_prior_px: float | None
+    keypoints: Keypoints
+    from_cache: bool = False
+
+    def camera_prior(self, default_focal_factor: float | None = DEFAULT_FOCAL_FACTOR) -> Camera | None:
+        """A SIMPLE_PINHOLE camera: the EXIF focal length, or ``default_focal_factor`` × the long side when there is
+        none (None: return None instead), with the principal point at the image centre ((w − 1)/2, (h − 1)/2)."""
+        f = self.focal_length_prior_px
+        if f is None:
+            if default_focal_factor is None:
+                return None
+            f = float(default_focal_factor) * max(self.width, self.height)
+        return Camera("SIMPLE_PINHOLE", [f, (self.width - 1) / 2.0, (self.height - 1) / 2.0], self.width, self.height)
+
+
+@dataclass(eq=False)
+class FeatureSet:
+    """The features of an image set.
+
+    images: the images that were read, in the order given (failed ones left out), so image index i of the later
+    stages is ``images[i]``. failed: path -> message for the images that could not be read. options: the
+    ``FeatureOptions`` used.
+    """
+
+    images: list[ImageFeatures]
+    failed: dict[str, str] = field(default_factory=dict)
+    options: FeatureOptions = field(default_factory=FeatureOptions)
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i: int) -> ImageFeatures:
+        return self.images[i]
+
+    @property
+    def paths(self) -> list[str]:
+        return [im.path for im in self.images]
+
+    @property
+    def num_from_cache(self) -> int:
+        return sum(im.from_cache for im in self.images)
+
+    def cameras(self, default_focal_factor: float | None = None) -> list[Camera | None]:
+        """Per image ``ImageFeatures.camera_prior``: by default a camera only where EXIF gives a focal length."""
+        return [im.camera_prior(default_focal_factor) for im in self.images]
+
+
+def extract_features(
+    image_paths: Sequence[str | os.PathLike],
+    options: FeatureOptions | None = None,
+    workspace: str | os.PathLike | None = None,
+    num_workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> FeatureSet:
+    """SIFT features of every image: image_paths (I,) -> ``FeatureSet``.
+
+    options: ``FeatureOptions`` (default: the defaults). workspace: a folder whose ``features/`` subfolder caches
+    each image's features (see ``raybundle.io.workspace``); None computes everything and stores nothing.
+    num_workers: processes (1: in this process; the pool uses the "spawn" start method, since OpenCV's thread pool
+    does not survive a fork). progress: called as ``progress(done, total)`` after each image.
+    An image that is missing or cannot be decoded is logged, recorded in ``failed`` with its message and skipped.
+    Raises ValueError for bad options or num_workers, TypeError for options of the wrong type.
+    """
+    opts = FeatureOptions() if options is None else options
+    if not isinstance(opts, FeatureOptions):
+        raise TypeError(f"options must be a FeatureOptions, got {type(opts).__name__}")
+    opts.check()
+    if not (isinstance(num_workers, int | np.integer) and not isinstance(num_workers, bool) and num_workers >= 1):
+        raise ValueError(f"num_workers must be an integer >= 1, got {num_workers!r}")
+    paths = [os.fspath(p) for p in image_paths]
+    cache = FeatureCache(workspace) if workspace is not None else None
+    index = cache.load_index() if cache is not None else {}
+    keys = [os.path.abspath(p) for p in paths]
+    jobs = [(p, opts, cache.workspace if cache else None, index.get(k)) for p, k in zip(paths, keys, strict=True)]
+    outcomes: list[_Outcome | None] = [None] * len(paths)
+    fingerprints: dict[str, Fingerprint] = {}
+
+    def collect(i: int, outcome: _Outcome) -> None:
+        outcomes[i] = outcome
+        if outcome.fingerprint is not None:
+            fingerprints[keys[i]] = outcome.fingerprint
+        if outcome.error is not None:
+            log.warning("skipping %s: %s", paths[i], outcome.error)
+
+    done = 0
+    try:
+        if num_workers == 1 or len(paths) <= 1:
+            for i, job in enumerate(jobs):
+                collect(i, _extract_one(*job))
+                done += 1
+                if progress is not None:
+                    progress(done, len(paths))
+        else:
+            pool = ProcessPoolExecutor(max_workers=min(int(num_workers), len(paths)),
+                                       mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
+            try:
+                futures = {pool.submit(_extract_one, *job): i for i, job in enumerate(jobs)}
+                for fut in as_completed(futures):
+                    collect(futures[fut], fut.result())
+                    done += 1
+                    if progress is not None:
+                        progress(done, len(paths))
+            finally:
+                _shutdown(pool)
+    finally:
+        # Even after Ctrl-C: the fingerprints gathered so far spare the next run from hashing those images again.
+        if cache is not None and fingerprints:
+            try:
+                cache.save_index(fingerprints)
+            except OSError as exc:
+                log.warning("%s: cannot write the feature index (%s)", cache.index_path, exc)
+    images, failed = [], {}
+    for path, outcome in zip(paths, outcomes, strict=True):
+        if outcome.error is not None:
+            failed[path] = outcome.error
+        else:
+            images.append(outcome.features)
+    return FeatureSet(images, failed, opts)
+
+
+@dataclass
+class _Outcome:
+    features: ImageFeatures | None
+    fingerprint: Fingerprint | None
+    error: str | None
+
+
+def _extract_one(path: str, options: FeatureOptions, workspace: str | None, known: Fingerprint | None) -> _Outcome:
+    """One image: from the cache when its fingerprint and the options match, else decoded, detected and stored."""
+    cache = FeatureCache(workspace) if workspace is not None else None
+    fingerprint, cache_path = None, None
+    key = options.cache_key()
+    try:
+        if not os.path.isfile(path):
+            raise MissingInputError(path)
+        if cache is not None:
+            fingerprint = cache.fingerprint(path, known)
+            cache_path = cache.path_for(path, fingerprint.sha1, key)
+            hit = cache.load(cache_path, fingerprint.sha1, key)
+            if hit is not None:
+                return _Outcome(ImageFeatures(path, hit.width, hit.height, hit.focal_length_prior_px, hit.keypoints,
+                                              from_cache=True), fingerprint, None)
+        image = read_image(path)
+        height, width = image.shape
+        keypoints = detect_features(image, options)
+        focal = exif_focal_length_px(path, width, height)
+    except _IMAGE_ERRORS as exc:
+        message = exc.what if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
+        return _Outcome(None, None, message)
+    if cache is not None:
+        try:
+            cache.store(cache_path, fingerprint.sha1, key, CachedFeatures(keypoints, width, height, focal))
+        except OSError as exc:
+            log.warning("%s: cannot write the feature file (%s)", cache_path, exc)
+    return _Outcome(ImageFeatures(path, width, height, focal, keypoints), fingerprint, None)
+
+
+def _init_worker() -> None:
+    """One thread per worker process: the pool already keeps the cores busy."""
+    cv2.setNumThreads(1)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:
+        pass
+
+
+def _shutdown(pool: Executor) -> None:
+    """Stop the pool; queued work is cancelled, so that Ctrl-C does not wait for every image to finish."""
+    pool.shutdown(wait=True, cancel_futures=True)
