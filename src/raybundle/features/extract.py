@@ -8,16 +8,15 @@ beside the keypoints. An image that cannot be read is reported by name and skipp
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 
 import cv2
-import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
+from raybundle.features._parallel import check_num_workers, process_pool
 from raybundle.features.detect import FeatureOptions, Keypoints, detect_features
 from raybundle.io.images import exif_focal_length_px, read_image
 from raybundle.io.workspace import CachedFeatures, FeatureCache, Fingerprint
@@ -111,8 +110,7 @@ def extract_features(
     if not isinstance(opts, FeatureOptions):
         raise TypeError(f"options must be a FeatureOptions, got {type(opts).__name__}")
     opts.check()
-    if not (isinstance(num_workers, int | np.integer) and not isinstance(num_workers, bool) and num_workers >= 1):
-        raise ValueError(f"num_workers must be an integer >= 1, got {num_workers!r}")
+    num_workers = check_num_workers(num_workers)
     paths = [os.fspath(p) for p in image_paths]
     cache = FeatureCache(workspace) if workspace is not None else None
     index = cache.load_index() if cache is not None else {}
@@ -137,8 +135,7 @@ def extract_features(
                 if progress is not None:
                     progress(done, len(paths))
         else:
-            pool = ProcessPoolExecutor(max_workers=min(int(num_workers), len(paths)),
-                                       mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
+            pool = process_pool(min(num_workers, len(paths)))
             try:
                 futures = {pool.submit(_extract_one, *job): i for i, job in enumerate(jobs)}
                 for fut in as_completed(futures):
@@ -147,7 +144,8 @@ def extract_features(
                     if progress is not None:
                         progress(done, len(paths))
             finally:
-                _shutdown(pool)
+                # Queued images are cancelled, so that Ctrl-C does not wait for all of them.
+                pool.shutdown(wait=True, cancel_futures=True)
     finally:
         # Even after Ctrl-C: the fingerprints gathered so far spare the next run from hashing those images again.
         if cache is not None and fingerprints:
@@ -199,19 +197,3 @@ def _extract_one(path: str, options: FeatureOptions, workspace: str | None, know
         except OSError as exc:
             log.warning("%s: cannot write the feature file (%s)", cache_path, exc)
     return _Outcome(ImageFeatures(path, width, height, focal, keypoints), fingerprint, None)
-
-
-def _init_worker() -> None:
-    """One thread per worker process: the pool already keeps the cores busy."""
-    cv2.setNumThreads(1)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:
-        pass
-
-
-def _shutdown(pool: Executor) -> None:
-    """Stop the pool; queued work is cancelled, so that Ctrl-C does not wait for every image to finish."""
-    pool.shutdown(wait=True, cancel_futures=True)

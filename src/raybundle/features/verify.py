@@ -1,0 +1,382 @@
+"""Geometric verification of matched image pairs, and the match graph that the incremental mapper starts from.
+
+Each pair's putative matches are fitted by ``raybundle.geometry.two_view.estimate_two_view_geometry`` (COLMAP-style
+model selection among E, F and H; Schönberger & Frahm, "Structure-from-Motion Revisited", CVPR 2016, §4.1); the
+inliers of the chosen model are the verified matches. ``match_images`` runs matching and verification over a list
+of pairs, as COLMAP's exhaustive / sequential matchers do, and returns a ``MatchGraph``: images are nodes, pairs
+with a non-degenerate configuration are edges.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from raybundle._validation import as_array, check_indices
+from raybundle.features._parallel import check_num_workers, process_pool
+from raybundle.features.detect import Keypoints
+from raybundle.features.extract import FeatureSet
+from raybundle.features.match import MatchOptions, match_descriptors
+from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.two_view import (
+    TwoViewConfiguration,
+    TwoViewGeometry,
+    TwoViewOptions,
+    estimate_two_view_geometry,
+)
+from raybundle.types import Camera
+
+__all__ = [
+    "MatchGraph",
+    "MatchGraphStatistics",
+    "MatchImagesOptions",
+    "VerifiedPair",
+    "match_images",
+    "verify_pairs",
+]
+
+log = logging.getLogger(__name__)
+
+Pair = tuple[int, int]
+ProgressCallback = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class MatchImagesOptions:
+    """How ``match_images`` matches and verifies.
+
+    match: ``MatchOptions`` for the descriptors. two_view: ``TwoViewOptions`` for the verification (its
+    ``min_inliers``, default 15, is the fewest inliers of a verified pair). min_num_matches: pairs with fewer
+    putative matches are not verified (DEGENERATE). Default 15 (COLMAP's ``min_num_matches``).
+    """
+
+    match: MatchOptions = field(default_factory=MatchOptions)
+    two_view: TwoViewOptions = field(default_factory=TwoViewOptions)
+    min_num_matches: int = 15
+
+    def check(self) -> None:
+        """Raise ValueError for a value out of range or of the wrong kind (in this or the nested options)."""
+        if not isinstance(self.match, MatchOptions):
+            raise ValueError(f"match must be a MatchOptions, got {type(self.match).__name__}")
+        if not isinstance(self.two_view, TwoViewOptions):
+            raise ValueError(f"two_view must be a TwoViewOptions, got {type(self.two_view).__name__}")
+        self.match.check()
+        self.two_view.check()
+        m = self.min_num_matches
+        if not (isinstance(m, int | np.integer) and not isinstance(m, bool) and m >= 0):
+            raise ValueError(f"min_num_matches must be an integer >= 0, got {m!r}")
+
+
+@dataclass(eq=False)
+class VerifiedPair:
+    """The verification of one image pair (image1, image2).
+
+    matches (K, 2) int64: the inlier matches, rows (keypoint index in image1, keypoint index in image2); empty when
+    DEGENERATE. configuration: the ``TwoViewConfiguration``. num_matches: the putative matches before
+    verification. cam2_from_cam1: the relative pose (‖t‖ = 1) for CALIBRATED pairs (and PLANAR ones with cameras;
+    a rotation with t = 0 for PANORAMIC), else None. geometry: the full ``TwoViewGeometry`` (F, E, H, message),
+    or None when the pair had too few matches to try.
+    """
+
+    image1: int
+    image2: int
+    matches: np.ndarray
+    configuration: TwoViewConfiguration
+    num_matches: int
+    cam2_from_cam1: Rigid3 | None
+    geometry: TwoViewGeometry | None
+    message: str = ""
+
+    @property
+    def num_inliers(self) -> int:
+        return len(self.matches)
+
+    @property
+    def is_verified(self) -> bool:
+        return self.configuration is not TwoViewConfiguration.DEGENERATE and self.num_inliers > 0
+
+
+def verify_pairs(
+    features: FeatureSet | Sequence[Keypoints],
+    matches: Mapping[Pair, np.ndarray],
+    cameras: Sequence[Camera | None] | None = None,
+    options: TwoViewOptions | None = None,
+    num_workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> dict[Pair, VerifiedPair]:
+    """Fit the two-view geometry of each matched pair: matches {(i, j): (K, 2) keypoint index pairs} ->
+    {(i, j): ``VerifiedPair``} for every pair given (DEGENERATE ones included).
+
+    features: a ``FeatureSet`` or one ``Keypoints`` per image. cameras: per image a ``Camera`` or None; a pair whose
+    two cameras are known is also fitted by E (and can be CALIBRATED, with a pose), else by F and H only. options:
+    ``TwoViewOptions``. num_workers: processes (1: here). progress: ``progress(done, total)`` after each pair.
+    Raises ValueError for out-of-range images or keypoints, a wrong number of cameras or bad options.
+    """
+    keypoints = _keypoints_of(features)
+    opts = TwoViewOptions() if options is None else options
+    if not isinstance(opts, TwoViewOptions):
+        raise TypeError(f"options must be a TwoViewOptions, got {type(opts).__name__}")
+    opts.check()
+    cams = _cameras_of(cameras, len(keypoints))
+    num_workers = check_num_workers(num_workers)
+    jobs = {}
+    for pair, m in matches.items():
+        i, j = _check_pair(pair, len(keypoints))
+        m = as_array(f"matches[{pair}]", m, (None, 2), dtype=np.int64)
+        check_indices(f"matches[{pair}][:, 0]", m[:, 0], len(keypoints[i]))
+        check_indices(f"matches[{pair}][:, 1]", m[:, 1], len(keypoints[j]))
+        jobs[(i, j)] = (i, j, m, keypoints[i].xy[m[:, 0]], keypoints[j].xy[m[:, 1]], cams[i], cams[j], opts)
+    results: dict[Pair, VerifiedPair] = {}
+    with _Runner(num_workers, len(jobs), progress) as run:
+        for pair, job in jobs.items():
+            run.submit(pair, job)
+        results.update(run.results())
+    return {pair: results[pair] for pair in jobs}
+
+
+def match_images(
+    features: FeatureSet | Sequence[Keypoints],
+    pairs,
+    options: MatchImagesOptions | None = None,
+    cameras: Sequence[Camera | None] | None = None,
+    num_workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> MatchGraph:
+    """Match and verify every pair: pairs (P, 2) image indices -> ``MatchGraph``.
+
+    Each pair is put in order (i < j) and matched by ``match_descriptors`` (here, where BLAS uses every core);
+    pairs with at least ``options.min_num_matches`` matches are verified by ``estimate_two_view_geometry``, in
+    ``num_workers`` processes while matching goes on (1: here). cameras: as for ``verify_pairs``; e.g.
+    ``features.cameras()`` (EXIF priors). progress: ``progress(done, total)`` after each verified pair.
+    Raises ValueError for bad pairs (out of range, i == j, repeated), cameras or options.
+    """
+    keypoints = _keypoints_of(features)
+    opts = MatchImagesOptions() if options is None else options
+    if not isinstance(opts, MatchImagesOptions):
+        raise TypeError(f"options must be a MatchImagesOptions, got {type(opts).__name__}")
+    opts.check()
+    n = len(keypoints)
+    pairs = as_array("pairs", pairs, (None, 2), dtype=np.int64)
+    check_indices("pairs", pairs.ravel(), n)
+    if np.any(pairs[:, 0] == pairs[:, 1]):
+        raise ValueError(f"pairs[{int(np.flatnonzero(pairs[:, 0] == pairs[:, 1])[0])}] pairs an image with itself")
+    ordered = np.sort(pairs, axis=1)
+    if len(np.unique(ordered, axis=0)) != len(ordered):
+        raise ValueError("pairs holds a pair twice")
+    cams = _cameras_of(cameras, n)
+    num_workers = check_num_workers(num_workers)
+    with _Runner(num_workers, len(ordered), progress) as run:
+        for i, j in ordered.tolist():
+            m = match_descriptors(keypoints[i].descriptors, keypoints[j].descriptors, opts.match)
+            if len(m) < opts.min_num_matches:
+                run.add((i, j), _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"))
+                continue
+            run.submit((i, j), (i, j, m, keypoints[i].xy[m[:, 0]], keypoints[j].xy[m[:, 1]], cams[i], cams[j],
+                                opts.two_view))
+        results = run.results()
+    verified = {p: r for p, r in results.items() if r.is_verified}
+    rejected = {p: r.message for p, r in results.items() if not r.is_verified}
+    return MatchGraph(n, dict(sorted(verified.items())), dict(sorted(rejected.items())))
+
+
+@dataclass(eq=False)
+class MatchGraphStatistics:
+    """Summary of a ``MatchGraph``: counts of pairs and inliers (min / median / max over verified pairs, 0 when
+    none), pairs per configuration (by value, e.g. "calibrated"), connected components (sizes, largest first;
+    isolated images count as components of one), degree (I,) int: verified pairs per image."""
+
+    num_images: int
+    num_pairs_tried: int
+    num_pairs_verified: int
+    inliers_min: int
+    inliers_median: float
+    inliers_max: int
+    configurations: dict[str, int]
+    component_sizes: list[int]
+    degree: np.ndarray
+
+    @property
+    def num_components(self) -> int:
+        return len(self.component_sizes)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict of the statistics."""
+        return {"num_images": self.num_images, "num_pairs_tried": self.num_pairs_tried,
+                "num_pairs_verified": self.num_pairs_verified,
+                "inliers": {"min": self.inliers_min, "median": self.inliers_median, "max": self.inliers_max},
+                "configurations": dict(self.configurations), "num_components": self.num_components,
+                "component_sizes": list(self.component_sizes), "degree": self.degree.tolist()}
+
+    def brief_report(self) -> str:
+        configs = ", ".join(f"{k} {v}" for k, v in self.configurations.items() if v)
+        return (f"{self.num_pairs_verified} of {self.num_pairs_tried} pairs verified ({configs or 'none'}); inliers "
+                f"per pair min {self.inliers_min} / median {self.inliers_median:g} / max {self.inliers_max}; "
+                f"{self.num_components} connected component(s) of {self.num_images} images, largest "
+                f"{self.component_sizes[0] if self.component_sizes else 0}")
+
+
+@dataclass(eq=False)
+class MatchGraph:
+    """Images and their verified pairs.
+
+    num_images: nodes 0 … I−1 (the order of the ``FeatureSet``). pairs: {(i, j): ``VerifiedPair``} with i < j, the
+    verified pairs only, sorted. rejected: {(i, j): message} for pairs tried but not verified.
+    """
+
+    num_images: int
+    pairs: dict[Pair, VerifiedPair]
+    rejected: dict[Pair, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __contains__(self, pair) -> bool:
+        i, j = pair
+        return (min(i, j), max(i, j)) in self.pairs
+
+    def matches_between(self, i: int, j: int) -> np.ndarray:
+        """Inlier matches (K, 2), columns (keypoint in i, keypoint in j), in either order of i and j; (0, 2) when
+        the pair is not verified."""
+        if (i, j) in self.pairs:
+            return self.pairs[(i, j)].matches
+        if (j, i) in self.pairs:
+            return self.pairs[(j, i)].matches[:, ::-1]
+        return np.zeros((0, 2), dtype=np.int64)
+
+    def neighbours(self, i: int) -> list[int]:
+        """The images verified with image i, sorted."""
+        return sorted(b if a == i else a for a, b in self.pairs if i in (a, b))
+
+    def degree(self) -> np.ndarray:
+        """Verified pairs per image (I,) int."""
+        deg = np.zeros(self.num_images, dtype=np.int64)
+        for i, j in self.pairs:
+            deg[i] += 1
+            deg[j] += 1
+        return deg
+
+    def connected_components(self) -> list[np.ndarray]:
+        """The image indices of each connected component, sorted, largest component first (ties: lowest image)."""
+        if self.num_images == 0:
+            return []
+        ij = np.array(list(self.pairs), dtype=np.int64).reshape(-1, 2)
+        adj = coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(self.num_images, self.num_images))
+        _, labels = connected_components(adj, directed=False)
+        comps = [np.flatnonzero(labels == c) for c in np.unique(labels)]
+        return sorted(comps, key=lambda c: (-len(c), int(c[0])))
+
+    def statistics(self) -> MatchGraphStatistics:
+        inliers = np.array([p.num_inliers for p in self.pairs.values()], dtype=np.int64)
+        configs = {c.value: 0 for c in TwoViewConfiguration}
+        for p in self.pairs.values():
+            configs[p.configuration.value] += 1
+        configs[TwoViewConfiguration.DEGENERATE.value] = len(self.rejected)
+        return MatchGraphStatistics(
+            num_images=self.num_images, num_pairs_tried=len(self.pairs) + len(self.rejected),
+            num_pairs_verified=len(self.pairs),
+            inliers_min=int(inliers.min()) if inliers.size else 0,
+            inliers_median=float(np.median(inliers)) if inliers.size else 0.0,
+            inliers_max=int(inliers.max()) if inliers.size else 0,
+            configurations=configs, component_sizes=[len(c) for c in self.connected_components()],
+            degree=self.degree())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def _verify_one(i: int, j: int, matches: np.ndarray, x1: np.ndarray, x2: np.ndarray, camera1: Camera | None,
+                camera2: Camera | None, options: TwoViewOptions) -> VerifiedPair:
+    """One pair: the two-view geometry of its matched keypoint positions x1, x2 (K, 2)."""
+    if camera1 is None or camera2 is None:
+        camera1 = camera2 = None
+    if len(matches) == 0:
+        return _degenerate(i, j, 0, "no matches")
+    geometry = estimate_two_view_geometry(x1, x2, camera1, camera2, options)
+    inliers = matches[geometry.inlier_mask] if geometry.configuration is not TwoViewConfiguration.DEGENERATE \
+        else np.zeros((0, 2), dtype=np.int64)
+    return VerifiedPair(i, j, inliers, geometry.configuration, len(matches), geometry.cam2_from_cam1, geometry,
+                        geometry.message)
+
+
+def _degenerate(i: int, j: int, num_matches: int, message: str) -> VerifiedPair:
+    return VerifiedPair(i, j, np.zeros((0, 2), dtype=np.int64), TwoViewConfiguration.DEGENERATE, num_matches, None,
+                        None, message)
+
+
+class _Runner:
+    """Runs ``_verify_one`` jobs here or in a process pool, keeps their results by pair, reports progress."""
+
+    def __init__(self, num_workers: int, total: int, progress: ProgressCallback | None) -> None:
+        self.total, self.progress, self.done = total, progress, 0
+        self._results: dict[Pair, VerifiedPair] = {}
+        self._futures = {}
+        self._pool = None
+        if num_workers > 1 and total > 1:
+            self._pool = process_pool(min(num_workers, total))
+
+    def __enter__(self) -> _Runner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def add(self, pair: Pair, result: VerifiedPair) -> None:
+        self._results[pair] = result
+        self.done += 1
+        if self.progress is not None:
+            self.progress(self.done, self.total)
+
+    def submit(self, pair: Pair, job: tuple) -> None:
+        if self._pool is None:
+            self.add(pair, _verify_one(*job))
+        else:
+            self._futures[self._pool.submit(_verify_one, *job)] = pair
+            self._collect(block=False)
+
+    def results(self) -> dict[Pair, VerifiedPair]:
+        self._collect(block=True)
+        return self._results
+
+    def _collect(self, block: bool) -> None:
+        for fut in [f for f in self._futures if block or f.done()]:
+            self.add(self._futures.pop(fut), fut.result())
+
+
+def _keypoints_of(features) -> list[Keypoints]:
+    if isinstance(features, FeatureSet):
+        return [im.keypoints for im in features.images]
+    kps = list(features)
+    for k, kp in enumerate(kps):
+        if not isinstance(kp, Keypoints):
+            raise TypeError(f"features[{k}] must be Keypoints, got {type(kp).__name__}")
+    return kps
+
+
+def _cameras_of(cameras, n: int) -> list[Camera | None]:
+    if cameras is None:
+        return [None] * n
+    cams = list(cameras)
+    if len(cams) != n:
+        raise ValueError(f"cameras must hold one entry per image ({n}), got {len(cams)}")
+    for k, cam in enumerate(cams):
+        if cam is not None and not isinstance(cam, Camera):
+            raise TypeError(f"cameras[{k}] must be a Camera or None, got {type(cam).__name__}")
+    return cams
+
+
+def _check_pair(pair, n: int) -> Pair:
+    try:
+        i, j = (int(v) for v in pair)
+    except (TypeError, ValueError):
+        raise ValueError(f"a pair must be two image indices, got {pair!r}") from None
+    if not (0 <= i < n and 0 <= j < n) or i == j:
+        raise ValueError(f"pair {pair!r} must be two different images in [0, {n})")
+    return i, j
