@@ -39,6 +39,9 @@ class FeatureOptions:
     edge_threshold: reject edge-like extrema whose principal-curvature ratio exceeds this (``edgeThreshold``).
         Default 10.0 (OpenCV).
     sigma: blur of the base octave's first layer, pixels (``sigma``). Default 1.6 (OpenCV).
+    precise_upscale: upsample the image for the first octave so that pixel x maps to 2x (OpenCV's
+        ``enable_precise_upscale``). Default True; OpenCV's default (False) shifts every keypoint by +0.25 px in x
+        and y against the package's pixel convention.
     """
 
     max_num_features: int = 8192
@@ -48,6 +51,7 @@ class FeatureOptions:
     peak_threshold: float = 0.04
     edge_threshold: float = 10.0
     sigma: float = 1.6
+    precise_upscale: bool = True
 
     def check(self) -> None:
         """Raise ValueError for a value out of range or of the wrong kind."""
@@ -55,7 +59,7 @@ class FeatureOptions:
             value = getattr(self, name)
             if not (_is_int(value) and value >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("root_sift", "upright"):
+        for name in ("root_sift", "upright", "precise_upscale"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not (_is_real(self.peak_threshold) and math.isfinite(self.peak_threshold) and self.peak_threshold >= 0):
@@ -120,7 +124,8 @@ def detect_features(image, options: FeatureOptions | None = None) -> Keypoints:
     if min(image.shape) == 0:
         return Keypoints.empty()
     sift = cv2.SIFT_create(nfeatures=0, nOctaveLayers=opts.num_octave_layers, contrastThreshold=opts.peak_threshold,
-                           edgeThreshold=opts.edge_threshold, sigma=opts.sigma)
+                           edgeThreshold=opts.edge_threshold, sigma=opts.sigma,
+                           enable_precise_upscale=opts.precise_upscale)
     image = np.ascontiguousarray(image)
     # detect, keep the strongest, then describe only those: building the scale space twice costs less than
     # describing every detection of a large image when only max_num_features are kept.

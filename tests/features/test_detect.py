@@ -1,0 +1,123 @@
+"""Tests for raybundle.features.detect: SIFT / RootSIFT keypoints of real images, against OpenCV's own SIFT."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from raybundle.features.detect import FeatureOptions, Keypoints, detect_features, normalize_descriptors
+from raybundle.io.images import read_image
+
+OPTIONS = FeatureOptions(max_num_features=2000)
+
+
+@pytest.fixture(scope="module")
+def image(datasets) -> np.ndarray:
+    return read_image(datasets / "wpi_rbe549_p3data_unityhall" / "images" / "1.png")
+
+
+def test_shapes_and_count_bound(image):
+    kp = detect_features(image, OPTIONS)
+    assert isinstance(kp, Keypoints)
+    n = len(kp)
+    assert 1000 < n <= 2000  # the image has about 2040 SIFT keypoints at the default thresholds
+    assert kp.xy.shape == (n, 2) and kp.xy.dtype == np.float64
+    assert kp.scale.shape == (n,) and kp.orientation.shape == (n,)
+    assert kp.descriptors.shape == (n, 128) and kp.descriptors.dtype == np.float32
+    h, w = image.shape
+    assert np.all((kp.xy >= -0.5) & (kp.xy <= [w - 0.5, h - 0.5]))
+    assert np.all(kp.scale > 0)
+    assert np.all((kp.orientation >= 0) & (kp.orientation < 2 * np.pi))
+    small = detect_features(image, FeatureOptions(max_num_features=300))
+    assert len(small) == 300
+
+
+def test_strongest_kept_and_matches_opencv(image):
+    """The kept keypoints are OpenCV's strongest by response, at OpenCV's positions, sizes and angles."""
+    sift = cv2.SIFT_create(enable_precise_upscale=True)
+    kps = sift.detect(image, None)
+    kps = sorted(kps, key=lambda k: -k.response)[:300]
+    ref = {(round(k.pt[0], 3), round(k.pt[1], 3), round(k.size / 2, 3), round(np.radians(k.angle) % (2 * np.pi), 3))
+           for k in kps}
+    kp = detect_features(image, FeatureOptions(max_num_features=300, root_sift=False))
+    ours = {tuple(np.round(v, 3)) for v in np.column_stack([kp.xy, kp.scale, kp.orientation])}
+    assert len(ours & ref) >= 295  # equal up to ties in response at the cut
+    # Descriptors: OpenCV's, L2-normalised.
+    _, d_cv = sift.compute(image, kps)
+    order = {(round(k.pt[0], 3), round(k.pt[1], 3), round(k.angle, 2)): r for r, k in enumerate(kps)}
+    hits = 0
+    for x, y, a, d in zip(kp.xy[:, 0], kp.xy[:, 1], np.degrees(kp.orientation), kp.descriptors, strict=True):
+        r = order.get((round(x, 3), round(y, 3), round(a % 360, 2)))
+        if r is not None:
+            np.testing.assert_allclose(d, d_cv[r] / np.linalg.norm(d_cv[r]), atol=1e-6)
+            hits += 1
+    assert hits >= 250
+
+
+def test_root_sift_property(image):
+    kp = detect_features(image, OPTIONS)
+    d = kp.descriptors
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-5)
+    assert np.all(d >= 0)
+    # Squaring gives back an L1-normalised histogram: the RootSIFT of L2 SIFT is the same vector.
+    np.testing.assert_allclose((d ** 2).sum(axis=1), 1.0, atol=1e-5)
+    plain = detect_features(image, FeatureOptions(max_num_features=2000, root_sift=False))
+    np.testing.assert_allclose(np.linalg.norm(plain.descriptors, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(normalize_descriptors(plain.descriptors, root_sift=True), d, atol=1e-5)
+    np.testing.assert_array_equal(plain.xy, kp.xy)
+
+
+def test_upright_merges_orientations(image):
+    kp = detect_features(image, FeatureOptions(max_num_features=100000, upright=True))
+    full = detect_features(image, FeatureOptions(max_num_features=100000))
+    assert np.all(kp.orientation == 0)
+    # One keypoint per location: SIFT's orientation copies are merged.
+    assert len(np.unique(np.column_stack([kp.xy, kp.scale]), axis=0)) == len(kp)
+    assert len(np.unique(np.column_stack([full.xy, full.scale]), axis=0)) == len(kp) < len(full)
+    np.testing.assert_allclose(np.linalg.norm(kp.descriptors, axis=1), 1.0, atol=1e-5)
+
+
+def test_half_turn_equivariance(image):
+    """Turning the image by 180° maps (x, y) to (w − 1 − x, h − 1 − y) in the package's pixel convention: the
+    keypoints follow to a small fraction of a pixel, their orientations turn by π and descriptors stay the same."""
+    opts = FeatureOptions(max_num_features=100000)
+    kp = detect_features(image, opts)
+    kr = detect_features(np.ascontiguousarray(image[::-1, ::-1]), opts)
+    h, w = image.shape
+    mapped = np.column_stack([w - 1 - kp.xy[:, 0], h - 1 - kp.xy[:, 1]])
+    dist = np.linalg.norm(mapped[:, None] - kr.xy[None], axis=2)
+    j = dist.argmin(axis=1)
+    near = dist[np.arange(len(kp)), j] < 0.05
+    assert near.mean() > 0.8  # measured 91 %; with OpenCV's default upscaling 0.1 %, all off by (0.5, 0.5)
+    turn = np.mod(kr.orientation[j[near]] - kp.orientation[near], 2 * np.pi)
+    assert np.median(np.abs(turn - np.pi)) < 1e-3
+    same = np.einsum("ij,ij->i", kp.descriptors[near], kr.descriptors[j[near]])
+    assert np.median(same) > 0.99
+
+
+def test_empty_and_blank_images():
+    assert len(detect_features(np.zeros((0, 0), np.uint8))) == 0
+    blank = detect_features(np.full((64, 64), 128, np.uint8))
+    assert len(blank) == 0 and blank.descriptors.shape == (0, 128)
+
+
+def test_bad_input(image):
+    with pytest.raises(ValueError, match="uint8"):
+        detect_features(image.astype(np.float32))
+    with pytest.raises(ValueError, match=r"\(H, W\)"):
+        detect_features(np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(TypeError):
+        detect_features(image, {"max_num_features": 10})
+    for bad in (dict(max_num_features=0), dict(max_num_features=2.5), dict(root_sift=1), dict(peak_threshold=-1),
+                dict(edge_threshold=0), dict(sigma=float("nan")), dict(num_octave_layers=0), dict(precise_upscale=None)):
+        with pytest.raises(ValueError):
+            FeatureOptions(**bad).check()
+    with pytest.raises(ValueError, match="descriptors"):
+        Keypoints(np.zeros((2, 2)), np.zeros(2), np.zeros(2), np.zeros((3, 128)))
+
+
+def test_cache_key_changes_with_options():
+    assert FeatureOptions().cache_key() == FeatureOptions().cache_key()
+    assert FeatureOptions().cache_key() != FeatureOptions(upright=True).cache_key()
+    assert FeatureOptions().cache_key() != FeatureOptions(max_num_features=100).cache_key()
