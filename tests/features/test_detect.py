@@ -110,7 +110,8 @@ def test_bad_input(image):
     with pytest.raises(TypeError):
         detect_features(image, {"max_num_features": 10})
     for bad in (dict(max_num_features=0), dict(max_num_features=2.5), dict(root_sift=1), dict(peak_threshold=-1),
-                dict(edge_threshold=0), dict(sigma=float("nan")), dict(num_octave_layers=0), dict(precise_upscale=None)):
+                dict(edge_threshold=0), dict(sigma=float("nan")), dict(num_octave_layers=0),
+                dict(precise_upscale=None)):
         with pytest.raises(ValueError):
             FeatureOptions(**bad).check()
     with pytest.raises(ValueError, match="descriptors"):
