@@ -1,0 +1,141 @@
+"""Tests for raybundle.features.match: against cv2.BFMatcher on real SIFT descriptors, and edge cases."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors
+from raybundle.features.match import MatchOptions, match_descriptors
+from raybundle.io.images import read_image
+
+
+@pytest.fixture(scope="module")
+def descriptors(datasets) -> tuple[np.ndarray, np.ndarray]:
+    folder = datasets / "wpi_rbe549_p3data_unityhall" / "images"
+    opts = FeatureOptions(max_num_features=2000)
+    return tuple(detect_features(read_image(folder / f"{k}.png"), opts).descriptors for k in (1, 2))
+
+
+def _opencv(d1, d2, ratio: float, mutual: bool) -> set[tuple[int, int]]:
+    """Ratio test on cv2.BFMatcher.knnMatch(k=2), and OpenCV's own nearest neighbours backwards for the check."""
+    bf = cv2.BFMatcher(cv2.NORM_L2)
+    fwd = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(d1, d2, k=2)
+           if len(m) == 2 and m[0].distance < ratio * m[1].distance}
+    if mutual:
+        back = {m.queryIdx: m.trainIdx for m in bf.match(d2, d1)}
+        fwd = {i: j for i, j in fwd.items() if back.get(j) == i}
+    return set(fwd.items())
+
+
+@pytest.mark.parametrize("mutual", [False, True])
+@pytest.mark.parametrize("ratio", [0.7, 0.8, 0.9])
+def test_agrees_with_opencv_bfmatcher(descriptors, ratio, mutual):
+    d1, d2 = descriptors
+    ours = match_descriptors(d1, d2, MatchOptions(ratio=ratio, mutual=mutual))
+    ref = _opencv(d1, d2, ratio, mutual)
+    got = set(map(tuple, ours.tolist()))
+    assert len(ref) > 250
+    assert len(got & ref) >= 0.99 * len(got | ref)  # measured: identical sets
+
+
+def test_general_descriptors_agree_with_opencv(descriptors):
+    """Descriptors that are not unit vectors take the ‖a‖² + ‖b‖² − 2ab path: raw-SIFT-like scale 512."""
+    d1, d2 = (d * 512 for d in descriptors)
+    ours = set(map(tuple, match_descriptors(d1, d2, MatchOptions(ratio=0.8, mutual=True)).tolist()))
+    ref = _opencv(d1, d2, 0.8, True)
+    assert len(ours & ref) >= 0.99 * len(ours | ref)
+
+
+def test_output_shape_order_and_uniqueness(descriptors):
+    d1, d2 = descriptors
+    m = match_descriptors(d1, d2)
+    assert m.ndim == 2 and m.shape[1] == 2 and m.dtype == np.int64
+    assert np.all(np.diff(m[:, 0]) > 0)  # sorted by i, i unique
+    assert len(np.unique(m[:, 1])) == len(m)  # mutual: j unique
+    assert m[:, 0].max() < len(d1) and m[:, 1].max() < len(d2)
+    # Mutual: i is j's nearest neighbour in d1 too (the ratio test is one-way, from d1 to d2, as in OpenCV-style
+    # ratio + cross-check; matching d2 to d1 may therefore give a slightly different set).
+    d = 2.0 - 2.0 * d1.astype(np.float64) @ d2.T.astype(np.float64)
+    np.testing.assert_array_equal(d[:, m[:, 1]].argmin(axis=0), m[:, 0])
+    np.testing.assert_array_equal(d[m[:, 0]].argmin(axis=1), m[:, 1])
+
+
+def test_block_size_does_not_change_the_result(descriptors):
+    d1, d2 = descriptors[0][:500], descriptors[1]
+    ref = match_descriptors(d1, d2)
+    for block in (1, 7, 333, 5000):
+        np.testing.assert_array_equal(match_descriptors(d1, d2, MatchOptions(block_size=block)), ref)
+
+
+def test_max_distance(descriptors):
+    d1, d2 = descriptors
+    m = match_descriptors(d1, d2, MatchOptions(max_distance=0.4))
+    dist = np.linalg.norm(d1[m[:, 0]] - d2[m[:, 1]], axis=1)
+    assert len(m) > 0 and np.all(dist <= 0.4 + 1e-6)
+    unlimited = match_descriptors(d1, d2)
+    assert set(map(tuple, m.tolist())) <= set(map(tuple, unlimited.tolist()))
+    assert len(m) < len(unlimited)
+
+
+def _unit(rng, n: int) -> np.ndarray:
+    return normalize_descriptors(rng.random((n, 128)).astype(np.float32), root_sift=False)
+
+
+def test_edge_cases():
+    rng = np.random.default_rng(0)
+    a = _unit(rng, 5)
+    empty = np.zeros((0, 128), np.float32)
+    for x, y in ((empty, a), (a, empty), (empty, empty)):
+        m = match_descriptors(x, y)
+        assert m.shape == (0, 2) and m.dtype == np.int64
+    # One candidate: no second neighbour, the ratio test passes; the mutual check keeps the closest query only.
+    one = a[2:3] + 0.01
+    one /= np.linalg.norm(one)
+    np.testing.assert_array_equal(match_descriptors(a, one), [[2, 0]])
+    assert len(match_descriptors(a, one, MatchOptions(mutual=False))) == 5
+    np.testing.assert_array_equal(match_descriptors(a[3:4], a), [[0, 3]])
+
+
+def test_duplicates():
+    rng = np.random.default_rng(1)
+    a = _unit(rng, 6)
+    # A duplicated target is ambiguous: the ratio test rejects it (as OpenCV's knnMatch + ratio does).
+    b = np.vstack([a, a[4:5]])
+    m = match_descriptors(a, b, MatchOptions(mutual=False))
+    assert 4 not in m[:, 0]
+    assert set(map(tuple, m.tolist())) == {(i, i) for i in range(6) if i != 4}
+    # A duplicated query: without the mutual check both rows match; with it only the first one.
+    q = np.vstack([a, a[1:2]])
+    m = match_descriptors(q, a, MatchOptions(mutual=False))
+    assert {(1, 1), (6, 1)} <= set(map(tuple, m.tolist()))
+    m = match_descriptors(q, a, MatchOptions(mutual=True))
+    assert (1, 1) in set(map(tuple, m.tolist())) and 6 not in m[:, 0]
+
+
+def test_ratio_one_keeps_every_nearest_neighbour():
+    rng = np.random.default_rng(2)
+    a, b = _unit(rng, 40), _unit(rng, 30)
+    m = match_descriptors(a, b, MatchOptions(ratio=1.0, mutual=False))
+    d = np.linalg.norm(a[:, None] - b[None], axis=2)
+    np.testing.assert_array_equal(m, np.column_stack([np.arange(40), d.argmin(axis=1)]))
+
+
+def test_bad_input():
+    rng = np.random.default_rng(3)
+    a = _unit(rng, 4)
+    with pytest.raises(ValueError, match="descriptor length"):
+        match_descriptors(a, a[:, :64])
+    with pytest.raises(ValueError, match="d1"):
+        match_descriptors(a[0], a)
+    bad = a.copy()
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        match_descriptors(a, bad)
+    with pytest.raises(TypeError):
+        match_descriptors(a, a, {"ratio": 0.8})
+    for opts in (dict(ratio=0), dict(ratio=1.5), dict(mutual="yes"), dict(max_distance=-1), dict(block_size=0),
+                 dict(block_size=2.0)):
+        with pytest.raises(ValueError):
+            MatchOptions(**opts).check()
