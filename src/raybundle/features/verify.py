@@ -10,6 +10,7 @@ with a non-degenerate configuration are edges.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -317,6 +318,7 @@ class _Runner:
         self.total, self.progress, self.done = total, progress, 0
         self._results: dict[Pair, VerifiedPair] = {}
         self._futures = {}
+        self._finished: deque = deque()
         self._pool = None
         if num_workers > 1 and total > 1:
             self._pool = process_pool(min(num_workers, total))
@@ -337,16 +339,22 @@ class _Runner:
     def submit(self, pair: Pair, job: tuple) -> None:
         if self._pool is None:
             self.add(pair, _verify_one(*job))
-        else:
-            self._futures[self._pool.submit(_verify_one, *job)] = pair
-            self._collect(block=False)
+            return
+        fut = self._pool.submit(_verify_one, *job)
+        self._futures[fut] = pair
+        # The callback runs in the pool's thread; deque.append is atomic, and results are taken here.
+        fut.add_done_callback(self._finished.append)
+        self._drain()
 
     def results(self) -> dict[Pair, VerifiedPair]:
-        self._collect(block=True)
+        for fut in list(self._futures):
+            fut.result()  # wait; raises a worker's exception here
+        self._drain()
         return self._results
 
-    def _collect(self, block: bool) -> None:
-        for fut in [f for f in self._futures if block or f.done()]:
+    def _drain(self) -> None:
+        while self._finished:
+            fut = self._finished.popleft()
             self.add(self._futures.pop(fut), fut.result())
 
 
