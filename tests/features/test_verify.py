@@ -90,6 +90,10 @@ def test_match_images_graph_and_statistics(unity):
         assert p.matches[:, 0].max() < len(fs[i].keypoints) and p.matches[:, 1].max() < len(fs[j].keypoints)
     np.testing.assert_array_equal(graph.matches_between(2, 0), graph.pairs[(0, 2)].matches[:, ::-1])
     assert graph.neighbours(1) == [0, 2]
+    inlier_matches = graph.inlier_matches()
+    assert list(inlier_matches) == list(graph.pairs)
+    assert all(inlier_matches[k] is p.matches for k, p in graph.pairs.items())
+    assert fs.num_keypoints == [len(im.keypoints) for im in fs.images]
     stats = graph.statistics()
     assert isinstance(stats, MatchGraphStatistics)
     inl = sorted(p.num_inliers for p in graph.pairs.values())

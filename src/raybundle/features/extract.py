@@ -82,6 +82,11 @@ class FeatureSet:
         return [im.path for im in self.images]
 
     @property
+    def num_keypoints(self) -> list[int]:
+        """Keypoints per image (I,)."""
+        return [len(im.keypoints) for im in self.images]
+
+    @property
     def num_from_cache(self) -> int:
         return sum(im.from_cache for im in self.images)
 

@@ -249,6 +249,10 @@ class MatchGraph:
             return self.pairs[(j, i)].matches[:, ::-1]
         return np.zeros((0, 2), dtype=np.int64)
 
+    def inlier_matches(self) -> dict[Pair, np.ndarray]:
+        """{(i, j): (K, 2) inlier matches} of the verified pairs: the input of ``raybundle.sfm.tracks.build_tracks``."""
+        return {pair: p.matches for pair, p in self.pairs.items()}
+
     def neighbours(self, i: int) -> list[int]:
         """The images verified with image i, sorted."""
         return sorted(b if a == i else a for a, b in self.pairs if i in (a, b))
