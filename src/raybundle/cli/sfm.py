@@ -1,0 +1,174 @@
+"""``raybundle sfm``: a folder of photographs (or the seed's matching files) in, sparse models out."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sfm", help="incremental structure from motion on a folder of images",
+                       description="Recover cameras and a sparse 3D model from a folder of photographs. Writes "
+                                   "OUTPUT/sparse/N/ (COLMAP binary and text), OUTPUT/points.ply, "
+                                   "OUTPUT/reconstruction.png and OUTPUT/report.json.")
+    p.add_argument("images", help="folder of images (.jpg, .png, ...)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--camera-model", default=None,
+                   help="SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL (default), RADIAL or OPENCV")
+    p.add_argument("--calibration", help="file with a known K (3 rows of 3 numbers); held fixed unless "
+                                         "--refine-calibration")
+    p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
+    p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
+    p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
+    p.add_argument("--max-features", type=positive_int, default=8192, help="SIFT keypoints per image")
+    p.add_argument("--matches", help="folder of RBE549 matchingI.txt files to use instead of extracted features")
+    p.add_argument("--workspace", help="feature cache folder (default OUTPUT/workspace)")
+    p.add_argument("--threads", type=positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--per-image-camera", action="store_true", help="one camera per image instead of shared")
+    p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
+    p.add_argument("--json", action="store_true", help="print the report on standard output")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(run=run_sfm)
+
+
+def _progress_factory(enabled: bool):
+    from raybundle.progress import Progress
+
+    def make(label: str, total: int):
+        return Progress(total, label, enabled=enabled, stream=sys.stderr)
+
+    return make
+
+
+def run_sfm(args) -> int:
+    from raybundle.errors import InputError
+    from raybundle.io.calibration import read_calibration
+    from raybundle.io.images import list_images
+    from raybundle.sfm.pipeline import SfmOptions, reconstruct_from_matches, reconstruct_images
+
+    say = (lambda *a: None) if args.quiet or args.json else (lambda line: print(line, flush=True))
+    try:
+        paths = list_images(args.images)
+        calibration = read_calibration(args.calibration) if args.calibration else None
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    if len(paths) < 2:
+        return fail(f"{args.images}: found {len(paths)} image(s); need at least two", EXIT_BAD_INPUT)
+    if args.matches and not os.path.isdir(args.matches):
+        return fail(f"--matches {args.matches}: no such folder", EXIT_BAD_INPUT)
+    try:
+        os.makedirs(args.output, exist_ok=True)
+    except OSError as exc:
+        return fail(f"-o {args.output}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
+    try:
+        options = SfmOptions(camera_model=args.camera_model, matcher=args.matcher, sequential_overlap=args.overlap,
+                             max_num_features=args.max_features, refine_calibration=args.refine_calibration,
+                             shared_camera=False if args.per_image_camera else None,
+                             num_workers=args.threads or os.cpu_count() or 1)
+        options.check()
+    except ValueError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    workspace = args.workspace or os.path.join(args.output, "workspace")
+    try:
+        if args.matches:
+            result = reconstruct_from_matches(args.matches, paths, options, calibration, say)
+        else:
+            result = reconstruct_images(paths, options, workspace, calibration, say,
+                                        _progress_factory(not (args.quiet or args.json)))
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    except ValueError as exc:
+        return fail(str(exc), EXIT_FAILURE)
+    mapping = result.mapping
+    if not mapping.models:
+        return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
+                    "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
+    from raybundle.io.atomic import atomic_write
+
+    report = _report(result, args)
+    try:
+        written = _write_models(mapping, args.output, plot=not args.no_plot)
+        with atomic_write(os.path.join(args.output, "report.json")) as fh:
+            json.dump(report, fh, indent=2)
+    except OSError as exc:
+        return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    best = report["models"][0]
+    say(f"model: {best['registered_images']}/{len(result.image_paths)} images, {best['points']} points, "
+        f"{best['observations']} observations, mean track length {best['mean_track_length']:.2f}, mean "
+        f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
+    for path in [*written, os.path.join(args.output, "report.json")]:
+        say(f"wrote {path}")
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return EXIT_OK
+
+
+def _write_models(mapping, output: str, plot: bool) -> list[str]:
+    """sparse/N/ for every model (COLMAP binary and text), then points.ply and reconstruction.png of the best."""
+    import numpy as np
+
+    from raybundle.camera.frustum import camera_frustum_wireframe
+    from raybundle.io.colmap import write_model
+    from raybundle.io.ply import write_ply
+    from raybundle.sfm.plot import plot_reconstruction
+
+    written = []
+    for k, rec in enumerate(mapping.models):
+        folder = os.path.join(output, "sparse", str(k))
+        os.makedirs(folder, exist_ok=True)
+        write_model(rec, folder, binary=True)
+        write_model(rec, folder, binary=False)
+        written.append(folder)
+    best = mapping.models[0]
+    points = np.stack([p.xyz for p in best.points.values()])
+    colors = np.stack([p.color for p in best.points.values()])
+    centers = np.stack(list(best.camera_centers().values()))
+    # Frusta a twentieth of the scene's extent, so that they show without hiding the points.
+    size = 0.05 * float(np.linalg.norm(np.percentile(points, 95, axis=0) - np.percentile(points, 5, axis=0)))
+    size = size if size > 0 else 0.05 * float(np.ptp(centers)) or 1.0
+    vertices, edges = [points], []
+    offset = len(points)
+    for iid in best.registered_image_ids():
+        im = best.images[iid]
+        frame = camera_frustum_wireframe(best.cameras[im.camera_id], im.cam_from_world, size)
+        vertices.append(frame.vertices)
+        edges.append(frame.edges + offset)
+        offset += len(frame.vertices)
+    frusta_colors = np.tile(np.array([[255, 0, 0]], np.uint8), (offset - len(points), 1))
+    ply = os.path.join(output, "points.ply")
+    write_ply(ply, np.vstack(vertices), np.vstack([colors, frusta_colors]), edges=np.vstack(edges))
+    written.append(ply)
+    if plot:
+        png = os.path.join(output, "reconstruction.png")
+        plot_reconstruction(best, png, title=f"{best.num_registered_images} cameras, {best.num_points} points")
+        written.append(png)
+    return written
+
+
+def _report(result, args) -> dict:
+    models = []
+    for rec in result.mapping.models:
+        models.append({
+            "registered_images": rec.num_registered_images,
+            "images": [rec.images[i].name for i in rec.registered_image_ids()],
+            "points": rec.num_points,
+            "observations": rec.num_observations,
+            "mean_track_length": rec.mean_track_length,
+            "mean_reprojection_error_px": rec.mean_reprojection_error,
+            "cameras": {str(c): {"model": cam.model, "params": cam.params.tolist(), "width": cam.width,
+                                 "height": cam.height} for c, cam in rec.cameras.items()},
+        })
+    names = [os.path.basename(p) for p in result.image_paths]
+    return {
+        "images_dir": args.images,
+        "num_images": len(result.image_paths),
+        "failed_images": result.failed_images,
+        "unregistered_images": [names[i] for i in result.mapping.unregistered],
+        "models": models,
+        "match_graph": result.match_statistics,
+        "seconds": result.seconds,
+        "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
+    }

@@ -1,0 +1,70 @@
+"""Local and global bundle adjustment of a model under construction (COLMAP's AdjustLocalBundle /
+AdjustGlobalBundle), on raybundle's own solver."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from raybundle.camera.models import get_camera_model
+from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.options import SolverOptions
+from raybundle.optim.problem import BundleConfig, Gauge
+from raybundle.optim.summary import BundleSummary
+from raybundle.robust.loss import Loss
+from raybundle.sfm.options import MapperOptions
+from raybundle.sfm.state import MapperState
+
+
+def held_intrinsics(model: str, options: MapperOptions, refine: bool) -> list[str]:
+    """Parameter names of ``model`` that stay constant: all when not ``refine``, else per the options."""
+    names = list(get_camera_model(model).param_names)
+    if not refine:
+        return names
+    held = []
+    for name in names:
+        is_focal = name in ("f", "fx", "fy")
+        is_principal = name in ("cx", "cy")
+        if (is_focal and not options.refine_focal_length) or (is_principal and not options.refine_principal_point) \
+                or (not is_focal and not is_principal and not options.refine_extra_params):
+            held.append(name)
+    return held
+
+
+def adjust(state: MapperState, options: MapperOptions, variable_images: list[int] | None,
+           refine_intrinsics: bool, max_iterations: int) -> BundleSummary | None:
+    """Adjust the poses of ``variable_images`` (input indices; None: every registered image) and the points they
+    see; other registered images that see those points enter with constant poses. Intrinsics are refined only
+    with ``refine_intrinsics``. Returns the summary (None when there is nothing to adjust)."""
+    rec = state.rec
+    if variable_images is None:
+        point_ids = list(rec.points)
+        image_ids = rec.registered_image_ids()
+    else:
+        point_ids = sorted({int(p) for v in variable_images for p in rec.images[v + 1].point3d_ids if p >= 0})
+        image_ids = None
+    if not point_ids:
+        return None
+    problem, index = rec.to_bundle_problem(image_ids, point_ids)
+    variable_ids = None if variable_images is None else {v + 1 for v in variable_images}
+    constant = set() if variable_ids is None else {r for r, i in enumerate(index.image_ids.tolist())
+                                                   if i not in variable_ids}
+    intrinsics = {c: held_intrinsics(cam.model, options, refine_intrinsics) for c, cam in enumerate(problem.cameras)}
+    config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics,
+                          gauge=Gauge.FIX_FIRST_POSE if not constant else Gauge.FREE)
+    solver = SolverOptions(loss=Loss.parse(options.loss), max_num_iterations=max_iterations)
+    summary = bundle_adjust(problem, config, solver)
+    rec.update_from_bundle_problem(problem, index)
+    return summary
+
+
+def neighbours(state: MapperState, image: int, count: int) -> list[int]:
+    """The ``count`` registered images sharing the most points with ``image`` (input indices)."""
+    rec = state.rec
+    shared: Counter = Counter()
+    for p in rec.images[image + 1].point3d_ids[rec.images[image + 1].point3d_ids >= 0].tolist():
+        for i in np.unique(rec.points[p].track_image_ids).tolist():
+            if i != image + 1:
+                shared[i - 1] += 1
+    return [i for i, _ in shared.most_common(count)]

@@ -1,0 +1,85 @@
+"""Options of the incremental mapper (names and defaults after COLMAP's IncrementalMapperOptions)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from raybundle.robust.loss import Loss
+
+
+@dataclass(frozen=True)
+class MapperOptions:
+    """How ``incremental_mapping`` grows a model.
+
+    init_min_num_inliers: fewest essential-matrix inliers in front of both cameras for an initial pair (50).
+    init_tri_angles_deg: the median triangulation angle an initial pair must reach, tried in this order: the
+        widest baseline that exists wins, narrower ones are the fallback (16, 8, 4, 2; COLMAP starts at 16).
+    init_max_error_px: Sampson threshold of the initial pair's essential matrix (4.0).
+    init_max_pairs: initial pairs tried, most inliers first (50).
+    abs_pose_max_error_px: reprojection threshold of PnP RANSAC when registering an image (12.0, COLMAP's).
+    abs_pose_min_num_inliers: fewest PnP inliers to register an image (30).
+    abs_pose_min_inlier_ratio: fewest PnP inliers as a share of its 2D–3D correspondences (0.25).
+    max_reg_trials: candidate images tried, best first, before the model is declared finished (10).
+    tri_min_angle_deg: a point's largest triangulation angle must reach this (1.5).
+    max_reproj_error_px: observations with a larger reprojection error are filtered out (4.0).
+    local_ba_num_images: the new image and its most-connected registered neighbours adjusted together (6).
+    local_ba_max_iterations, global_ba_max_iterations: Levenberg–Marquardt iterations (25, 50).
+    global_ba_ratio: a global adjustment runs whenever the number of registered images or of points has grown by
+        this factor since the last one (1.1).
+    loss: robust loss of every adjustment ("soft_l1:1": soft L1 with a 1 px scale).
+    refine_focal_length, refine_extra_params, refine_principal_point: which intrinsics the global adjustments
+        refine (True, True, False, as COLMAP). ``fixed_intrinsics`` in ``incremental_mapping`` overrides them.
+    min_model_size: fewest registered images for a model to be kept (3).
+    multiple_models: when the model stops growing, start another one from the images left (True).
+    seed: RANSAC seed (0).
+    """
+
+    init_min_num_inliers: int = 50
+    init_tri_angles_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0)
+    init_max_error_px: float = 4.0
+    init_max_pairs: int = 50
+    abs_pose_max_error_px: float = 12.0
+    abs_pose_min_num_inliers: int = 30
+    abs_pose_min_inlier_ratio: float = 0.25
+    max_reg_trials: int = 10
+    tri_min_angle_deg: float = 1.5
+    max_reproj_error_px: float = 4.0
+    local_ba_num_images: int = 6
+    local_ba_max_iterations: int = 25
+    global_ba_max_iterations: int = 50
+    global_ba_ratio: float = 1.1
+    loss: str = "soft_l1:1"
+    refine_focal_length: bool = True
+    refine_extra_params: bool = True
+    refine_principal_point: bool = False
+    min_model_size: int = 3
+    multiple_models: bool = True
+    seed: int = 0
+
+    def check(self) -> None:
+        """Raise ValueError naming the first bad option."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("int", "float") and not (isinstance(value, int | float) and math.isfinite(value)):
+                raise ValueError(f"{f.name} must be a finite number, got {value!r}")
+            if f.type == "bool" and not isinstance(value, bool):
+                raise ValueError(f"{f.name} must be a bool, got {value!r}")
+        positive = ("init_min_num_inliers", "init_max_error_px", "init_max_pairs", "abs_pose_max_error_px",
+                    "abs_pose_min_num_inliers", "max_reg_trials", "max_reproj_error_px", "local_ba_num_images",
+                    "min_model_size")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not self.init_tri_angles_deg or any(not 0 < a < 90 for a in self.init_tri_angles_deg):
+            raise ValueError(f"init_tri_angles_deg must be angles in (0, 90), got {self.init_tri_angles_deg!r}")
+        if not 0 <= self.abs_pose_min_inlier_ratio <= 1:
+            raise ValueError(f"abs_pose_min_inlier_ratio must lie in [0, 1], got {self.abs_pose_min_inlier_ratio}")
+        if not 0 <= self.tri_min_angle_deg < 90:
+            raise ValueError(f"tri_min_angle_deg must lie in [0, 90), got {self.tri_min_angle_deg}")
+        if self.global_ba_ratio <= 1:
+            raise ValueError(f"global_ba_ratio must exceed 1, got {self.global_ba_ratio}")
+        for name in ("local_ba_max_iterations", "global_ba_max_iterations", "seed"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
+        Loss.parse(self.loss)

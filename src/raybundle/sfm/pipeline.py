@@ -1,0 +1,278 @@
+"""The whole sparse pipeline: photographs (or precomputed matches) in, models out.
+
+Stages: SIFT features (cached in a workspace), pair selection, matching and geometric verification, tracks, and
+the incremental mapper. Each stage is timed, and a failure in one image only removes that image.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from raybundle.camera.models import get_camera_model
+from raybundle.sfm.incremental import MappingSummary, incremental_mapping
+from raybundle.sfm.options import MapperOptions
+from raybundle.sfm.state import MapperImage
+from raybundle.types import Camera
+
+log = logging.getLogger(__name__)
+
+# A focal-length prior of this many times the long side when EXIF has none (COLMAP's default_focal_length_factor).
+DEFAULT_FOCAL_FACTOR = 1.2
+
+
+def _exhaustive(n: int, overlap: int) -> np.ndarray:
+    from raybundle.features.pairs import exhaustive_pairs
+
+    return exhaustive_pairs(n)
+
+
+def _sequential(n: int, overlap: int) -> np.ndarray:
+    from raybundle.features.pairs import sequential_pairs
+
+    return sequential_pairs(n, overlap)
+
+
+PAIR_SELECTORS: dict[str, Callable[[int, int], np.ndarray]] = {"exhaustive": _exhaustive, "sequential": _sequential}
+
+
+@dataclass(frozen=True)
+class SfmOptions:
+    """How ``reconstruct_images`` runs.
+
+    camera_model: model of the cameras to refine (default SIMPLE_RADIAL; a calibration gives PINHOLE unless set).
+    matcher: pair selection, a key of ``PAIR_SELECTORS``: "exhaustive" (default) or "sequential" (video).
+    sequential_overlap: for "sequential", each image is matched with its next this many (10).
+    max_num_features: SIFT keypoints kept per image (8192).
+    shared_camera: one camera for all images (True), one per image (False), or None (default): shared when all
+        images have the same size and the same EXIF focal length.
+    refine_calibration: with a known calibration, refine it in bundle adjustment instead of holding it (False).
+    num_workers: processes for feature extraction and verification (1).
+    mapper: ``MapperOptions``.
+    """
+
+    camera_model: str | None = None
+    matcher: str = "exhaustive"
+    sequential_overlap: int = 10
+    max_num_features: int = 8192
+    shared_camera: bool | None = None
+    refine_calibration: bool = False
+    num_workers: int = 1
+    mapper: MapperOptions = field(default_factory=MapperOptions)
+
+    def check(self) -> None:
+        """Raise ValueError naming the first bad option."""
+        if self.camera_model is not None:
+            get_camera_model(self.camera_model)
+        if self.matcher not in PAIR_SELECTORS:
+            raise ValueError(f"matcher must be one of {', '.join(PAIR_SELECTORS)}, got {self.matcher!r}")
+        for name in ("sequential_overlap", "max_num_features", "num_workers"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        self.mapper.check()
+
+
+@dataclass
+class SfmResult:
+    """What the pipeline produced: the mapping summary (models, best first), the image paths in input order (index
+    i is image id i + 1 of every model), images that could not be read, match-graph statistics and seconds per
+    stage."""
+
+    mapping: MappingSummary
+    image_paths: list[str]
+    failed_images: dict[str, str]
+    match_statistics: dict
+    seconds: dict[str, float]
+
+
+def camera_from_prior(model: str, focal: float, width: int, height: int) -> Camera:
+    """A camera of ``model`` with focal length ``focal``, the principal point at the image centre and no
+    distortion."""
+    spec = get_camera_model(model)
+    values = {"f": focal, "fx": focal, "fy": focal, "cx": (width - 1) / 2.0, "cy": (height - 1) / 2.0}
+    return Camera(model, np.array([values.get(n, 0.0) for n in spec.param_names]), width, height)
+
+
+def camera_from_calibration(K: np.ndarray, model: str, width: int, height: int) -> Camera:
+    """A camera of ``model`` from a 3 × 3 K (fx, fy, cx, cy; single-focal models take the mean focal)."""
+    spec = get_camera_model(model)
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    values = {"f": 0.5 * (fx + fy), "fx": fx, "fy": fy, "cx": float(K[0, 2]), "cy": float(K[1, 2])}
+    return Camera(model, np.array([values.get(n, 0.0) for n in spec.param_names]), width, height)
+
+
+def _cameras(sizes: list[tuple[int, int]], priors: list[float | None], options: SfmOptions,
+             calibration: np.ndarray | None) -> tuple[dict[int, Camera], list[int]]:
+    """Cameras and each image's camera id."""
+    model = options.camera_model or ("PINHOLE" if calibration is not None else "SIMPLE_RADIAL")
+    shared = options.shared_camera
+    if shared is None:
+        shared = len(set(sizes)) == 1 and len(set(priors)) == 1
+    cameras: dict[int, Camera] = {}
+    ids = []
+    for (w, h), f in zip(sizes, priors, strict=True):
+        if shared and cameras:
+            ids.append(1)
+            continue
+        if calibration is not None:
+            cam = camera_from_calibration(calibration, model, w, h)
+        else:
+            cam = camera_from_prior(model, f if f is not None else DEFAULT_FOCAL_FACTOR * max(w, h), w, h)
+        cid = len(cameras) + 1
+        cameras[cid] = cam
+        ids.append(cid)
+    return cameras, ids
+
+
+def _sample_colors(path: str, xy: np.ndarray) -> np.ndarray | None:
+    from raybundle.errors import InputError
+    from raybundle.io.images import read_image
+
+    try:
+        rgb = read_image(path, grayscale=False)
+    except InputError:
+        return None
+    h, w = rgb.shape[:2]
+    ij = np.clip(np.rint(xy).astype(np.int64), 0, [w - 1, h - 1])
+    return rgb[ij[:, 1], ij[:, 0]].copy()
+
+
+def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None, workspace: str | None = None,
+                       calibration: np.ndarray | None = None,
+                       say: Callable[[str], None] | None = None,
+                       progress_factory: Callable[[str, int], Callable[[int, int], None]] | None = None) -> SfmResult:
+    """Run features → matching → verification → incremental mapping on ``image_paths``.
+
+    workspace: folder for the feature cache (None: no cache). calibration: a known K (3, 3) shared by all
+    images. say: receives one line per event; progress_factory(label, total) returns a ``progress(done, total)``
+    callback for per-image and per-pair work. Raises ValueError when fewer than two images can be read.
+    """
+    from raybundle.features.detect import FeatureOptions
+    from raybundle.features.extract import extract_features
+    from raybundle.features.verify import MatchImagesOptions, match_images
+
+    options = options or SfmOptions()
+    options.check()
+    say = say or (lambda line: None)
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    features = extract_features(image_paths, FeatureOptions(max_num_features=options.max_num_features),
+                                workspace=workspace, num_workers=options.num_workers,
+                                progress=progress_factory("features", len(image_paths)) if progress_factory else None)
+    seconds["features"] = time.perf_counter() - start
+    for path, message in features.failed.items():
+        say(f"skipped {path}: {message}")
+    say(f"features: {len(features)} images, {sum(len(im.keypoints.xy) for im in features.images)} keypoints "
+        f"({features.num_from_cache} from the cache) in {seconds['features']:.1f} s")
+    if len(features) < 2:
+        raise ValueError(f"need at least two readable images, got {len(features)}")
+    sizes = [(im.width, im.height) for im in features.images]
+    priors = [im.focal_length_prior_px for im in features.images]
+    cameras, camera_ids = _cameras(sizes, priors, options, calibration)
+
+    start = time.perf_counter()
+    pairs = PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
+    graph = match_images(features, pairs, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
+                         num_workers=options.num_workers,
+                         progress=progress_factory("matching", len(pairs)) if progress_factory else None)
+    seconds["matching"] = time.perf_counter() - start
+    stats = graph.statistics()
+    say(f"matching: {stats.brief_report()} ({seconds['matching']:.1f} s)")
+
+    images = [MapperImage(os.path.basename(im.path), cid, im.keypoints.xy, _sample_colors(im.path, im.keypoints.xy))
+              for im, cid in zip(features.images, camera_ids, strict=True)]
+    matches = {p: vp.matches for p, vp in graph.pairs.items()}
+    configs = {p: vp.configuration for p, vp in graph.pairs.items()}
+    result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say)
+    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds)
+
+
+def _map(cameras, images, matches, configs, options: SfmOptions, calibrated: bool, seconds: dict,
+         say: Callable[[str], None]) -> MappingSummary:
+    start = time.perf_counter()
+    mapping = incremental_mapping(cameras, images, matches, configs, options.mapper,
+                                  fixed_intrinsics=calibrated and not options.refine_calibration, progress=say)
+    seconds["mapping"] = time.perf_counter() - start
+    for step, value in mapping.seconds.items():
+        seconds[f"mapping/{step}"] = value
+    return mapping
+
+
+def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: SfmOptions | None = None,
+                             calibration: np.ndarray | None = None,
+                             say: Callable[[str], None] | None = None) -> SfmResult:
+    """The pipeline on the RBE549 ``matchingI.txt`` files of ``matches_dir`` instead of extracted features.
+
+    image_paths: the images, in id order (image I of the files is image_paths[I − 1]); their sizes set the
+    cameras. Keypoints are the distinct (u, v) of each image in the files, with the files' colours. The matches
+    are verified like extracted ones.
+    """
+    from raybundle.features.verify import verify_pairs
+    from raybundle.io.images import read_image
+    from raybundle.io.matching_txt import read_matching_folder
+
+    options = options or SfmOptions()
+    options.check()
+    say = say or (lambda line: None)
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    pair_matches = read_matching_folder(matches_dir)
+    n = len(image_paths)
+    points: list[list[np.ndarray]] = [[] for _ in range(n)]
+    colors: list[list[np.ndarray]] = [[] for _ in range(n)]
+    for (a, b), pm in pair_matches.items():
+        if not (1 <= a <= n and 1 <= b <= n):
+            raise ValueError(f"{matches_dir}: pair {(a, b)} names an image beyond the {n} given")
+        points[a - 1].append(pm.xy1)
+        points[b - 1].append(pm.xy2)
+        colors[a - 1].append(pm.colors)
+        colors[b - 1].append(pm.colors)
+    keypoints, keypoint_colors, lookups = [], [], []
+    for k in range(n):
+        xy = np.concatenate(points[k]) if points[k] else np.zeros((0, 2))
+        rgb = np.concatenate(colors[k]) if colors[k] else np.zeros((0, 3), np.uint8)
+        uniq, first, inverse = np.unique(xy, axis=0, return_index=True, return_inverse=True)
+        keypoints.append(uniq)
+        keypoint_colors.append(rgb[first])
+        lookups.append(inverse.reshape(-1))
+    offsets = [0] * n
+    raw: dict[tuple[int, int], np.ndarray] = {}
+    for (a, b), pm in pair_matches.items():
+        i, j = a - 1, b - 1
+        ki = lookups[i][offsets[i]:offsets[i] + len(pm)]
+        kj = lookups[j][offsets[j]:offsets[j] + len(pm)]
+        offsets[i] += len(pm)
+        offsets[j] += len(pm)
+        pair, m = ((i, j), np.column_stack([ki, kj])) if i < j else ((j, i), np.column_stack([kj, ki]))
+        raw[pair] = np.concatenate([raw[pair], m]) if pair in raw else m
+    raw = {p: np.unique(m, axis=0) for p, m in raw.items()}
+    sizes = []
+    for path in image_paths:
+        h, w = read_image(path).shape[:2]
+        sizes.append((w, h))
+    cameras, camera_ids = _cameras(sizes, [None] * n, options, calibration)
+    seconds["features"] = time.perf_counter() - start
+
+    from raybundle.features.detect import Keypoints
+
+    start = time.perf_counter()
+    # Verification needs positions only; the files carry no descriptors.
+    kps = [Keypoints(xy, np.ones(len(xy)), np.zeros(len(xy)), np.zeros((len(xy), 128), np.float32))
+           for xy in keypoints]
+    verified = verify_pairs(kps, raw, cameras=[cameras[c] for c in camera_ids], num_workers=options.num_workers)
+    good = {p: vp for p, vp in verified.items() if vp.is_verified}
+    seconds["matching"] = time.perf_counter() - start
+    say(f"matches: {len(good)} of {len(raw)} pairs verified from {matches_dir}")
+    images = [MapperImage(os.path.basename(p), cid, xy, rgb)
+              for p, cid, xy, rgb in zip(image_paths, camera_ids, keypoints, keypoint_colors, strict=True)]
+    mapping = _map(cameras, images, {p: vp.matches for p, vp in good.items()},
+                   {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say)
+    stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
+             "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()]}
+    return SfmResult(mapping, list(image_paths), {}, stats, seconds)

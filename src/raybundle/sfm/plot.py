@@ -1,0 +1,69 @@
+"""A picture of a sparse model: cameras and points from above and from an oblique viewpoint (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from raybundle.sfm.reconstruction import Reconstruction
+
+
+def _robust_extent(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 2nd–98th percentile box of the points, so that a few far-away points do not shrink the picture."""
+    lo, hi = np.percentile(points, [2, 98], axis=0)
+    pad = 0.1 * np.maximum(hi - lo, 1e-9)
+    return lo - pad, hi + pad
+
+
+def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str = "") -> None:
+    """Write a PNG with a top view (x–z, the ground plane of a y-down camera) and an oblique 3D view."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from raybundle.io.atomic import atomic_write
+
+    ids = rec.registered_image_ids()
+    X = np.stack([p.xyz for p in rec.points.values()]) if rec.points else np.zeros((0, 3))
+    colors = np.stack([p.color for p in rec.points.values()]) / 255.0 if rec.points else np.zeros((0, 3))
+    poses = [rec.images[i].cam_from_world for i in ids]
+    centers = np.stack([p.inverse().translation for p in poses]) if poses else np.zeros((0, 3))
+    axes_z = np.stack([p.rotation[2] for p in poses]) if poses else np.zeros((0, 3))  # viewing directions
+    box = np.vstack([X, centers]) if len(X) else centers
+    lo, hi = _robust_extent(box) if len(box) else (np.zeros(3) - 1, np.zeros(3) + 1)
+    arrow = 0.08 * float(np.max(hi - lo))
+    keep = np.all((X >= lo) & (X <= hi), axis=1) if len(X) else np.zeros(0, bool)
+
+    fig = plt.figure(figsize=(12, 5.5))
+    top = fig.add_subplot(1, 2, 1)
+    top.scatter(X[keep, 0], X[keep, 2], s=1.5, c=colors[keep], linewidths=0)
+    top.scatter(centers[:, 0], centers[:, 2], s=25, c="crimson", marker="^", label="cameras")
+    for c, d in zip(centers, axes_z, strict=True):
+        top.plot([c[0], c[0] + arrow * d[0]], [c[2], c[2] + arrow * d[2]], color="crimson", lw=1)
+    top.set_xlim(lo[0], hi[0])
+    top.set_ylim(lo[2], hi[2])
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_xlabel("x")
+    top.set_ylabel("z")
+    top.set_title("top view")
+    top.legend(loc="upper right", fontsize=8)
+
+    oblique = fig.add_subplot(1, 2, 2, projection="3d")
+    # Plot (x, z, −y) so that "up" (−y for cameras with y down) is up on the page.
+    oblique.scatter(X[keep, 0], X[keep, 2], -X[keep, 1], s=1.0, c=colors[keep], linewidths=0, depthshade=False)
+    oblique.scatter(centers[:, 0], centers[:, 2], -centers[:, 1], s=25, c="crimson", marker="^")
+    for c, d in zip(centers, axes_z, strict=True):
+        oblique.plot([c[0], c[0] + arrow * d[0]], [c[2], c[2] + arrow * d[2]], [-c[1], -c[1] - arrow * d[1]],
+                     color="crimson", lw=1)
+    oblique.set_xlim(lo[0], hi[0])
+    oblique.set_ylim(lo[2], hi[2])
+    oblique.set_zlim(-hi[1], -lo[1])
+    oblique.view_init(elev=25, azim=-60)
+    oblique.set_title("oblique view")
+    fig.suptitle(title or f"{len(ids)} cameras, {len(X)} points")
+    fig.tight_layout()
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=110)
+    plt.close(fig)

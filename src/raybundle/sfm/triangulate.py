@@ -1,0 +1,136 @@
+"""Triangulate tracks into 3D points and extend points to newly registered images (COLMAP's
+IncrementalTriangulator, simplified: Schönberger & Frahm, "Structure-from-Motion Revisited", CVPR 2016, §4.5).
+
+A track's observations in registered images are triangulated together (multi-view DLT, then Levenberg–Marquardt;
+``raybundle.geometry.triangulation.triangulate_points``). Observations that reproject badly are dropped and the
+point re-triangulated from the rest once, so one wrong match in a long track costs an observation, not the point.
+A point is kept when it lies in front of its cameras, reprojects within ``max_reproj_error_px`` everywhere and has
+a triangulation angle of at least ``tri_min_angle_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from raybundle.camera.projection import img_from_cam
+from raybundle.geometry.triangulation import triangulate_points
+from raybundle.sfm.options import MapperOptions
+from raybundle.sfm.state import MapperState
+
+
+def _registered_views(state: MapperState) -> tuple[list[int], dict[int, int]]:
+    views = state.registered()
+    return views, {v: row for row, v in enumerate(views)}
+
+
+def _observation_errors(state: MapperState, views: list[int], X: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(V, N) pixel errors of points X (N, 3) against uv (V, N, 2) (NaN where unobserved; inf behind a camera)."""
+    err = np.full(uv.shape[:2], np.nan)
+    for row, v in enumerate(views):
+        seen = np.flatnonzero(np.isfinite(uv[row, :, 0]) & np.all(np.isfinite(X), axis=1))
+        if seen.size == 0:
+            continue
+        im = state.rec.images[v + 1]
+        pc = im.cam_from_world.apply(X[seen])
+        e = np.linalg.norm(img_from_cam(state.rec.cameras[im.camera_id], pc).uv - uv[row, seen], axis=1)
+        err[row, seen] = np.where(pc[:, 2] > 0.0, e, np.inf)
+    return err
+
+
+def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOptions) -> int:
+    """Create points for the given tracks (K,) that have none and at least two registered members.
+
+    Returns the number of points created.
+    """
+    tracks = np.asarray([t for t in np.asarray(tracks, dtype=np.int64).tolist() if state.track_point[t] < 0])
+    views, row_of = _registered_views(state)
+    if tracks.size == 0 or len(views) < 2:
+        return 0
+    uv = np.full((len(views), tracks.size, 2), np.nan)
+    for col, t in enumerate(tracks.tolist()):
+        images, keypoints = state.tracks.members(t)
+        for i, k in zip(images.tolist(), keypoints.tolist(), strict=True):
+            row = row_of.get(i)
+            if row is not None:
+                uv[row, col] = state.images[i].keypoints[k]
+    enough = np.count_nonzero(np.isfinite(uv[:, :, 0]), axis=0) >= 2
+    tracks, uv = tracks[enough], uv[:, enough]
+    if tracks.size == 0:
+        return 0
+    poses = [state.rec.images[v + 1].cam_from_world for v in views]
+    cameras = [state.rec.cameras[state.rec.images[v + 1].camera_id] for v in views]
+    max_err = options.max_reproj_error_px
+    X = triangulate_points(poses, cameras, uv).points
+    for _ in range(2):  # drop the badly reprojecting observations, re-triangulate once from the rest
+        err = _observation_errors(state, views, X, uv)
+        bad = err > max_err
+        redo = np.flatnonzero(np.any(bad, axis=0) & (np.count_nonzero(np.isfinite(err) & ~bad, axis=0) >= 2))
+        if redo.size == 0:
+            break
+        sub = uv[:, redo]  # a copy (fancy indexing): edit it, then write it back
+        sub[bad[:, redo]] = np.nan
+        uv[:, redo] = sub
+        X[redo] = triangulate_points(poses, cameras, sub).points
+    err = _observation_errors(state, views, X, uv)
+    observed = np.isfinite(uv[:, :, 0])
+    good = np.all(~observed | (err <= max_err), axis=0) & np.all(np.isfinite(X), axis=1)
+    good &= np.count_nonzero(observed, axis=0) >= 2
+    centers = np.stack([state.rec.images[v + 1].cam_from_world.inverse().translation for v in views])
+    angle = _max_ray_angle(centers, X, observed)
+    good &= angle >= math.radians(options.tri_min_angle_deg)
+    created = 0
+    for col in np.flatnonzero(good).tolist():
+        t = int(tracks[col])
+        images, keypoints = state.tracks.members(t)
+        members = [(i, k) for i, k in zip(images.tolist(), keypoints.tolist(), strict=True)
+                   if i in row_of and observed[row_of[i], col]]
+        state.add_point(t, X[col], members)
+        created += 1
+    return created
+
+
+def _max_ray_angle(centers: np.ndarray, X: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    from raybundle.geometry.triangulation import triangulation_angle
+
+    finite = np.all(np.isfinite(X), axis=1)
+    angle = np.zeros(X.shape[0])
+    if np.any(finite):
+        angle[finite] = triangulation_angle(centers, X[finite], observed[:, finite])
+    return angle
+
+
+def complete_tracks(state: MapperState, options: MapperOptions) -> int:
+    """Add to existing points their track members in registered images that reproject within the threshold.
+
+    Returns the number of observations added.
+    """
+    added = 0
+    for v in state.registered():
+        im = state.rec.images[v + 1]
+        track_of = state.tracks.of_image(v)
+        free = np.flatnonzero((track_of >= 0) & (im.point3d_ids < 0))
+        if free.size == 0:
+            continue
+        pids = state.track_point[track_of[free]]
+        has = pids >= 0
+        free, pids = free[has], pids[has]
+        # A point may already have an observation in this image (from a conflicting keypoint): skip it.
+        already = np.isin(pids, im.point3d_ids[im.point3d_ids >= 0])
+        free, pids = free[~already], pids[~already]
+        if free.size == 0:
+            continue
+        X = np.stack([state.rec.points[p].xyz for p in pids.tolist()])
+        pc = im.cam_from_world.apply(X)
+        uv = img_from_cam(state.rec.cameras[im.camera_id], pc).uv
+        err = np.linalg.norm(uv - im.keypoints[free], axis=1)
+        ok = (pc[:, 2] > 0.0) & (err <= options.max_reproj_error_px)
+        taken = set()
+        for k, p in zip(free[ok].tolist(), pids[ok].tolist(), strict=True):
+            if p in taken:
+                continue
+            taken.add(p)
+            state.rec.add_observation(p, v + 1, k)
+            added += 1
+    return added
