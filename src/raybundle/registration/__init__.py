@@ -1,0 +1,1 @@
+"""Point-set registration: closed-form similarity (Umeyama), robust similarity (RANSAC), ICP, pose evaluation."""
