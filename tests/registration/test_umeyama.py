@@ -50,7 +50,7 @@ def test_exact_similarity_is_recovered():
 
 
 def test_rigid_matches_scipy_align_vectors():
-    gt, src, dst, _ = _scene(1, 1.0, noise=0.05)
+    _, src, dst, _ = _scene(1, 1.0, noise=0.05)
     T = umeyama(src, dst, with_scale=False)
     assert T.scale == 1.0
     # Independent check: scipy's Kabsch on the centred sets gives the rotation of the least-squares rigid fit.

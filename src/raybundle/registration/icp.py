@@ -11,7 +11,7 @@ the transform by one of the ``ICP_METHODS``:
 - "point_to_plane": linear least squares on the point-to-plane distances n·(T(p) − q) under a small-angle
   linearisation of the update (Chen & Medioni, "Object modelling by registration of multiple range images", IVC
   1992; the linear form of K.-L. Low, "Linear Least-Squares Optimization for Point-to-Plane ICP Surface
-  Registration", UNC TR04-004, 2004), with an optional scale term about the pairs' centroid. Target normals come
+  Registration", UNC TR04-004, 2004), with an optional log-scale term about the pairs' centroid. Target normals come
   from PCA over each target point's k nearest neighbours (Hoppe et al., "Surface reconstruction from unorganized
   points", SIGGRAPH 1992).
 """
@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -31,9 +32,13 @@ from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.registration.umeyama import umeyama
 
-__all__ = ["ICP_METHODS", "ICPOptions", "ICPResult", "estimate_normals", "icp"]
+__all__ = ["ICP_METHODS", "ICPMethod", "ICPOptions", "ICPResult", "estimate_normals", "icp"]
 
 _MIN_PAIRS = 6  # fewer pairs than unknowns (6 or 7) leave the update undetermined
+# Relative change of the RMS pair distance over two iterations below which the iteration is a 2-cycle.
+_CYCLE_TOL = 1e-12
+# Point-to-plane estimates the scale only from steps that rotate less than this (see _point_to_plane).
+_SCALE_FREE_BELOW_RAD = math.radians(1.0)
 
 
 def estimate_normals(points, k: int = 10) -> np.ndarray:
@@ -59,24 +64,38 @@ def _point_to_point(src: np.ndarray, dst: np.ndarray, normals: np.ndarray | None
 def _point_to_plane(src: np.ndarray, dst: np.ndarray, normals: np.ndarray, with_scale: bool) -> Sim3:
     """The update δ minimising Σ (n·(δ(p) − q))² linearised: δ(p) ≈ p + σ(p − c) + ω×(p − c) + τ.
 
-    Scaling and rotating about the pairs' centroid c keeps the unknowns ω (rad), σ and τ similarly conditioned.
+    c is the pairs' source centroid, so that ω (rad), σ (log-scale) and τ are similarly conditioned; the normal
+    equations are solved in the minimum-norm sense, as a flat target leaves directions free. The scale is freed
+    only once the rotation step is below ``_SCALE_FREE_BELOW_RAD``: far from alignment the plane distances favour
+    shrinking the source (first steps of σ ≈ −0.2 for a true scale of 1.3 in the tests), which can run on into
+    a collapse onto a plane, where every plane distance is zero.
     """
     c = src.mean(axis=0)
     pc = src - c
-    cols = [np.cross(pc, normals), normals]  # n·(ω×p') = ω·(p'×n)
-    if with_scale:
-        cols.append(np.einsum("ij,ij->i", normals, pc)[:, None])
-    A = np.hstack(cols)
-    b = -np.einsum("ij,ij->i", normals, src - dst)
-    sol = np.linalg.lstsq(A, b, rcond=None)[0]
-    scale = math.exp(sol[6]) if with_scale else 1.0  # exp keeps the scale positive for any step
+    A = np.hstack([np.cross(pc, normals), normals, np.einsum("ij,ij->i", normals, pc)[:, None]])
+    b = np.einsum("ij,ij->i", normals, dst - src)
+    AtA, Atb = A.T @ A, A.T @ b
+    sol = np.linalg.lstsq(AtA[:6, :6], Atb[:6], rcond=None)[0]
+    scale = 1.0
+    if with_scale and np.linalg.norm(sol[:3]) < _SCALE_FREE_BELOW_RAD:
+        sol = np.linalg.lstsq(AtA, Atb, rcond=None)[0]
+        scale = math.exp(sol[6])  # exp keeps the scale positive for any step
     R = rotvec_to_matrix(sol[:3])
     return Sim3(scale, R, c + sol[3:6] - scale * (R @ c))
 
 
-# name -> update(paired source (K, 3), paired target (K, 3), target normals (K, 3) or None, with_scale) -> Sim3
-ICP_METHODS: dict[str, Callable[..., Sim3]] = {"point_to_point": _point_to_point, "point_to_plane": _point_to_plane}
-_NEEDS_NORMALS = {"point_to_plane"}
+class ICPMethod(NamedTuple):
+    """An ICP variant: ``update(paired source (K, 3), paired target (K, 3), their target normals (K, 3) or None,
+    with_scale) -> Sim3`` maps the moved source towards the target; ``needs_normals``: whether it reads normals."""
+
+    update: Callable[[np.ndarray, np.ndarray, np.ndarray | None, bool], Sim3]
+    needs_normals: bool
+
+
+ICP_METHODS: dict[str, ICPMethod] = {
+    "point_to_point": ICPMethod(_point_to_point, needs_normals=False),
+    "point_to_plane": ICPMethod(_point_to_plane, needs_normals=True),
+}
 
 
 @dataclass(frozen=True)
@@ -91,7 +110,7 @@ class ICPOptions:
         to about the expected overlap of source and target. Default 1.0 (no trimming).
     normal_neighbors: k of the PCA normals of the target (point_to_plane only), ≥ 3. Default 10.
     tolerance: converged when the update moves the paired source points by an RMS distance below this times the
-        target's RMS radius. Default 1e-6.
+        target's RMS radius (or when the trimmed pairs alternate between two sets). Default 1e-6.
     """
 
     method: str = "point_to_plane"
@@ -155,7 +174,7 @@ class _Pairing:
         """(source mask (N,), target index (N,), distance (N,)) of the kept pairs of moved source points (N, 3)."""
         dist, idx = self.tree.query(moved, distance_upper_bound=self.max_distance)
         ok = np.isfinite(dist)
-        keep = int(math.ceil(self.trim * np.count_nonzero(ok)))
+        keep = math.ceil(self.trim * np.count_nonzero(ok))
         if keep < np.count_nonzero(ok):
             # argpartition on inf-padded distances puts the `keep` smallest finite ones first
             order = np.argpartition(np.where(ok, dist, np.inf), keep - 1)[:keep] if keep else np.zeros(0, int)
@@ -193,8 +212,8 @@ def icp(source, target, initial: Sim3 | Rigid3 | None = None, options: ICPOption
     if src.shape[0] < _MIN_PAIRS or dst.shape[0] < _MIN_PAIRS:
         raise ValueError(f"icp needs at least {_MIN_PAIRS} source and target points, got {src.shape[0]} and "
                          f"{dst.shape[0]}")
-    normals = estimate_normals(dst, opts.normal_neighbors) if opts.method in _NEEDS_NORMALS else None
-    update, pair = ICP_METHODS[opts.method], _Pairing(dst, opts)
+    method, pair = ICP_METHODS[opts.method], _Pairing(dst, opts)
+    normals = estimate_normals(dst, opts.normal_neighbors) if method.needs_normals else None
     radius = float(np.sqrt(np.mean(np.sum((dst - dst.mean(axis=0)) ** 2, axis=1)))) or 1.0
     history: list[float] = []
     converged, message, iterations = False, f"max_iterations ({opts.max_iterations}) reached", 0
@@ -203,14 +222,17 @@ def icp(source, target, initial: Sim3 | Rigid3 | None = None, options: ICPOption
         mask, idx, dist = pair(moved)
         k = int(np.count_nonzero(mask))
         history.append(float(np.sqrt(np.mean(dist[mask] ** 2))) if k else math.nan)
+        if not converged and len(history) >= 3 and abs(history[-1] - history[-3]) <= _CYCLE_TOL * history[-1]:
+            # the trim swaps a few pairs back and forth: the transform only alternates between two states
+            converged, message = True, f"converged after {iterations} iterations (the pairs alternate)"
         if converged or iterations == opts.max_iterations:
             break
         if k < _MIN_PAIRS:
             message = f"only {k} pairs within max_correspondence_distance (need {_MIN_PAIRS})"
             break
         try:
-            delta = update(moved[mask], dst[idx[mask]], None if normals is None else normals[idx[mask]],
-                           opts.with_scale)
+            delta = method.update(moved[mask], dst[idx[mask]], None if normals is None else normals[idx[mask]],
+                                  opts.with_scale)
         except DegenerateConfigurationError as exc:
             message = f"degenerate pairs: {exc}"
             break
