@@ -67,6 +67,8 @@ from _common import (  # noqa: E402  (needs the path above)
     base_environment,
 )
 
+from raybundle.registration.evaluate import pose_auc  # noqa: E402  (the AUC every pose benchmark reports)
+
 # ---------------------------------------------------------------------------
 # Configuration
 # ---------------------------------------------------------------------------
@@ -227,26 +229,6 @@ def direction_error_deg(t_est: np.ndarray, t_gt: np.ndarray) -> float:
         return math.inf
     c = float(t_est @ t_gt) / n
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
-
-
-def pose_auc(errors, thresholds=AUC_THRESHOLDS) -> dict:
-    """Area under the recall-vs-error curve up to each threshold, normalised to [0, 1] (SuperGlue's ``pose_auc``).
-
-    Failures count with error ∞ (they are in the denominator of the recall but never recalled).
-    """
-    errors = np.sort(np.asarray(errors, dtype=np.float64))
-    out = {}
-    if errors.size == 0:
-        return {f"{t:g}": None for t in thresholds}
-    recall = (np.arange(errors.size) + 1) / errors.size
-    errors = np.concatenate([[0.0], errors])
-    recall = np.concatenate([[0.0], recall])
-    for t in thresholds:
-        last = int(np.searchsorted(errors, t))
-        r = np.concatenate([recall[:last], [recall[last - 1]]])
-        e = np.concatenate([errors[:last], [t]])
-        out[f"{t:g}"] = float(np.trapezoid(r, x=e) / t)
-    return out
 
 
 def _precision_recall(mask, gt_inliers: np.ndarray) -> tuple[float | None, float | None]:
@@ -653,12 +635,12 @@ def summarise(task: str, recs: list[dict]) -> dict:
         tr = np.array([r["translation_deg"] for r in recs])
         out["median_translation_deg"] = float(np.median(tr))
         out["success"] = float(np.mean(pose < SUCCESS_DEG))
-        out["auc"] = pose_auc(pose)
+        out["auc"] = pose_auc(pose, AUC_THRESHOLDS)
     else:
         ce = np.array([r["centre_error"] for r in recs])
         out["median_centre_error"] = float(np.median(ce))
         out["success"] = float(np.mean((rot < SUCCESS_DEG) & (ce < PNP_SUCCESS_CENTRE)))
-        out["auc"] = pose_auc(rot)
+        out["auc"] = pose_auc(rot, AUC_THRESHOLDS)
     return out
 
 
