@@ -15,6 +15,7 @@ from itertools import combinations
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.geometry import _homography_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 
 __all__ = [
@@ -164,10 +165,10 @@ def homography_transfer_error(H, x1, x2, symmetric: bool = True) -> np.ndarray:
     Hm = _homography("H", H)
     a = as_array("x1", x1, (None, 2))
     b = as_array("x2", x2, (a.shape[0], 2))
-    err = np.sum((b - _apply(Hm, a)) ** 2, axis=1)
     if symmetric:
         sv = np.linalg.svd(Hm, compute_uv=False)
         if not sv[-1] > _MIN_CONDITION * sv[0]:
             raise ValueError("H is singular, so the symmetric transfer error is undefined; use symmetric=False")
-        err = err + np.sum((a - _apply(np.linalg.inv(Hm), b)) ** 2, axis=1)
-    return np.where(np.isfinite(err), err, np.inf)
+    err = np.empty(a.shape[0])
+    _homography_kernels.transfer_errors(np.ascontiguousarray(Hm), a, b, bool(symmetric), err)
+    return err

@@ -37,6 +37,7 @@ from scipy.optimize import least_squares
 
 from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
+from raybundle.geometry import _homography_kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
     _sampson,
@@ -383,8 +384,7 @@ class HomographyEstimator:
         self.x1, self.x2 = _check_correspondences(x1, x2)
         self._T1, self._n1 = _normalising_similarity(self.x1)
         self._T2, self._n2 = _normalising_similarity(self.x2)
-        self._h1 = np.column_stack([self.x1, np.ones(len(self.x1))])
-        self._h2 = np.column_stack([self.x2, np.ones(len(self.x2))])
+        self._T2_inv = np.linalg.inv(self._T2)
 
     def estimate(self, data_indices) -> list[np.ndarray]:
         """H through the indexed correspondences (K ≥ 4,): 4-point DLT for K = 4, ``homography_dlt`` for more."""
@@ -392,8 +392,10 @@ class HomographyEstimator:
         if len(idx) < 4:
             return []
         if len(idx) == 4:
-            H = _homography_4point(self._n1[idx], self._n2[idx], self._T1, self._T2)
-            return [] if H is None else [H]
+            H = np.empty((3, 3))
+            ok = _homography_kernels.homography_4point(self._n1[idx], self._n2[idx], self._T1, self._T2_inv,
+                                                       _COLLINEAR_AREA, H)
+            return [H] if ok else []
         try:
             H = homography_dlt(self.x1[idx], self.x2[idx])
         except _SAMPLE_ERRORS:
@@ -402,19 +404,9 @@ class HomographyEstimator:
 
     def residuals(self, H) -> np.ndarray:
         """‖x2 − H·x1‖² + ‖x1 − H⁻¹·x2‖² (N,) in px²; inf for every datum when H is singular."""
-        H = np.asarray(H, dtype=np.float64)
-        try:
-            H_inv = np.linalg.inv(H)
-        except np.linalg.LinAlgError:
-            return np.full(len(self.x1), np.inf)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            p = self._h1 @ H.T
-            q = self._h2 @ H_inv.T
-            d2 = self.x2 - p[:, :2] / p[:, 2:]
-            d1 = self.x1 - q[:, :2] / q[:, 2:]
-            err = np.einsum("ij,ij->i", d2, d2) + np.einsum("ij,ij->i", d1, d1)
-        err[~np.isfinite(err)] = np.inf
-        return err
+        out = np.empty(len(self.x1))
+        _homography_kernels.transfer_errors(np.ascontiguousarray(H, dtype=np.float64), self.x1, self.x2, True, out)
+        return out
 
 
 def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -437,42 +429,6 @@ def _collinear(x: np.ndarray) -> bool:
     lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
     lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0  # det / λmax: no cancellation
     return not lam_min > _COLLINEAR_TOL * _COLLINEAR_TOL * lam_max
-
-
-# Triangles (i, j, k) of a 4-point sample, written as vertex i and edges to j and k.
-_TRIANGLES = (np.array([0, 0, 0, 1]), np.array([1, 2, 3, 2]), np.array([2, 3, 1, 3]))
-
-
-def _homography_4point(p: np.ndarray, q: np.ndarray, T1: np.ndarray, T2: np.ndarray) -> np.ndarray | None:
-    """Exact H from 4 normalised correspondences p, q (4, 2), denormalised by T1, T2; None when degenerate.
-
-    Three collinear points in either image (a triangle of twice-area below _COLLINEAR_AREA) make the sample
-    degenerate; otherwise the 8×9 system has a unique null vector and H is non-singular.
-    """
-    for pts in (p, q):
-        a = pts[_TRIANGLES[1]] - pts[_TRIANGLES[0]]
-        b = pts[_TRIANGLES[2]] - pts[_TRIANGLES[0]]
-        if np.min(np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])) < _COLLINEAR_AREA:
-            return None
-    A = np.zeros((8, 9))
-    A[0::2, 3:5] = -p
-    A[0::2, 5] = -1.0
-    A[0::2, 6:8] = q[:, 1:2] * p
-    A[0::2, 8] = q[:, 1]
-    A[1::2, 0:2] = p
-    A[1::2, 2] = 1.0
-    A[1::2, 6:8] = -q[:, 0:1] * p
-    A[1::2, 8] = -q[:, 0]
-    try:
-        _, s, vt = np.linalg.svd(A)
-    except np.linalg.LinAlgError:
-        return None
-    if not s[-1] > _COLLINEAR_AREA * s[0]:
-        return None
-    H = np.linalg.solve(T2, vt[-1].reshape(3, 3) @ T1)
-    if not np.all(np.isfinite(H)):
-        return None
-    return H / H[2, 2] if abs(H[2, 2]) > 1e-10 * np.linalg.norm(H) else H / np.linalg.norm(H)
 
 
 # ---------------------------------------------------------------------------------------------------------------
