@@ -44,8 +44,8 @@ class CalibrationOptions:
     """Options of ``calibrate_camera``.
 
     fixed_params: OPENCV parameter names held at their initial value during refinement, e.g. ("p1", "p2") for
-        no tangential distortion (they start at 0) or ("k1", "k2", "p1", "p2") for a pinhole camera (then set
-        ``zhang.estimate_distortion`` False so they stay 0). Default: none.
+        no tangential distortion or ("k1", "k2", "p1", "p2") for a pinhole camera (the distortion starts at 0
+        unless ``zhang.estimate_distortion``). Default: none.
     zhang: options of the closed-form initialisation.
     solver: options of the bundle adjustment (default: up to 200 iterations, tolerances 1e-14).
     covariance: options of the covariance (σ² from the residuals by default).

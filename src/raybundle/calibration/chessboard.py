@@ -35,8 +35,9 @@ class ChessboardOptions:
 
     use_sector_based: try ``findChessboardCornersSB`` first (True); it is more accurate and robust than the
         classic detector, which is then only the fallback.
-    sb_flags: flags of the sector-based detector (default NORMALIZE_IMAGE; EXHAUSTIVE | ACCURACY find a few more
-        boards and localise corners a little better, at several times the cost).
+    sb_flags: flags of the sector-based detector (default 0, none). On a rendered test board NORMALIZE_IMAGE put
+        two corners 3.5 px off; EXHAUSTIVE | ACCURACY find a few more boards, at several times the cost, and a
+        failed search is slow, so the fast default plus the classic fallback is preferred.
     fallback: use ``findChessboardCorners`` + ``cornerSubPix`` when the sector-based detector finds nothing.
     classic_flags: flags of the classic detector (default ADAPTIVE_THRESH | NORMALIZE_IMAGE).
     subpix_window: half size of the ``cornerSubPix`` search window in pixels (5 → an 11×11 window).
@@ -44,7 +45,7 @@ class ChessboardOptions:
     """
 
     use_sector_based: bool = True
-    sb_flags: int = cv2.CALIB_CB_NORMALIZE_IMAGE
+    sb_flags: int = 0
     fallback: bool = True
     classic_flags: int = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     subpix_window: int = 5

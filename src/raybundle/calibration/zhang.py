@@ -6,7 +6,7 @@ Zisserman Alg. 4.2, from ``raybundle.geometry.homography``). Since r1, r2 are or
 h1ᵀBh1 = h2ᵀBh2 for B = K⁻ᵀK⁻¹ (Zhang §3.1, eq. 8: v12ᵀb = 0, (v11 − v22)ᵀb = 0). With zero skew B12 = 0, so b
 has five entries and the stacked system is solved by SVD; K follows from B by Zhang's Appendix B. Each view's
 pose is r1 = λK⁻¹h1, r2 = λK⁻¹h2, r3 = r1 × r2, t = λK⁻¹h3 with R projected onto SO(3) by an SVD (Zhang App. C),
-and k1, k2 come from the linear least squares of Zhang §3.3 (eq. 13).
+and, on request, k1, k2 from the linear least squares of Zhang §3.3 (eq. 13).
 
 The pixels are moved by a similarity to centroid 0 and mean distance √2 before B is formed, because the entries
 of B span many orders of magnitude in raw pixels and the system would be badly conditioned.
@@ -34,13 +34,16 @@ class ZhangOptions:
     degeneracy_tolerance: the views are degenerate (boards parallel to each other, or too few distinct
         orientations) when the second-smallest singular value of the stacked constraint system is below this
         fraction of the largest (1e-9).
-    estimate_distortion: also estimate k1, k2 linearly (Zhang §3.3); otherwise they are 0.
+    estimate_distortion: also estimate k1, k2 linearly (Zhang §3.3, eq. 13); otherwise they are 0 (default).
+        Off by default: K and the poses come from homographies fitted to the distorted corners, which absorb much
+        of the distortion, and when the boards cover only the middle of the image the regression then gives k1 of
+        the wrong sign (seen on OpenCV's sample boards: +0.02 against −0.31 after refinement).
     homography: options of the per-view ``homography_dlt``.
     """
 
     min_views: int = 3
     degeneracy_tolerance: float = 1e-9
-    estimate_distortion: bool = True
+    estimate_distortion: bool = False
     homography: HomographyOptions = field(default_factory=HomographyOptions)
 
     def check(self) -> None:
