@@ -8,10 +8,9 @@
 - ``focal_length_sturm``: one focal length shared by both views, P. Sturm, "On focal length calibration from two
   views", CVPR 2001: with the principal points moved to the origin, the Kruppa equations in the SVD form of
   R. Hartley, "Kruppa's equations derived from the fundamental matrix", TPAMI 1997 (Hartley & Zisserman, 2nd
-  ed., ch. 19) become three quadratics
-  in w = f²; the estimate is their least-squares common root. Unlike Bougnoux's formula it survives coplanar axes,
-  but is degenerate when the optical axes are parallel or meet at a point equidistant from both centres
-  (Sturm 2001, §4).
+  ed., ch. 19) become two linear equations and one quadratic in w = f²; the estimate is their least-squares
+  common root. Unlike Bougnoux's formula it survives coplanar axes, but is degenerate when the optical axes are
+  parallel or meet at a point equidistant from both centres (Sturm 2001).
 
 Both work in coordinates centred on the principal points and divided by a nominal ``scale`` of the focal length
 (default: the sum of the principal points' distances from the origin, about the image diagonal), so that the
@@ -28,6 +27,9 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.rotation import skew
+
+# Smallest (f / scale)² that Sturm's method accepts.
+_MIN_W = 1e-4
 
 __all__ = [
     "FOCAL_METHODS",
@@ -127,53 +129,61 @@ def focal_lengths_bougnoux(F, pp1, pp2, options: AutocalibrationOptions | None =
     return FocalLengths(float(s * np.sqrt(f1_sq)), float(s * np.sqrt(f2_sq)), "bougnoux")
 
 
-def _kruppa_quadratics(G: np.ndarray) -> np.ndarray:
-    """(3, 3) coefficients (w², w, 1) of the Kruppa quadratics of G for ω* = diag(w, w, 1) in both views.
+def _kruppa_equations(G: np.ndarray) -> np.ndarray:
+    """(3, 3) coefficients (w², w, 1) of the Kruppa equations of G for ω* = diag(w, w, 1) in both views.
 
     Hartley 1997 (the Kruppa equations from G = U·diag(a, b, 0)·Vᵀ, ω* the dual image of the absolute conic):
-    u2ᵀωu2 / (a² v1ᵀωv1) = −u1ᵀωu2 / (a·b v1ᵀωv2) = u1ᵀωu1 / (b² v2ᵀωv2), cross-multiplied pairwise.
+    u2ᵀωu2 / (a² v1ᵀωv1) = −u1ᵀωu2 / (a·b v1ᵀωv2) = u1ᵀωu1 / (b² v2ᵀωv2). Cross-multiplied, the two equations
+    with the middle term carry the factor (w − 1): u1ᵀωu2 = (w − 1)·(u1x·u2x + u1y·u2y) because u1 ⊥ u2, and
+    likewise for v1, v2. That root is spurious (ω = I makes both sides 0), so it is divided out, leaving two
+    linear equations (Sturm's) and one quadratic.
     """
     U, sv, Vt = np.linalg.svd(G)
     a, b = sv[0], sv[1]
     u1, u2, v1, v2 = U[:, 0], U[:, 1], Vt[0], Vt[1]
 
-    def form(x, y):  # xᵀ·diag(w, w, 1)·y as coefficients (w, 1)
-        return np.array([x[0] * y[0] + x[1] * y[1], x[2] * y[2]])
+    def form(x, y):  # xᵀ·diag(w, w, 1)·y as coefficients (w², w, 1) of a polynomial of degree 1
+        return np.array([0.0, x[0] * y[0] + x[1] * y[1], x[2] * y[2]])
 
-    uu22, uu12, uu11 = form(u2, u2), form(u1, u2), form(u1, u1)
-    vv11, vv12, vv22 = form(v1, v1), form(v1, v2), form(v2, v2)
-    q1 = np.convolve(uu22, a * b * vv12) + np.convolve(uu12, a * a * vv11)
-    q2 = np.convolve(uu12, b * b * vv22) + np.convolve(uu11, a * b * vv12)
-    q3 = np.convolve(uu22, b * b * vv22) - np.convolve(uu11, a * a * vv11)
-    return np.array([q1, q2, q3])
+    cu = u1[0] * u2[0] + u1[1] * u2[1]
+    cv = v1[0] * v2[0] + v1[1] * v2[1]
+    uu11, uu22, vv11, vv22 = form(u1, u1), form(u2, u2), form(v1, v1), form(v2, v2)
+    linear1 = a * b * cv * uu22 + a * a * cu * vv11
+    linear2 = b * b * cu * vv22 + a * b * cv * uu11
+    quadratic = np.convolve(uu22[1:], b * b * vv22[1:]) - np.convolve(uu11[1:], a * a * vv11[1:])
+    return np.array([linear1, linear2, quadratic])
 
 
 def focal_length_sturm(F, pp1, pp2, options: AutocalibrationOptions | None = None) -> FocalLengths:
     """One focal length (pixels) shared by both views from F (3, 3), x2ᵀ·F·x1 = 0, and principal points pp1, pp2 (2,).
 
-    Minimises the sum of squares of the three (unit-norm) Kruppa quadratics over w = f² > 0 (Sturm 2001). Raises
-    ValueError for bad input and DegenerateConfigurationError for a critical configuration (optical axes parallel or
-    meeting at a point equidistant from the centres), or when no positive w fits.
+    Minimises the sum of squares of the three Kruppa equations over w = (f / scale)² > 1e-4 (Sturm 2001); the
+    equations come from the unit-norm centred F, so they are weighted alike and one that vanishes (the linear
+    ones when the optical axes are coplanar) drops out by itself. Raises ValueError for bad input and
+    DegenerateConfigurationError for a critical configuration (optical axes parallel or meeting at a point
+    equidistant from the centres), or when no positive w fits.
     """
     opts = AutocalibrationOptions() if options is None else options
     opts.check()
     G, s = _centred(F, pp1, pp2, opts)
-    Q = _kruppa_quadratics(G)
-    norms = np.linalg.norm(Q, axis=1)
-    if norms.max() < opts.degeneracy_tolerance:
+    Q = _kruppa_equations(G)
+    size = float(np.linalg.norm(Q))
+    if size < opts.degeneracy_tolerance:
         raise DegenerateConfigurationError(
             "the Kruppa equations vanish identically: the optical axes are parallel or meet at a point "
             "equidistant from both camera centres, so F does not determine the focal length"
         )
-    Qn = Q / np.maximum(norms, 1e-300)[:, None]
-    cost = sum(np.convolve(q, q) for q in Qn)  # quartic in w
+    cost = sum(np.convolve(q, q) for q in Q) / (size * size)  # quartic in w
     roots = np.roots(np.polyder(cost))
-    w = roots[(np.abs(roots.imag) <= 1e-9 * np.maximum(np.abs(roots.real), 1.0)) & (roots.real > 0)].real
+    real = np.abs(roots.imag) <= 1e-9 * np.maximum(np.abs(roots.real), 1.0)
+    # w → 0 is a spurious solution of the quadratic when the axes are coplanar; f below 1% of the nominal
+    # scale (a field of view near 180°) is never meant.
+    w = roots[real & (roots.real > _MIN_W)].real
     if w.size == 0:
         raise DegenerateConfigurationError("the Kruppa equations have no positive solution for f² (F does not "
                                            "fit two views with one focal length and these principal points)")
     best = w[np.argmin(np.polyval(cost, w))]
-    # A minimum that is this flat leaves f undetermined (near-critical motion).
+    # A minimum this flat leaves f undetermined (near-critical motion).
     curvature = np.polyval(np.polyder(cost, 2), best) * best * best
     if not curvature > opts.degeneracy_tolerance:
         raise DegenerateConfigurationError(
