@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 
 import cv2
+import numba
 import numpy as np
 import pytest
 
@@ -86,9 +87,11 @@ def test_std_matches_the_scatter_over_seeds():
     assert 1 / 1.6 < ratio < 1.6, ratio
 
 
-def test_fixed_params_stay_put():
+def test_fixed_params_stay_put_and_numba_threads_are_restored():
     _, corners = _views(TRUE, 8, seed=2, noise=0.1)
+    threads = numba.get_num_threads()
     res = calibrate_camera(corners, BOARD, (640, 480), CalibrationOptions(fixed_params=("p1", "p2")))
+    assert numba.get_num_threads() == threads  # the solver ran on one thread, the caller's setting is back
     np.testing.assert_array_equal(res.camera.params[6:], 0.0)
     assert res.std["p1"] == 0.0 and res.std["p2"] == 0.0 and res.std["fx"] > 0
 

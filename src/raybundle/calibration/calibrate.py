@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from raybundle.calibration.zhang import ZhangOptions, check_views, zhang_calibration
@@ -34,9 +35,11 @@ PARAM_NAMES = get_camera_model(MODEL).param_names
 
 def _default_solver() -> SolverOptions:
     # Calibration problems are tiny (6 per view + 8), so solve them to convergence: the defaults' function
-    # tolerance of 1e-6 would stop a few hundredths of a pixel short in the principal point.
+    # tolerance of 1e-6 would stop a few hundredths of a pixel short in the principal point. One numba thread:
+    # on ~1000 observations waking the thread pool costs more than it saves (16 views: 27 ms on one thread,
+    # 40-850 ms on two busy cores).
     return SolverOptions(max_num_iterations=200, function_tolerance=1e-14, gradient_tolerance=1e-14,
-                         parameter_tolerance=1e-14)
+                         parameter_tolerance=1e-14, num_threads=1)
 
 
 @dataclass
@@ -47,7 +50,8 @@ class CalibrationOptions:
         no tangential distortion or ("k1", "k2", "p1", "p2") for a pinhole camera (the distortion starts at 0
         unless ``zhang.estimate_distortion``). Default: none.
     zhang: options of the closed-form initialisation.
-    solver: options of the bundle adjustment (default: up to 200 iterations, tolerances 1e-14).
+    solver: options of the bundle adjustment (default: up to 200 iterations, tolerances 1e-14, one numba thread;
+        numba's thread count is restored afterwards).
     covariance: options of the covariance (σ² from the residuals by default).
     """
 
@@ -136,11 +140,15 @@ def calibrate_camera(corners, board, image_size, options: CalibrationOptions | N
     problem = BundleProblem([Camera(MODEL, params, width, height)], np.zeros(n_views, dtype=np.int64), poses,
                             b.copy(), obs)
     config = BundleConfig(constant_points=set(range(n_pts)), constant_intrinsics={0: list(opts.fixed_params)})
-    summary = bundle_adjust(problem, config, opts.solver)
-    if summary.termination is Termination.FAILURE or not np.isfinite(summary.final_cost):
-        raise RuntimeError(f"calibration refinement failed: {summary.message}")
+    threads = numba.get_num_threads()
+    try:  # bundle_adjust sets numba's thread count for the calling thread; put it back afterwards
+        summary = bundle_adjust(problem, config, opts.solver)
+        if summary.termination is Termination.FAILURE or not np.isfinite(summary.final_cost):
+            raise RuntimeError(f"calibration refinement failed: {summary.message}")
+        cov = parameter_covariance(problem, config, opts.covariance)
+    finally:
+        numba.set_num_threads(threads)
     camera = problem.cameras[0]
-    cov = parameter_covariance(problem, config, opts.covariance)
     intr_cov = cov.intrinsics(0)
     std = dict(zip(PARAM_NAMES, (float(s) for s in np.sqrt(np.maximum(np.diag(intr_cov), 0.0))), strict=True))
     cam_from_board = [Rigid3.from_rotvec(p[:3], p[3:]) for p in problem.cam_from_world]

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from raybundle.cli import ba
+from raybundle.cli import ba, calibrate
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
 
-SUBCOMMANDS: dict[str, Callable] = {"ba": ba.add_parser}
+SUBCOMMANDS: dict[str, Callable] = {"ba": ba.add_parser, "calibrate": calibrate.add_parser}
 
 
 def build_parser() -> argparse.ArgumentParser:
