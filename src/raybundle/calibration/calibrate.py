@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from raybundle.calibration.zhang import ZhangOptions, check_views, zhang_calibration
 from raybundle.camera.models import get_camera_model
@@ -145,7 +146,10 @@ def calibrate_camera(corners, board, image_size, options: CalibrationOptions | N
         summary = bundle_adjust(problem, config, opts.solver)
         if summary.termination is Termination.FAILURE or not np.isfinite(summary.final_cost):
             raise RuntimeError(f"calibration refinement failed: {summary.message}")
-        cov = parameter_covariance(problem, config, opts.covariance)
+        # The covariance's eigendecomposition is of a ~100×100 matrix: a BLAS thread pool only adds wake-ups
+        # (seen: 28 ms instead of 1 ms on two busy cores), as bundle_adjust notes for its own solves.
+        with threadpool_limits(limits=1, user_api="blas"):
+            cov = parameter_covariance(problem, config, opts.covariance)
     finally:
         numba.set_num_threads(threads)
     camera = problem.cameras[0]
