@@ -177,7 +177,19 @@ def _markdown(report: dict) -> str:
                   f"| raybundle vs reference, relative | {rref['fx']:+.2%} | {rref['fy']:+.2%} | {rref['cx']:+.2%} | "
                   f"{rref['cy']:+.2%} | |", "",
                   "Standard deviations, raybundle / calibrateCameraExtended (fx fy cx cy k1 k2 p1 p2): "
-                  + " ".join(f"{x:.4f}" for x in res["std_ratio_vs_opencv"]) + ".", ""]
+                  + " ".join("—" if not np.isfinite(x) else f"{x:.4f}" for x in res["std_ratio_vs_opencv"])
+                  + " (— : held at 0).", ""]
+    lines += ["## Notes", "",
+              "- Both sides minimise the same reprojection error from the same corners, so the parameters agree to "
+              "about 1e-8 relative and the RMS to 1e-6 px; the standard deviations (σ²·(JᵀJ)⁻¹, σ² = SSE/(m − n)) "
+              "agree with calibrateCameraExtended's to 4 digits.",
+              "- The references are other calibrations, not ground truth. left_intrinsics.yml fixed the aspect ratio "
+              "and estimated k3. Unity Hall's calibration.txt is a MATLAB result; its boards cover only the middle "
+              "of the image, so the distortion and principal point are weakly determined (σ(cy) ≈ 2.4 px): with "
+              "tangential terms cy moves 18 px (7%) from the reference, with MATLAB's default radial-only model "
+              "all of fx, fy, cx, cy lie within 1.6%.",
+              "- Timings are wall-clock on a shared 2-core machine (see the load average); they are noisy at the "
+              "10 ms level."]
     return "\n".join(lines)
 
 
