@@ -273,10 +273,10 @@ def test_estimator_protocol_and_registration():
     assert ESTIMATORS["absolute_pose"] is AbsolutePoseEstimator
     s = make_scene(np.random.default_rng(6), 40)
     est = AbsolutePoseEstimator(s["X"], s["uv"], PINHOLE)
-    assert est.min_sample_size == 3
-    models = est.estimate(np.array([0, 1, 2]))
-    assert 1 <= len(models) <= 4 and all(isinstance(m, Pose) for m in models)
-    assert min(angle_between(m.R, s["R"]) for m in models) < 1e-8
+    assert est.min_sample_size == 4
+    (model,) = est.estimate(np.array([0, 1, 2, 3]))  # P3P on three, the fourth picks one of its poses
+    assert isinstance(model, Pose) and angle_between(model.R, s["R"]) < 1e-8
+    assert est.estimate(np.array([0, 1, 2])) == []
     for indices in (np.arange(5), np.arange(40)):  # P3P-subset and DLT non-minimal paths
         (model,) = est.estimate(indices)
         assert angle_between(model.R, s["R"]) < 1e-8
@@ -286,7 +286,7 @@ def test_estimator_protocol_and_registration():
     assert np.all(np.isinf(est.residuals(flipped)))
     refined = est.refine(Pose(rotvec_to_matrix([0.01, 0.0, 0.0]) @ s["R"], s["t"]), np.arange(40))
     assert angle_between(refined.R, s["R"]) < 1e-9
-    assert est.refine(models[0], np.arange(2)) is None
+    assert est.refine(model, np.arange(2)) is None
 
 
 def test_estimator_degenerate_samples_give_no_model():

@@ -24,7 +24,7 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import unproject
-from raybundle.geometry import _pose_kernels
+from raybundle.geometry import _kernels, _pose_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import Pose, PoseRefinement, PoseRefinementOptions, p3p, pnp_dlt, refine_pose
 from raybundle.geometry.rigid import Rigid3
@@ -44,6 +44,10 @@ __all__ = [
 _NONMINIMAL_STEPS = 3
 # pnp_dlt needs this many correspondences; smaller non-minimal samples use P3P on a spread-out triple.
 _DLT_MIN_POINTS = 6
+# Levenberg–Marquardt iterations when RANSAC's local optimisation refines a new best pose.
+_LO_REFINE_ITERATIONS = 5
+# ... on at most this many of its inliers.
+_LO_REFINE_MAX_POINTS = 100
 # Refine / re-classify rounds after RANSAC; each stops early when the inlier set no longer changes.
 _REFINE_ROUNDS = 4
 # Fewer correspondences than this leave the pose ambiguous (P3P has up to four solutions).
@@ -75,8 +79,8 @@ class AbsolutePoseEstimator:
     points3d (N, 3) world points; points2d (N, 2) observed pixels; camera the intrinsics (any model of
     ``raybundle.camera.CAMERA_MODELS``, distortion included). Models are ``raybundle.geometry.pnp.Pose``.
 
-    - minimal (3 indices): P3P on unit bearings, up to four models;
-    - non-minimal (K > 3): ``pnp_dlt`` on normalised coordinates when K ≥ 6 and the points are not coplanar,
+    - minimal (4 indices): P3P on the first three unit bearings, keeping the pose that best fits the fourth;
+    - non-minimal (K > 4): ``pnp_dlt`` on normalised coordinates when K ≥ 6 and the points are not coplanar,
       otherwise P3P on a well-spread triple of them (the solution that best fits all K), then a few Gauss–Newton
       steps on the pixel error of all K;
     - residuals: squared reprojection error in px (N,), +inf behind the camera;
@@ -86,7 +90,7 @@ class AbsolutePoseEstimator:
     Raises ValueError for bad shapes or non-finite values.
     """
 
-    min_sample_size = 3
+    min_sample_size = 4
 
     def __init__(self, points3d, points2d, camera: Camera) -> None:
         if not isinstance(camera, Camera):
@@ -95,6 +99,9 @@ class AbsolutePoseEstimator:
         self.points2d = as_array("points2d", points2d, (self.points3d.shape[0], 2))
         self.camera = camera
         self.general = get_camera_model(camera.model).expand @ camera.params
+        self._lo_settings = _kernel_settings(PoseRefinementOptions(max_num_iterations=_LO_REFINE_ITERATIONS))
+        self._converge_settings = _kernel_settings(PoseRefinementOptions())
+        self._p3p_R, self._p3p_t = np.empty((4, 3, 3)), np.empty((4, 3))  # scratch for the P3P kernel
         self.normalized = unproject(camera, self.points2d)
         rays = np.column_stack([self.normalized, np.ones(self.points3d.shape[0])])
         with np.errstate(invalid="ignore"):
@@ -107,17 +114,32 @@ class AbsolutePoseEstimator:
         return int(self.points3d.shape[0])
 
     def estimate(self, data_indices: np.ndarray) -> list[Pose]:
-        """Poses fitted to the indexed correspondences (K,) int, K ≥ 3; [] for a degenerate sample."""
+        """Poses fitted to the indexed correspondences (K,) int, K ≥ 4; [] for a degenerate sample."""
         idx = np.asarray(data_indices, dtype=np.intp)
         idx = idx[self.usable[idx]]
         if idx.size < self.min_sample_size:
             return []
         try:
             if idx.size == self.min_sample_size:
-                return p3p(self.points3d[idx], self.bearings[idx])
+                return self._minimal(idx)
             return self._nonminimal(idx)
         except DegenerateConfigurationError:
             return []
+
+    def _minimal(self, idx: np.ndarray) -> list[Pose]:
+        """P3P on the first three, and of its up to four poses the one that best fits the fourth point: RANSAC then
+        scores one pose per sample instead of four (as OpenCV's SOLVEPNP_P3P does). The kernel is called directly:
+        the sample's data were validated once, and degenerate samples just give no pose."""
+        R, t = self._p3p_R, self._p3p_t
+        status, _, count = _kernels.p3p(self.points3d[idx[:3]], self.bearings[idx[:3]], R, t)
+        if status != _kernels.OK or count == 0:
+            return []
+        pc = R[:count] @ self.points3d[idx[3]] + t[:count]  # (count, 3): the fourth point in each candidate
+        err = np.empty(count)
+        uv = np.broadcast_to(self.points2d[idx[3]], (count, 2))
+        _pose_kernels.pose_squared_errors(self.general, np.eye(3), np.zeros(3), pc, np.ascontiguousarray(uv), err)
+        best = int(np.argmin(err))
+        return [Pose(R[best].copy(), t[best].copy())] if np.isfinite(err[best]) else []
 
     def _nonminimal(self, idx: np.ndarray) -> list[Pose]:
         X, uv = self.points3d[idx], self.points2d[idx]
@@ -145,15 +167,30 @@ class AbsolutePoseEstimator:
         """Squared reprojection errors (N,) in px² of every correspondence under ``model``; +inf behind it."""
         return _general_squared_errors(model, self.points3d, self.points2d, self.general)
 
-    def refine(self, model: Pose, inlier_indices: np.ndarray) -> Pose | None:
-        """``model`` refined by Levenberg–Marquardt on the inliers (K,) int; None when that is not possible."""
+    def refine(self, model: Pose, inlier_indices: np.ndarray, converge: bool = False) -> Pose | None:
+        """``model`` refined by Levenberg–Marquardt on the inliers (K,) int; None when that is not possible.
+
+        RANSAC refines every new best model, so this calls the kernel directly (the data were validated once) and
+        stops after a few iterations unless ``converge`` (``PoseRefinementOptions``' defaults).
+        """
         idx = np.asarray(inlier_indices, dtype=np.intp)
         if idx.size < self.min_sample_size:
             return None
-        try:
-            return refine_pose(model.R, model.t, self.points3d[idx], self.points2d[idx], self.camera).pose
-        except ValueError:
+        if not converge and idx.size > _LO_REFINE_MAX_POINTS:
+            # An evenly spread subset fixes six parameters as well as all inliers do, at a fraction of the cost.
+            idx = idx[np.linspace(0, idx.size - 1, _LO_REFINE_MAX_POINTS).astype(np.intp)]
+        R, t = np.array(model.R, dtype=float), np.array(model.t, dtype=float)
+        info = np.empty(5)
+        _pose_kernels.refine_pose_lm(self.general, np.ones(2), False, self.points3d[idx], self.points2d[idx], R, t,
+                                     self._converge_settings if converge else self._lo_settings, info)
+        if int(info[4]) == _pose_kernels.BAD_START or not np.isfinite(info[2]):
             return None
+        return Pose(R, t)
+
+
+def _kernel_settings(o: PoseRefinementOptions) -> np.ndarray:
+    return np.array([o.max_num_iterations, o.function_tolerance, o.gradient_tolerance, o.parameter_tolerance,
+                     o.initial_damping, o.min_relative_decrease], dtype=float)
 
 
 def _spread_triple(X: np.ndarray) -> np.ndarray:
@@ -172,6 +209,8 @@ class AbsolutePoseOptions:
     max_error_px: inlier threshold on the reprojection error, in pixels. Default 4.0.
     confidence: RANSAC's probability of drawing at least one all-inlier sample, in (0, 1). Default 0.999.
     max_iterations: RANSAC samples drawn at most. Default 10000.
+    min_iterations: RANSAC samples drawn at least. Default 0, as COLMAP's ``min_num_trials``: the adaptive count
+        at the given confidence is the stopping rule.
     min_inliers: fewer inliers than this (≥ 4) is a failure. Default 6.
     seed: an int, None (fresh entropy) or a ``numpy.random.Generator`` for the sampling. Default 0: reproducible.
     local_optimization: run LO-RANSAC on every new best model. Default True.
@@ -183,6 +222,7 @@ class AbsolutePoseOptions:
     max_error_px: float = 4.0
     confidence: float = 0.999
     max_iterations: int = 10000
+    min_iterations: int = 0
     min_inliers: int = 6
     seed: int | np.random.Generator | None = 0
     local_optimization: bool = True
@@ -195,6 +235,7 @@ class AbsolutePoseOptions:
             max_error=self.max_error_px,
             confidence=self.confidence,
             max_iterations=self.max_iterations,
+            min_iterations=self.min_iterations,
             local_optimization=self.local_optimization,
             # A refined P3P hypothesis beats a DLT fit on the inliers, and one LM refinement costs ~0.1 ms.
             lo_refit=False,
@@ -318,7 +359,8 @@ def estimate_absolute_pose(
         none = RansacResult(None, np.zeros(n, dtype=bool), 0, math.inf, 0, 0.0, False, "not run")
         return _failed(n, none, f"need at least {_MIN_CORRESPONDENCES} correspondences, got {n}")
 
-    rr = ransac(AbsolutePoseEstimator(X, uv, camera), n, opts.ransac_options())
+    estimator = AbsolutePoseEstimator(X, uv, camera)
+    rr = ransac(estimator, n, opts.ransac_options())
     if rr.model is None or not rr.success:
         return _failed(n, rr, f"RANSAC found no pose: {rr.message}")
 
@@ -326,8 +368,11 @@ def estimate_absolute_pose(
     pose, cam, mask = rr.model, camera, rr.inlier_mask
     if opts.refine and np.count_nonzero(mask) >= _MIN_CORRESPONDENCES:
         for _ in range(_REFINE_ROUNDS):
-            ref = refine_pose(pose.R, pose.t, X[mask], uv[mask], cam, refine_focal=opts.refine_focal)
-            pose, cam = ref.pose, ref.camera
+            if opts.refine_focal:
+                ref = refine_pose(pose.R, pose.t, X[mask], uv[mask], cam, refine_focal=True)
+                pose, cam = ref.pose, ref.camera
+            else:  # the same Levenberg–Marquardt without refine_pose's per-call checks (the data are checked)
+                pose = estimator.refine(pose, np.flatnonzero(mask), converge=True) or pose
             new_mask = _squared_errors(pose, X, uv, cam) <= threshold_sq
             if np.array_equal(new_mask, mask) or np.count_nonzero(new_mask) < _MIN_CORRESPONDENCES:
                 break

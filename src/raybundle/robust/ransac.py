@@ -94,8 +94,9 @@ class RansacOptions:
     lo_iterations: inner LO iterations, each a non-minimal fit on a random subset of the current inliers of size
         min(#inliers, 7·min_sample_size). Default 10.
     lo_refit: let LO (and the final polish) re-estimate the model non-minimally on inliers. False leaves only the
-        estimator's ``refine``: right for models whose refined minimal solution beats any linear non-minimal fit
-        and whose refinement is cheap (absolute pose: P3P then Levenberg–Marquardt). Default True.
+        estimator's ``refine``, applied to each new best model (or once to the winner without LO): right for models
+        whose refined minimal solution beats any linear non-minimal fit and whose refinement is cheap (absolute
+        pose: P3P then Levenberg–Marquardt). Default True.
     seed: an int or None (fresh entropy) for ``numpy.random.default_rng``, or a ``numpy.random.Generator`` that is
         drawn from (and so advanced). Default 0: reproducible.
     """
@@ -230,7 +231,10 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
 
     if best is None:
         return _failure(num_data, iterations, f"no model found in {iterations} samples (all were degenerate)")
-    best = _final_optimization(scorer, best, s) if options.lo_refit else scorer.refined(best)
+    if options.lo_refit:
+        best = _final_optimization(scorer, best, s)
+    elif not options.local_optimization:
+        best = scorer.refined(best)  # (with LO on, every new best was refined already)
 
     k = best.num_inliers
     stop = "the confidence was reached" if iterations < options.max_iterations else "max_iterations was reached"
