@@ -180,11 +180,13 @@ def test_local_optimization_helps_with_few_samples():
 
 
 def test_lo_without_refit_only_refines():
-    """lo_refit=False: every estimate() call is a minimal sample, LO and the final polish are refine() alone."""
+    """lo_refit=False: every estimate() call is a minimal sample; LO refines each new best and nothing else."""
     result, truth, est = fit(0.5, lo_refit=False)
     assert result.success
     assert est.estimate_calls == len(est.samples) + est.refine_calls  # refine() re-fits via estimate() here
-    assert est.refine_calls >= 2  # at least one LO and the final polish
+    assert est.refine_calls >= 1
+    plain, _, est_plain = fit(0.5, lo_refit=False, local_optimization=False)
+    assert est_plain.refine_calls == 1  # without LO the winner alone is refined
     angle, offset = line_errors(result.model)
     assert angle < 0.01 and offset < 0.1
     assert np.mean(result.inlier_mask[truth]) > 0.95
