@@ -950,3 +950,127 @@ def sampson_signed(M, x1, x2, out):
             out[i] = 0.0
         else:
             out[i] = math.copysign(np.inf, r)
+
+
+# --- 7-point fundamental matrix -------------------------------------------------------------------------------------
+
+F7_COINCIDENT = 1  # the points of one image coincide
+F7_COLLINEAR = 2  # the points of one image lie on a line
+F7_RANK_DEFICIENT = 3  # the 7 × 9 design matrix has rank < 7
+F7_ALL_SINGULAR = 4  # every matrix of the pencil is singular
+
+
+@nb.njit(cache=True)
+def _hartley(x, coincident_tol, collinear_tol, T, xn):
+    """Normalise x (N, 2) into xn (centroid 0, mean distance √2) with T (3, 3); returns a status code."""
+    n = x.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(n):
+        cx += x[i, 0]
+        cy += x[i, 1]
+    cx /= n
+    cy /= n
+    mean_dist = 0.0
+    biggest = 1.0
+    for i in range(n):
+        mean_dist += math.hypot(x[i, 0] - cx, x[i, 1] - cy)
+        biggest = max(biggest, abs(x[i, 0]), abs(x[i, 1]))
+    mean_dist /= n
+    if not mean_dist > coincident_tol * biggest:
+        return F7_COINCIDENT
+    s = math.sqrt(2.0) / mean_dist
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for i in range(n):
+        xn[i, 0] = (x[i, 0] - cx) * s
+        xn[i, 1] = (x[i, 1] - cy) * s
+        a += xn[i, 0] * xn[i, 0]
+        b += xn[i, 0] * xn[i, 1]
+        c += xn[i, 1] * xn[i, 1]
+    # σ2/σ1 of the centred points from the 2 × 2 scatter matrix: λmin ≤ tol²·λmax means collinear.
+    lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
+    lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0
+    if not lam_min > collinear_tol * collinear_tol * lam_max:
+        return F7_COLLINEAR
+    T[:, :] = 0.0
+    T[0, 0] = s
+    T[1, 1] = s
+    T[0, 2] = -s * cx
+    T[1, 2] = -s * cy
+    T[2, 2] = 1.0
+    return OK
+
+
+@nb.njit(cache=True)
+def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
+    """F matrices (up to 3, in out (3, 3, 3)) through 7 correspondences x1, x2 (7, 2) (H&Z §11.1.2).
+
+    Returns (status, count). Each F = T2ᵀ·M·T1 is scaled to ‖F‖_F = 1 with its largest-magnitude entry positive.
+    """
+    T1 = np.empty((3, 3))
+    T2 = np.empty((3, 3))
+    n1 = np.empty((7, 2))
+    n2 = np.empty((7, 2))
+    status = _hartley(x1, coincident_tol, collinear_tol, T1, n1)
+    if status == OK:
+        status = _hartley(x2, coincident_tol, collinear_tol, T2, n2)
+    if status != OK:
+        return status, 0
+    A = np.empty((7, 9))
+    for i in range(7):
+        u1, v1, u2, v2 = n1[i, 0], n1[i, 1], n2[i, 0], n2[i, 1]
+        A[i, 0], A[i, 1], A[i, 2] = u2 * u1, u2 * v1, u2
+        A[i, 3], A[i, 4], A[i, 5] = v2 * u1, v2 * v1, v2
+        A[i, 6], A[i, 7], A[i, 8] = u1, v1, 1.0
+    s, V = right_singular_vectors(A)
+    if s[6] <= rank_tol * s[0]:
+        return F7_RANK_DEFICIENT, 0
+    F1 = np.empty((3, 3))
+    F2 = np.empty((3, 3))
+    for k in range(9):
+        F1[k // 3, k % 3] = V[k, 7]
+        F2[k // 3, k % 3] = V[k, 8]
+    # The cubic det(α·F1 + (1 − α)·F2) through four samples; coefficients highest degree first.
+    alphas = np.array([0.0, 1.0, -1.0, 2.0])
+    vander = np.empty((4, 4))
+    dets = np.empty((4, 1))
+    for r in range(4):
+        al = alphas[r]
+        for p in range(4):
+            vander[r, p] = al ** (3 - p)
+        dets[r, 0] = det3(al * F1 + (1.0 - al) * F2)
+    solve_in_place(vander, dets)
+    coeffs = dets[:, 0].copy()
+    scale = np.max(np.abs(coeffs))
+    if not scale > 0.0:
+        return F7_ALL_SINGULAR, 0
+    candidates = np.empty((4, 3, 3))
+    count = 0
+    if abs(coeffs[0]) <= rank_tol * scale:  # a root at α = ∞: F1 − F2 is singular
+        candidates[0] = F1 - F2
+        count = 1
+        coeffs[0] = 0.0
+    roots = np.empty(3)
+    nroots = polynomial_real_roots(coeffs, roots)
+    for r in range(nroots):
+        if count < 4:
+            candidates[count] = roots[r] * F1 + (1.0 - roots[r]) * F2
+            count += 1
+    written = 0
+    for k in range(min(count, 3)):
+        F = T2.T @ candidates[k] @ T1
+        norm = math.sqrt(np.sum(F * F))
+        if not norm > 0.0:
+            continue
+        F /= norm
+        big = 0
+        for q in range(1, 9):
+            if abs(F.flat[q]) > abs(F.flat[big]):
+                big = q
+        if F.flat[big] < 0.0:
+            F = -F
+        out[written] = F
+        written += 1
+    return OK, written

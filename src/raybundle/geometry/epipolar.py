@@ -44,8 +44,6 @@ _RANK_TOL = 1e-10
 _COLLINEAR_TOL = 1e-9
 # Points whose mean distance from their centroid is below this fraction of their magnitude (at least 1) coincide.
 _COINCIDENT_TOL = 1e-12
-# A root of the 7-point cubic whose imaginary part is below this fraction of 1 + |root| counts as real.
-_REAL_ROOT_TOL = 1e-8
 
 
 class DegenerateConfigurationError(ValueError):
@@ -202,26 +200,24 @@ def fundamental_7point(x1, x2) -> list[np.ndarray]:
     DegenerateConfigurationError for coincident or collinear points or a design matrix of rank < 7.
     """
     x1, x2 = _check_pair("x1", x1, "x2", x2, 7, exact=7)
-    h1, h2, T1, T2 = _normalized_pair(x1, x2, ("x1", "x2"))
-    s, v = _null_space(_design(h1, h2), 2)
-    if s[6] <= _RANK_TOL * s[0]:
-        raise DegenerateConfigurationError(f"the 7×9 design matrix has rank < 7 (σ7/σ1 = {s[6] / s[0]:.2e})")
-    F1, F2 = v[0].reshape(3, 3), v[1].reshape(3, 3)
-    # The cubic through four samples of det(α·F1 + (1 − α)·F2); its coefficients, highest degree first.
-    alphas = np.array([0.0, 1.0, -1.0, 2.0])
-    dets = np.linalg.det(alphas[:, None, None] * F1 + (1.0 - alphas)[:, None, None] * F2)
-    coeffs = np.linalg.solve(np.vander(alphas, 4), dets)
-    scale = float(np.max(np.abs(coeffs)))
-    if not scale > 0.0:
+    status, models = _fundamental_7point_checked(x1, x2)
+    if status == _kernels.F7_COINCIDENT:
+        raise DegenerateConfigurationError("x1 or x2: all points coincide, so no normalising scale exists")
+    if status == _kernels.F7_COLLINEAR:
+        raise DegenerateConfigurationError("x1 or x2: all points are collinear")
+    if status == _kernels.F7_RANK_DEFICIENT:
+        raise DegenerateConfigurationError("the 7×9 design matrix has rank < 7")
+    if status == _kernels.F7_ALL_SINGULAR:
         raise DegenerateConfigurationError("every matrix of the 7-point pencil is singular")
-    solutions = []
-    if abs(coeffs[0]) <= _RANK_TOL * scale:  # a root at α = ∞: F1 − F2 is singular
-        solutions.append(F1 - F2)
-        coeffs = coeffs[1:]
-    roots = np.roots(coeffs)
-    real = roots[np.abs(roots.imag) <= _REAL_ROOT_TOL * (1.0 + np.abs(roots.real))].real
-    solutions.extend(a * F1 + (1.0 - a) * F2 for a in real)
-    return [_unit(T2.T @ M @ T1) for M in solutions]
+    return models
+
+
+def _fundamental_7point_checked(x1: np.ndarray, x2: np.ndarray) -> tuple[int, list[np.ndarray]]:
+    """The 7-point kernel on validated (7, 2) points: (status, F matrices); RANSAC calls it without the checks."""
+    out = np.empty((3, 3, 3))
+    status, count = _kernels.fundamental_7point(np.ascontiguousarray(x1), np.ascontiguousarray(x2), _RANK_TOL,
+                                                _COLLINEAR_TOL, _COINCIDENT_TOL, out)
+    return status, [out[k].copy() for k in range(count)]
 
 
 def sampson_error(F, x1, x2) -> np.ndarray:

@@ -40,9 +40,9 @@ from raybundle.camera import get_camera_model, unproject
 from raybundle.geometry import _homography_kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
+    _fundamental_7point_checked,
     _sampson,
     _signed_sampson,
-    fundamental_7point,
     fundamental_8point,
 )
 from raybundle.geometry.essential import (
@@ -287,7 +287,7 @@ class FundamentalEstimator:
         a, b = self.x1[idx], self.x2[idx]
         try:
             if len(idx) == 7:
-                models = fundamental_7point(a, b)
+                models = _fundamental_7point_checked(a, b)[1]
             elif len(idx) >= 8:
                 models = [fundamental_8point(a, b)]
             else:

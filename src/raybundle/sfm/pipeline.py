@@ -22,8 +22,16 @@ from raybundle.types import Camera
 
 log = logging.getLogger(__name__)
 
+# A worker process costs 2–3 s to start here (it imports numpy, OpenCV and numba afresh): about 6 SIFT extractions
+# or 10 pair verifications. Small jobs therefore run in-process; a pool gets at least this many items per worker.
+_IMAGES_PER_WORKER = 8
+_PAIRS_PER_WORKER = 20
 # A focal-length prior of this many times the long side when EXIF has none (COLMAP's default_focal_length_factor).
 DEFAULT_FOCAL_FACTOR = 1.2
+
+
+def _workers(requested: int, items: int, per_worker: int) -> int:
+    return max(1, min(requested, items // per_worker))
 
 
 def _exhaustive(n: int, overlap: int) -> np.ndarray:
@@ -163,7 +171,8 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     features = extract_features(image_paths, FeatureOptions(max_num_features=options.max_num_features),
-                                workspace=workspace, num_workers=options.num_workers,
+                                workspace=workspace,
+                                num_workers=_workers(options.num_workers, len(image_paths), _IMAGES_PER_WORKER),
                                 progress=progress_factory("features", len(image_paths)) if progress_factory else None)
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():
@@ -179,7 +188,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     start = time.perf_counter()
     pairs = PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
     graph = match_images(features, pairs, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
-                         num_workers=options.num_workers,
+                         num_workers=_workers(options.num_workers, len(pairs), _PAIRS_PER_WORKER),
                          progress=progress_factory("matching", len(pairs)) if progress_factory else None)
     seconds["matching"] = time.perf_counter() - start
     stats = graph.statistics()
@@ -265,7 +274,8 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     # Verification needs positions only; the files carry no descriptors.
     kps = [Keypoints(xy, np.ones(len(xy)), np.zeros(len(xy)), np.zeros((len(xy), 128), np.float32))
            for xy in keypoints]
-    verified = verify_pairs(kps, raw, cameras=[cameras[c] for c in camera_ids], num_workers=options.num_workers)
+    verified = verify_pairs(kps, raw, cameras=[cameras[c] for c in camera_ids],
+                            num_workers=_workers(options.num_workers, len(raw), _PAIRS_PER_WORKER))
     good = {p: vp for p, vp in verified.items() if vp.is_verified}
     seconds["matching"] = time.perf_counter() - start
     say(f"matches: {len(good)} of {len(raw)} pairs verified from {matches_dir}")
