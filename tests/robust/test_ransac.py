@@ -186,6 +186,7 @@ def test_lo_without_refit_only_refines():
     assert est.estimate_calls == len(est.samples) + est.refine_calls  # refine() re-fits via estimate() here
     assert est.refine_calls >= 1
     plain, _, est_plain = fit(0.5, lo_refit=False, local_optimization=False)
+    assert plain.success
     assert est_plain.refine_calls == 1  # without LO the winner alone is refined
     angle, offset = line_errors(result.model)
     assert angle < 0.01 and offset < 0.1

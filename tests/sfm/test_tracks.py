@@ -54,14 +54,30 @@ def test_matches_random_graph_against_a_python_union_find():
     groups = {}
     for node in list(parent):
         groups.setdefault(find(node), set()).add(node)
-    # Every track is a subset of one union-find component with at most one keypoint per image.
+    # Every track lies inside one unconstrained component and holds one keypoint per image ...
+    track_of = {}
     for t in range(tracks.num_tracks):
         images, kps = tracks.members(t)
         assert len(set(images.tolist())) == len(images) >= 2
         roots = {find((int(i), int(k))) for i, k in zip(images, kps, strict=True)}
         assert len(roots) == 1
-    multi = [g for g in groups.values() if len({i for i, _ in g}) >= 2]
-    assert tracks.num_tracks == len(multi)
+        track_of.update({(int(i), int(k)): t for i, k in zip(images, kps, strict=True)})
+
+    # ... and every match left between two tracks (or a track and a lone keypoint) was refused for a reason:
+    # joining them would put two keypoints of one image together.
+    def images_of(node):
+        if node not in track_of:
+            return {node[0]}
+        return set(tracks.members(track_of[node])[0].tolist())
+
+    refused = 0
+    for (i, j), m in matches.items():
+        for a, b in m.tolist():
+            na, nb = (i, a), (j, b)
+            if track_of.get(na, na) != track_of.get(nb, nb) or (na not in track_of and nb not in track_of):
+                assert images_of(na) & images_of(nb)
+                refused += 1
+    assert tracks.num_conflicts <= refused
 
 
 @pytest.mark.parametrize("matches", [{(0, 0): np.array([[0, 1]])}, {(0, 3): np.array([[0, 0]])},
@@ -74,3 +90,13 @@ def test_bad_matches_raise(matches):
 def test_no_matches_gives_no_tracks():
     tracks = build_tracks([3, 4], {})
     assert tracks.num_tracks == 0 and tracks.of_image(1).tolist() == [-1] * 4
+
+
+def test_one_wrong_match_does_not_chain_two_tracks():
+    # Two true tracks over images 0-1-2; one wrong match (image 2 → image 0) would join them into one track that
+    # holds two keypoints of image 0.
+    matches = {(0, 1): np.array([[0, 0], [1, 1], [2, 2]]), (1, 2): np.array([[0, 0], [1, 1], [2, 2]]),
+               (0, 2): np.array([[1, 0]])}
+    tracks = build_tracks([3, 3, 3], matches)
+    assert tracks.num_tracks == 3 and tracks.num_conflicts == 1
+    assert all(len(tracks.members(t)[0]) == 3 for t in range(3))

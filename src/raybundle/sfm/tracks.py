@@ -1,10 +1,10 @@
 """Feature tracks: chains of keypoints that the verified pairwise matches link across images.
 
-The matches form a graph on all keypoints; its connected components (union–find, here by
-``scipy.sparse.csgraph.connected_components``) are the tracks (Snavely, Seitz & Szeliski, "Photo Tourism",
-SIGGRAPH 2006, §4.1). A component that holds two keypoints of one image is inconsistent — one 3D point cannot
-project to two places in one photograph. Like Bundler we resolve it rather than drop the track: per image only the
-keypoint with the most matches inside the component stays (ties: the lower index), the others leave the track.
+The matches are joined by union–find (Snavely, Seitz & Szeliski, "Photo Tourism", SIGGRAPH 2006, §4.1), pairs with
+the most matches first. A union that would put two keypoints of one image into one track is refused: one 3D point
+cannot project to two places in one photograph, and a single wrong match would otherwise chain unrelated tracks
+into a giant inconsistent one (the consistency check of track builders such as OpenMVG's and Theia's). Each
+refused union is counted as a conflict.
 """
 
 from __future__ import annotations
@@ -13,8 +13,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from raybundle._validation import as_array
 
@@ -73,7 +71,8 @@ def build_tracks(num_keypoints, matches: Mapping[tuple[int, int], np.ndarray]) -
     total = int(offsets[-1])
     image_of = np.repeat(np.arange(len(counts)), counts)
     sources, targets = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-    for (i, j), m in matches.items():
+    # The pairs with most matches (the most reliable) are joined first.
+    for (i, j), m in sorted(matches.items(), key=lambda item: -len(item[1])):
         if not (0 <= i < len(counts) and 0 <= j < len(counts)) or i == j:
             raise ValueError(f"matches has pair {(i, j)}: images must be distinct and in [0, {len(counts)})")
         m = as_array(f"matches[{(i, j)}]", m, (None, 2), dtype=np.int64)
@@ -83,22 +82,16 @@ def build_tracks(num_keypoints, matches: Mapping[tuple[int, int], np.ndarray]) -
         sources.append(offsets[i] + m[:, 0])
         targets.append(offsets[j] + m[:, 1])
     src, dst = np.concatenate(sources), np.concatenate(targets)
-    graph = coo_matrix((np.ones(src.size, dtype=np.int8), (src, dst)), shape=(total, total)).tocsr()
-    _, component = connected_components(graph, directed=False)
-    degree = np.bincount(src, minlength=total) + np.bincount(dst, minlength=total)
-    matched = degree > 0
-
-    # One keypoint per (component, image): the most-matched one wins.
+    parent, num_conflicts = _consistent_union_find(src, dst, image_of, total)
+    root = _roots(parent)
+    matched = np.zeros(total, dtype=bool)
+    matched[src] = True
+    matched[dst] = True
     node = np.flatnonzero(matched)
-    order = np.lexsort((node, -degree[node], image_of[node], component[node]))
-    node = node[order]
-    comp, img = component[node], image_of[node]
-    first = np.ones(node.size, dtype=bool)
-    first[1:] = (comp[1:] != comp[:-1]) | (img[1:] != img[:-1])
-    num_conflicts = int(np.count_nonzero(~first))
-    node, comp = node[first], comp[first]
-    # Components left with a single image are no track.
-    if node.size:
+    comp = root[node]
+    order = np.lexsort((image_of[node], comp))
+    node, comp = node[order], comp[order]
+    if node.size:  # components of a single keypoint (all their unions refused) are no track
         change = np.flatnonzero(np.concatenate([[True], comp[1:] != comp[:-1], [True]]))
         size = np.diff(change)
         keep = np.repeat(size >= 2, size)
@@ -110,3 +103,47 @@ def build_tracks(num_keypoints, matches: Mapping[tuple[int, int], np.ndarray]) -
     starts = np.concatenate([starts, [node.size]]).astype(np.int64)
     images = image_of[node]
     return Tracks(offsets, track_of, starts, images, node - offsets[images], num_conflicts)
+
+
+def _consistent_union_find(src: np.ndarray, dst: np.ndarray, image_of: np.ndarray, total: int):
+    """Union–find over the edges (src, dst) in order, refusing unions whose components share an image.
+
+    Returns (parent (K,), number of refused unions). Components keep the set of their images, merged smaller
+    into larger, so the cost is O(E·α + K·log K).
+    """
+    parent = list(range(total))
+    images: dict[int, set[int]] = {}
+    refused = 0
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in zip(src.tolist(), dst.tolist(), strict=True):
+        ra, rb = find(a), find(b)
+        if ra == rb:
+            continue
+        ia = images.get(ra) or {int(image_of[ra])}
+        ib = images.get(rb) or {int(image_of[rb])}
+        if not ia.isdisjoint(ib):
+            refused += 1
+            continue
+        if len(ia) < len(ib):
+            ra, rb, ia, ib = rb, ra, ib, ia
+        parent[rb] = ra
+        ia |= ib
+        images[ra] = ia
+        images.pop(rb, None)
+    return np.asarray(parent, dtype=np.int64), refused
+
+
+def _roots(parent: np.ndarray) -> np.ndarray:
+    """The root of every node, by pointer jumping (vectorised)."""
+    root = parent.copy()
+    while True:
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            return root
+        root = nxt

@@ -1,0 +1,118 @@
+"""The incremental mapper end to end on seeded synthetic scenes with known cameras."""
+
+import numpy as np
+import pytest
+
+from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
+from raybundle.registration.evaluate import align_and_compare_poses
+from raybundle.sfm.incremental import incremental_mapping
+from raybundle.sfm.options import MapperOptions
+from raybundle.sfm.state import MapperImage
+from raybundle.synthetic import make_problem
+from raybundle.types import Camera
+
+
+def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0):
+    """A ring scene as the mapper sees it: shuffled keypoints per image and the matches between images."""
+    scene = make_problem(num_cameras=num_cameras, num_points=num_points, camera_model="SIMPLE_RADIAL",
+                         shared_intrinsics=True, noise_px=noise_px, min_track=3, max_track=8, seed=seed,
+                         outlier_fraction=outliers)
+    truth = scene.ground_truth
+    obs = scene.problem.observations
+    rng = np.random.default_rng(seed)
+    images, keypoint_of = [], []
+    for i in range(truth.num_images):
+        rows = rng.permutation(np.flatnonzero(obs.image == i))
+        images.append(MapperImage(f"view{i:02d}.png", 1, obs.xy[rows]))
+        keypoint_of.append({int(p): k for k, p in enumerate(obs.point[rows].tolist())})
+    matches = {}
+    for i in range(truth.num_images):
+        for j in range(i + 1, truth.num_images):
+            common = sorted(set(keypoint_of[i]) & set(keypoint_of[j]))
+            if len(common) >= 15:
+                matches[(i, j)] = np.array([[keypoint_of[i][p], keypoint_of[j][p]] for p in common])
+    true_cam = truth.cameras[0]
+    prior = Camera("SIMPLE_RADIAL", np.array([focal_prior * true_cam.params[0], *true_cam.params[1:3], 0.0]),
+                   true_cam.width, true_cam.height)
+    poses = {f"view{i:02d}.png": Rigid3(rotvec_to_matrix(truth.cam_from_world[i, :3]), truth.cam_from_world[i, 3:])
+             for i in range(truth.num_images)}
+    return {1: prior}, images, matches, poses, true_cam
+
+
+def model_poses(rec):
+    return {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+
+
+def test_recovers_every_camera_and_the_focal_length():
+    cameras, images, matches, truth, true_cam = mapper_input()
+    summary = incremental_mapping(cameras, images, matches)
+    rec = summary.best
+    assert len(summary.models) == 1 and rec.num_registered_images == len(images)
+    assert summary.unregistered == []
+    cmp = align_and_compare_poses(model_poses(rec), truth)
+    assert cmp.median_rotation_error_deg < 0.1
+    assert np.max(cmp.rotation_errors_deg) < 0.3
+    assert abs(rec.cameras[1].params[0] / true_cam.params[0] - 1) < 0.01  # focal from a 15 % wrong prior
+    assert 0.3 < rec.mean_reprojection_error < 0.8  # noise 0.5 px per coordinate: mean distance ≈ 0.63 px
+    assert rec.num_points > 0.8 * 1500
+    for name in ("global BA", "local BA", "registration", "triangulation"):
+        assert summary.seconds[name] >= 0
+
+
+def test_fixed_intrinsics_stay_fixed():
+    cameras, images, matches, _truth, _true_cam = mapper_input(num_cameras=6, num_points=800, focal_prior=1.0)
+    summary = incremental_mapping(cameras, images, matches, fixed_intrinsics=True)
+    np.testing.assert_array_equal(summary.best.cameras[1].params, cameras[1].params)
+    assert summary.best.num_registered_images == 6
+
+
+def test_disconnected_groups_give_two_models():
+    cameras, images, matches, _truth, _ = mapper_input(num_cameras=12, num_points=1500)
+    # Cut the ring into two arcs of six: no matches between them.
+    cut = {p: m for p, m in matches.items() if (p[0] < 6) == (p[1] < 6)}
+    summary = incremental_mapping(cameras, images, cut, options=MapperOptions(min_model_size=3))
+    assert len(summary.models) == 2
+    sizes = sorted(m.num_registered_images for m in summary.models)
+    assert sizes == [6, 6]
+    names = [set(model_poses(m)) for m in summary.models]
+    assert names[0].isdisjoint(names[1])
+
+
+def test_no_initial_pair_gives_no_model():
+    cameras, images, matches, _, _ = mapper_input(num_cameras=4, num_points=300)
+    few = {p: m[:10] for p, m in matches.items()}  # below init_min_num_inliers
+    summary = incremental_mapping(cameras, images, few)
+    assert summary.models == [] and summary.best is None
+    assert sorted(summary.unregistered) == [0, 1, 2, 3]
+
+
+def test_wrong_matches_are_filtered():
+    cameras, images, matches, truth, _ = mapper_input(num_cameras=8, num_points=1200, seed=3)
+    rng = np.random.default_rng(0)
+    noisy = {}
+    for p, m in matches.items():  # 15 % of every pair's matches point at a random keypoint
+        m = m.copy()
+        bad = rng.random(len(m)) < 0.15
+        m[bad, 1] = rng.integers(0, len(images[p[1]].keypoints), int(bad.sum()))
+        noisy[p] = m
+    rec = incremental_mapping(cameras, images, noisy).best
+    assert rec.num_registered_images == 8
+    errors = rec.reprojection_errors()
+    assert np.max(errors) <= MapperOptions().max_reproj_error_px + 1e-9
+    cmp = align_and_compare_poses(model_poses(rec), truth)
+    assert cmp.median_rotation_error_deg < 0.2
+
+
+def test_bad_options_raise():
+    with pytest.raises(ValueError, match="init_tri_angles_deg"):
+        MapperOptions(init_tri_angles_deg=()).check()
+    with pytest.raises(ValueError, match="global_ba_ratio"):
+        MapperOptions(global_ba_ratio=1.0).check()
+    with pytest.raises(ValueError):
+        MapperOptions(loss="nonsense").check()
+
+
+def test_rotation_helpers_round_trip():  # the test scene's poses come through rotvec_to_matrix
+    R = rotvec_to_matrix(np.array([0.1, -0.2, 0.3]))
+    np.testing.assert_allclose(matrix_to_rotvec(R), [0.1, -0.2, 0.3], atol=1e-12)
