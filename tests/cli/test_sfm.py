@@ -1,0 +1,130 @@
+"""``raybundle sfm`` end to end on the Unity Hall sample, plus its bad-input paths."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from raybundle.cli import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, main
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLE = REPO / "data" / "unityhall"
+
+
+@pytest.fixture(scope="module")
+def unityhall_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sfm") / "out"
+    code = main(["sfm", str(SAMPLE), "-o", str(out), "--calibration", str(SAMPLE / "calibration.txt"), "--quiet"])
+    return code, out
+
+
+def test_writes_the_model_the_ply_the_picture_and_the_report(unityhall_run):
+    code, out = unityhall_run
+    assert code == EXIT_OK
+    for name in ("cameras", "images", "points3D"):
+        assert (out / "sparse" / "0" / f"{name}.bin").is_file()
+        assert (out / "sparse" / "0" / f"{name}.txt").is_file()
+    assert (out / "reconstruction.png").stat().st_size > 10_000
+    report = json.loads((out / "report.json").read_text())
+    best = report["models"][0]
+    assert best["registered_images"] == 5 and report["num_images"] == 5
+    assert best["points"] > 500
+    assert best["mean_reprojection_error_px"] < 1.0
+    assert best["mean_track_length"] >= 2.0
+    assert best["cameras"]["1"]["params"] == pytest.approx([531.122155322710, 531.541737503901,
+                                                            407.192550839899, 313.308715048366])  # held fixed
+    for stage in ("features", "matching", "mapping"):
+        assert report["seconds"][stage] > 0
+
+
+def test_pycolmap_reads_the_model_and_agrees(unityhall_run):
+    pycolmap = pytest.importorskip("pycolmap")
+    _, out = unityhall_run
+    ours = json.loads((out / "report.json").read_text())["models"][0]
+    rec = pycolmap.Reconstruction(str(out / "sparse" / "0"))
+    assert rec.num_reg_images() == 5
+    assert rec.num_points3D() == ours["points"]
+    # COLMAP averages the points' mean errors; recomputed by pycolmap from our poses, cameras and tracks.
+    from raybundle.io.colmap import read_model
+
+    mine = read_model(out / "sparse" / "0")
+    rec.update_point_3d_errors()
+    per_point = np.mean([p.error for p in mine.points.values()])
+    assert rec.compute_mean_reprojection_error() == pytest.approx(per_point, rel=1e-6)
+
+
+def test_ply_holds_the_points_and_camera_frusta(unityhall_run):
+    from raybundle.io.ply import read_ply
+
+    _, out = unityhall_run
+    cloud = read_ply(out / "points.ply")
+    points = json.loads((out / "report.json").read_text())["models"][0]["points"]
+    assert len(cloud.points) == points + 5 * 5  # each frustum: the centre and four image corners
+    assert np.all(cloud.colors[points:] == [255, 0, 0])
+
+
+def test_second_run_reuses_the_cached_features(unityhall_run, capsys):
+    _, out = unityhall_run
+    again = out.parent / "again"
+    code = main(["sfm", str(SAMPLE), "-o", str(again), "--calibration", str(SAMPLE / "calibration.txt"),
+                 "--workspace", str(out / "workspace"), "--no-plot"])
+    assert code == EXIT_OK
+    assert "(5 from the cache)" in capsys.readouterr().out
+
+
+def test_corrupt_image_is_reported_and_skipped(tmp_path, capsys):
+    images = tmp_path / "images"
+    images.mkdir()
+    for name in ("1.png", "2.png", "3.png"):
+        shutil.copyfile(SAMPLE / name, images / name)
+    (images / "0_broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really an image")
+    code = main(["sfm", str(images), "-o", str(tmp_path / "out"), "--calibration", str(SAMPLE / "calibration.txt"),
+                 "--no-plot"])
+    captured = capsys.readouterr()
+    assert code == EXIT_OK
+    assert "0_broken.png" in captured.out
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert any("0_broken.png" in path for path in report["failed_images"])
+    assert report["models"][0]["registered_images"] == 3
+
+
+def test_matches_mode_uses_the_seed_files(tmp_path, datasets):
+    seed = datasets / "wpi_rbe549_p3data_unityhall"
+    code = main(["sfm", str(SAMPLE), "-o", str(tmp_path), "--calibration", str(SAMPLE / "calibration.txt"),
+                 "--matches", str(seed), "--no-plot", "--quiet"])
+    assert code == EXIT_OK
+    best = json.loads((tmp_path / "report.json").read_text())["models"][0]
+    assert best["registered_images"] == 5 and best["points"] > 800
+
+
+def test_no_initial_pair_fails_cleanly_and_keeps_the_workspace(tmp_path, capsys, datasets):
+    images = tmp_path / "images"
+    images.mkdir()
+    shutil.copyfile(SAMPLE / "1.png", images / "a.png")
+    leuven = sorted((datasets / "opencv_samples_leuven_pair").glob("*.jpg"))[0]
+    shutil.copyfile(leuven, images / "b.jpg")
+    code = main(["sfm", str(images), "-o", str(tmp_path / "out"), "--no-plot"])
+    assert code == EXIT_FAILURE
+    assert "no usable initial image pair" in capsys.readouterr().err
+    assert len(list((tmp_path / "out" / "workspace" / "features").glob("*.npz"))) == 2
+    assert not (tmp_path / "out" / "report.json").exists()
+
+
+@pytest.mark.parametrize("case", ["missing folder", "one image", "bad calibration"])
+def test_bad_input_exits_2_with_a_message(tmp_path, capsys, case):
+    images = tmp_path / "images"
+    args = ["sfm", str(images), "-o", str(tmp_path / "out")]
+    if case != "missing folder":
+        images.mkdir()
+        shutil.copyfile(SAMPLE / "1.png", images / "1.png")
+    if case == "bad calibration":
+        shutil.copyfile(SAMPLE / "2.png", images / "2.png")
+        bad = tmp_path / "K.txt"
+        bad.write_text("531 0 407\n0 531 x\n0 0 1\n")
+        args += ["--calibration", str(bad)]
+    assert main(args) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert {"missing folder": "no such folder", "one image": "need at least two",
+            "bad calibration": "K.txt:2"}[case] in err

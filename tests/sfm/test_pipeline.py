@@ -1,0 +1,43 @@
+"""The whole pipeline on real photographs with ground-truth cameras (Middlebury templeSparseRing)."""
+
+import numpy as np
+import pytest
+
+from raybundle.io.images import list_images
+from raybundle.io.middlebury import read_middlebury_par
+from raybundle.registration.evaluate import align_and_compare_poses
+from raybundle.sfm.pipeline import SfmOptions, camera_from_calibration, camera_from_prior, reconstruct_images
+
+
+def test_temple_sparse_ring_against_ground_truth(datasets, tmp_path):
+    folder = datasets / "middlebury_templeSparseRing"
+    truth = read_middlebury_par(folder / "templeSR_par.txt")
+    result = reconstruct_images(list_images(folder), SfmOptions(), workspace=str(tmp_path))
+    rec = result.mapping.best
+    # The sparse ring's 22.5° steps and weak texture are hard for SIFT: COLMAP registers 13 of 16 here.
+    assert rec.num_registered_images >= 13
+    poses = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+    cmp = align_and_compare_poses(poses, {name: cam.cam_from_world for name, cam in truth.items()})
+    ring_radius = np.median(np.linalg.norm(np.stack([c.cam_from_world.inverse().translation
+                                                      for c in truth.values()]), axis=1))
+    assert cmp.median_rotation_error_deg < 1.5  # pycolmap 4.2.1 with defaults: 1.09° on this machine
+    assert cmp.median_center_error < 0.02 * ring_radius
+    f_true = truth["templeSR0001.png"].K[0, 0]
+    assert abs(rec.cameras[1].params[0] / f_true - 1) < 0.05  # self-calibrated from a 1.2·max(w, h) prior
+
+
+def test_camera_helpers():
+    cam = camera_from_prior("SIMPLE_RADIAL", 700.0, 640, 480)
+    np.testing.assert_allclose(cam.params, [700.0, 319.5, 239.5, 0.0])
+    K = np.array([[500.0, 0, 300], [0, 510.0, 200], [0, 0, 1]])
+    np.testing.assert_allclose(camera_from_calibration(K, "PINHOLE", 640, 480).params, [500, 510, 300, 200])
+    np.testing.assert_allclose(camera_from_calibration(K, "SIMPLE_PINHOLE", 640, 480).params, [505, 300, 200])
+    with pytest.raises(ValueError):
+        camera_from_prior("NOPE", 1.0, 2, 2)
+
+
+def test_bad_options_raise():
+    with pytest.raises(ValueError, match="matcher"):
+        SfmOptions(matcher="vocab").check()
+    with pytest.raises(ValueError, match="max_num_features"):
+        SfmOptions(max_num_features=0).check()
