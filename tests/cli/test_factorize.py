@@ -35,11 +35,9 @@ def synthetic_npy(path, missing: float = 0.0, seed: int = 0):
 
 
 def read_ply(path) -> np.ndarray:
-    lines = path.read_text().splitlines()
-    end = lines.index("end_header")
-    assert lines[0] == "ply" and lines[1] == "format ascii 1.0"
-    n = int(next(v for v in lines[:end] if v.startswith("element vertex")).split()[-1])
-    return np.loadtxt(lines[end + 1:]).reshape(n, 3)
+    from raybundle.io.ply import read_ply as read
+
+    return read(path).points
 
 
 def test_factorize_hotel_writes_outputs(datasets, tmp_path):

@@ -24,18 +24,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run_factorize)
 
 
-def _write_ply(path: str, points) -> None:
-    """ASCII PLY of points (N, 3). TODO(lead): switch to raybundle.io.ply.write_ply."""
-    import numpy as np
-
-    from raybundle.io.atomic import atomic_write
-
-    with atomic_write(path, "w") as fh:
-        fh.write(f"ply\nformat ascii 1.0\nelement vertex {len(points)}\n"
-                 "property double x\nproperty double y\nproperty double z\nend_header\n")
-        np.savetxt(fh, points, fmt="%.17g")
-
-
 def _write_views(path: str, points, title: str) -> None:
     """PNG of points (N, 3) seen from the front (frame 0's view), the top and the side."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -63,6 +51,7 @@ def run_factorize(args) -> int:
     from raybundle.errors import InputError
     from raybundle.factorization import FactorizationOptions, factorize, factorize_missing
     from raybundle.io.atomic import atomic_write
+    from raybundle.io.ply import write_ply
     from raybundle.io.tracks import read_tracks
 
     out = args.output
@@ -104,7 +93,7 @@ def run_factorize(args) -> int:
                    for f in range(res.num_frames)],
     }
     try:
-        _write_ply(os.path.join(out, "shape.ply"), res.shape)
+        write_ply(os.path.join(out, "shape.ply"), res.shape)
         with atomic_write(os.path.join(out, "motion.json")) as fh:
             json.dump(report, fh, indent=2)
         _write_views(os.path.join(out, "shape.png"), res.shape,
