@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+import numba
 import numpy as np
 
 from raybundle.camera.models import get_camera_model
@@ -15,6 +16,9 @@ from raybundle.optim.summary import BundleSummary
 from raybundle.robust.loss import Loss
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperState
+
+# Adjustments with fewer observations run numba on one thread.
+_PARALLEL_MIN_OBSERVATIONS = 50_000
 
 
 def held_intrinsics(model: str, options: MapperOptions, refine: bool) -> list[str]:
@@ -53,8 +57,15 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     intrinsics = {c: held_intrinsics(cam.model, options, refine_intrinsics) for c, cam in enumerate(problem.cameras)}
     config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics,
                           gauge=Gauge.FIX_FIRST_POSE if not constant else Gauge.FREE)
-    solver = SolverOptions(loss=Loss.parse(options.loss), max_num_iterations=max_iterations)
-    summary = bundle_adjust(problem, config, solver)
+    # numba's parallel regions cost more than they save on small problems, and far more when another process holds
+    # a core (seen: 5 ms per kernel call instead of 50 µs), so small adjustments run on one thread.
+    threads = None if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
+    solver = SolverOptions(loss=Loss.parse(options.loss), max_num_iterations=max_iterations, num_threads=threads)
+    previous = numba.get_num_threads()
+    try:
+        summary = bundle_adjust(problem, config, solver)
+    finally:
+        numba.set_num_threads(previous)
     rec.update_from_bundle_problem(problem, index)
     return summary
 

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from raybundle.geometry.rigid import Rigid3
@@ -71,7 +72,18 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
     """
     options = options or MapperOptions()
     options.check()
-    configurations = configurations or {}
+    previous = numba.get_num_threads()
+    # The per-image work (triangulation, unprojection, small adjustments) runs kernels on a few thousand points,
+    # where numba's parallel start-up dominates; ``adjust`` raises the thread count for large adjustments.
+    numba.set_num_threads(1)
+    try:
+        return _mapping(cameras, images, matches, configurations or {}, options, fixed_intrinsics, progress)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _mapping(cameras, images, matches, configurations, options: MapperOptions, fixed_intrinsics: bool,
+             progress) -> MappingSummary:
     say = progress or (lambda line: None)
     clock = _Clock()
     start = time.perf_counter()

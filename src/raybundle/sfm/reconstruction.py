@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy as _copy
 import numbers
+import operator
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -441,8 +442,16 @@ class Reconstruction:
 
         registered_only: skip observations in images that have no pose.
         """
-        pids = list(self.points) if point_ids is None else [_check_id("point", p) for p in point_ids]
-        pts = [self.point(p) for p in pids] if point_ids is not None else list(self.points.values())
+        if point_ids is None:
+            pids, pts = list(self.points), list(self.points.values())
+        else:
+            pids = [operator.index(p) for p in point_ids]  # TypeError for non-integers
+            try:  # one dict lookup per point: the mapper asks for thousands of points many times
+                pts = [self.points[p] for p in pids]
+            except KeyError:
+                for p in pids:
+                    self.point(p)  # raises with the offending id
+                raise
         lengths = np.fromiter((p.track_length for p in pts), dtype=np.int64, count=len(pts))
         if lengths.sum() == 0:
             empty = np.zeros(0, dtype=np.int64)
