@@ -171,3 +171,28 @@ def test_bad_combinations(clouds, tmp_path):
 def test_icp_with_no_pairs_fails(clouds):
     code, _, err = _run([clouds / "model.ply", clouds / "reference.npy", "--max-distance", "1e-6"])
     assert code == EXIT_FAILURE and "ICP made no step" in err
+
+
+def test_colmap_model_against_reference_poses(tmp_path):
+    """A COLMAP model folder as MODEL: its cameras are aligned to a reference moved by a known Sim(3)."""
+    from raybundle.io.colmap import write_model
+    from raybundle.sfm.reconstruction import Reconstruction
+    from raybundle.synthetic import make_problem
+
+    scene = make_problem(num_cameras=6, num_points=200, camera_model="SIMPLE_RADIAL", seed=2)
+    rec = Reconstruction.from_bundle_problem(scene.ground_truth)
+    write_model(rec, tmp_path / "model")
+    move = Sim3.from_rotvec([0.2, -0.1, 0.3], [1.0, 2.0, -0.5], 2.5)  # reference_from_model
+    model_from_ref = move.inverse()
+    reference = {}
+    for i in rec.registered_image_ids():
+        # cam_from_ref = cam_from_model · model_from_ref, a similarity: its rigid part after dividing out the scale.
+        pose = rec.images[i].cam_from_world
+        t = pose.rotation @ model_from_ref.translation + pose.translation
+        reference[rec.images[i].name] = Rigid3(pose.rotation @ model_from_ref.rotation, t / model_from_ref.scale)
+    write_pose_txt(tmp_path / "ref.txt", reference)
+    code, out, err = _run([tmp_path / "model", tmp_path / "ref.txt", "--json"])
+    assert code == EXIT_OK, err
+    report = json.loads(out)
+    assert report["median_rotation_error_deg"] < 1e-6
+    assert report["median_center_error"] < 1e-6 * move.scale

@@ -45,16 +45,41 @@ def _read_poses(path: str) -> AlignInput:
     return AlignInput(poses=read_pose_txt(path))
 
 
-# Input kinds by name: a reader (path -> AlignInput). A COLMAP model reader registers here (and in SUFFIXES or
-# _detect for how to recognise it); every other part of the command works on AlignInput.
+def _read_colmap(path: str) -> AlignInput:
+    """A COLMAP sparse model folder: its registered images' poses and its points with colours."""
+    import numpy as np
+
+    from raybundle.io.colmap import read_model
+
+    rec = read_model(path)
+    poses = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+    pts = list(rec.points.values())
+    points = np.stack([q.xyz for q in pts]) if pts else np.zeros((0, 3))
+    colors = np.stack([q.color for q in pts]) if pts else None
+    return AlignInput(points=points, colors=colors, poses=poses)
+
+
+def _read_middlebury(path: str) -> AlignInput:
+    from raybundle.io.middlebury import read_middlebury_par
+
+    return AlignInput(poses={name: cam.cam_from_world for name, cam in read_middlebury_par(path).items()})
+
+
+# Input kinds by name: a reader (path -> AlignInput); SUFFIXES and _detect recognise them. Every other part of the
+# command works on AlignInput.
 INPUT_FORMATS: dict[str, Callable[[str], AlignInput]] = {
-    "ply": _read_ply, "npy": _read_npy, "xyz": _read_xyz, "poses": _read_poses,
+    "ply": _read_ply, "npy": _read_npy, "xyz": _read_xyz, "poses": _read_poses, "colmap": _read_colmap,
+    "middlebury": _read_middlebury,
 }  # fmt: skip
 SUFFIXES = {".ply": "ply", ".npy": "npy", ".xyz": "xyz"}
 
 
 def _detect(path: str) -> str | None:
     """The format of a path: by suffix, and for .txt by its first data line (8 fields, a name first: poses)."""
+    if os.path.isdir(path):
+        return "colmap"
+    if path.lower().endswith("_par.txt"):
+        return "middlebury"
     suffix = os.path.splitext(path)[1].lower()
     if suffix in SUFFIXES:
         return SUFFIXES[suffix]
