@@ -41,3 +41,28 @@ def test_bad_options_raise():
         SfmOptions(matcher="vocab").check()
     with pytest.raises(ValueError, match="max_num_features"):
         SfmOptions(max_num_features=0).check()
+
+
+def test_focal_prior_from_the_pairs_fundamental_matrices():
+    from types import SimpleNamespace
+
+    from raybundle.geometry.rotation import rotvec_to_matrix, skew
+    from raybundle.sfm.pipeline import _focal_priors_from_pairs
+
+    f, w, h = 900.0, 800, 600
+    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    pairs = {}
+    for k in range(4):  # general motions: not the critical ring configuration
+        R = rotvec_to_matrix(rng.normal(0, 0.15, 3))
+        t = rng.normal(0, 1, 3)
+        F = np.linalg.inv(K).T @ skew(t) @ R @ np.linalg.inv(K)
+        pairs[(0, k + 1)] = SimpleNamespace(geometry=SimpleNamespace(F=F))
+    cameras = {1: camera_from_prior("SIMPLE_RADIAL", 1.2 * w, w, h)}
+    lines = []
+    _focal_priors_from_pairs(cameras, [1] * 5, [None] * 5, SimpleNamespace(pairs=pairs), lines.append)
+    assert cameras[1].params[0] == pytest.approx(f, rel=1e-6)
+    assert "median of 4 pairs" in lines[0]
+    exif = {1: camera_from_prior("SIMPLE_RADIAL", 1.2 * w, w, h)}
+    _focal_priors_from_pairs(exif, [1] * 5, [700.0] * 5, SimpleNamespace(pairs=pairs), lines.append)
+    assert exif[1].params[0] == 1.2 * w  # an EXIF prior is kept

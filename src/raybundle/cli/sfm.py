@@ -27,6 +27,9 @@ def add_parser(sub) -> None:
     p.add_argument("--matches", help="folder of RBE549 matchingI.txt files to use instead of extracted features")
     p.add_argument("--workspace", help="feature cache folder (default OUTPUT/workspace)")
     p.add_argument("--threads", type=positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--focal-from-pairs", action="store_true",
+                   help="without EXIF, start from the median focal length of the pairs' F (Sturm) instead of "
+                        "1.2 x max(w, h)")
     p.add_argument("--per-image-camera", action="store_true", help="one camera per image instead of shared")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
@@ -67,6 +70,7 @@ def run_sfm(args) -> int:
         options = SfmOptions(camera_model=args.camera_model, matcher=args.matcher, sequential_overlap=args.overlap,
                              max_num_features=args.max_features, refine_calibration=args.refine_calibration,
                              shared_camera=False if args.per_image_camera else None,
+                             focal_from_pairs=args.focal_from_pairs,
                              num_workers=args.threads or os.cpu_count() or 1)
         options.check()
     except ValueError as exc:

@@ -26,6 +26,8 @@ log = logging.getLogger(__name__)
 # or 10 pair verifications. Small jobs therefore run in-process; a pool gets at least this many items per worker.
 _IMAGES_PER_WORKER = 8
 _PAIRS_PER_WORKER = 20
+# Fewest pairwise focal-length estimates whose median replaces the default prior.
+_MIN_FOCAL_ESTIMATES = 3
 # A focal-length prior of this many times the long side when EXIF has none (COLMAP's default_focal_length_factor).
 DEFAULT_FOCAL_FACTOR = 1.2
 
@@ -60,6 +62,9 @@ class SfmOptions:
     shared_camera: one camera for all images (True), one per image (False), or None (default): shared when all
         images have the same size and the same EXIF focal length.
     refine_calibration: with a known calibration, refine it in bundle adjustment instead of holding it (False).
+    focal_from_pairs: for cameras without an EXIF focal length, start from the median of the focal lengths that
+        Sturm's method finds in the verified pairs' fundamental matrices instead of 1.2 × max(w, h) (False: ring
+        and turntable sequences are near-critical for it; on templeSparseRing it gives ~160 px for 1520).
     num_workers: processes for feature extraction and verification (1).
     mapper: ``MapperOptions``.
     """
@@ -70,6 +75,7 @@ class SfmOptions:
     max_num_features: int = 8192
     shared_camera: bool | None = None
     refine_calibration: bool = False
+    focal_from_pairs: bool = False
     num_workers: int = 1
     mapper: MapperOptions = field(default_factory=MapperOptions)
 
@@ -138,6 +144,31 @@ def _cameras(sizes: list[tuple[int, int]], priors: list[float | None], options: 
     return cameras, ids
 
 
+def _focal_priors_from_pairs(cameras: dict[int, Camera], camera_ids: list[int], priors: list[float | None],
+                             graph, say: Callable[[str], None]) -> None:
+    """Replace the default focal of cameras without EXIF by the median Sturm focal of their images' pairs."""
+    from raybundle.geometry.autocalibration import focal_length_sturm
+
+    estimates: dict[int, list[float]] = {}
+    for (i, j), pair in graph.pairs.items():
+        cid = camera_ids[i]
+        if cid != camera_ids[j] or priors[i] is not None or pair.geometry is None or pair.geometry.F is None:
+            continue
+        cam = cameras[cid]
+        centre = np.array([(cam.width - 1) / 2.0, (cam.height - 1) / 2.0])
+        try:
+            estimates.setdefault(cid, []).append(focal_length_sturm(pair.geometry.F, centre, centre).f1)
+        except ValueError:  # a critical configuration for this pair
+            continue
+    for cid, values in estimates.items():
+        if len(values) < _MIN_FOCAL_ESTIMATES:
+            continue
+        cam = cameras[cid]
+        f = float(np.median(values))
+        cameras[cid] = camera_from_prior(cam.model, f, cam.width, cam.height)
+        say(f"camera {cid}: focal prior {f:.1f} px, the median of {len(values)} pairs' fundamental matrices")
+
+
 def _sample_colors(path: str, xy: np.ndarray) -> np.ndarray | None:
     from raybundle.errors import InputError
     from raybundle.io.images import read_image
@@ -193,6 +224,8 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     seconds["matching"] = time.perf_counter() - start
     stats = graph.statistics()
     say(f"matching: {stats.brief_report()} ({seconds['matching']:.1f} s)")
+    if options.focal_from_pairs and calibration is None:
+        _focal_priors_from_pairs(cameras, camera_ids, priors, graph, say)
 
     images = [MapperImage(os.path.basename(im.path), cid, im.keypoints.xy, _sample_colors(im.path, im.keypoints.xy))
               for im, cid in zip(features.images, camera_ids, strict=True)]
