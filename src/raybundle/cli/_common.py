@@ -40,3 +40,15 @@ def prepare_output(flag: str, path: str) -> str | None:
 def fail(message: str, code: int) -> int:
     print(f"raybundle: error: {message}", file=sys.stderr)
     return code
+
+
+def write_json(path: str, report: dict, say=None) -> None:
+    """Write a JSON report atomically (OSError propagates) and say so."""
+    import json
+
+    from raybundle.io.atomic import atomic_write
+
+    with atomic_write(path) as fh:
+        json.dump(report, fh, indent=2)
+    if say is not None:
+        say(f"wrote {path}")

@@ -8,7 +8,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int, prepare_output
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int, prepare_output, write_json
 
 
 @dataclass
@@ -276,11 +276,7 @@ def run_align(args) -> int:
         return fail(f"{args.model} -> {args.reference}: {report['message']}", EXIT_FAILURE)
     try:
         if args.report:
-            from raybundle.io.atomic import atomic_write
-
-            with atomic_write(args.report) as fh:
-                json.dump(report, fh, indent=2)
-            say(f"wrote {args.report}")
+            write_json(args.report, report, say)
         if args.output:
             from raybundle.io.ply import write_ply
 

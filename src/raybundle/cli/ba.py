@@ -12,6 +12,7 @@ from raybundle.cli._common import (
     nonnegative_float,
     positive_int,
     prepare_output,
+    write_json,
 )
 
 
@@ -36,7 +37,6 @@ def add_parser(sub) -> None:
 
 def run_ba(args) -> int:
     from raybundle.errors import InputError
-    from raybundle.io.atomic import atomic_write
     from raybundle.io.bal import read_bal, write_bal
     from raybundle.optim.bundle import bundle_adjust
     from raybundle.optim.options import SolverOptions
@@ -95,9 +95,7 @@ def run_ba(args) -> int:
         return fail(f"bundle adjustment failed: {summary.message}", EXIT_FAILURE)
     try:
         if args.report:
-            with atomic_write(args.report) as fh:
-                json.dump(report, fh, indent=2)
-            say(f"wrote {args.report}")
+            write_json(args.report, report, say)
         if args.output:
             write_bal(args.output, problem)
             say(f"wrote {args.output}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, prepare_output
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, prepare_output, write_json
 
 
 def _board(text: str):
@@ -153,9 +153,7 @@ def run_calibrate(args) -> int:
                 json.dump(camera, fh, indent=2)
             say(f"wrote {args.output}")
         if args.report:
-            with atomic_write(args.report) as fh:
-                json.dump(report, fh, indent=2)
-            say(f"wrote {args.report}")
+            write_json(args.report, report, say)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     if args.json:

@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int, write_json
 
 
 def add_parser(sub) -> None:
@@ -90,13 +90,10 @@ def run_sfm(args) -> int:
     if not mapping.models:
         return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
                     "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
-    from raybundle.io.atomic import atomic_write
-
     report = _report(result, args)
     try:
         written = _write_models(mapping, args.output, plot=not args.no_plot)
-        with atomic_write(os.path.join(args.output, "report.json")) as fh:
-            json.dump(report, fh, indent=2)
+        write_json(os.path.join(args.output, "report.json"), report)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     best = report["models"][0]

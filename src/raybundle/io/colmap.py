@@ -30,6 +30,7 @@ from raybundle.camera.models import CAMERA_MODELS, CameraModel
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_quaternion, quaternion_to_matrix
+from raybundle.io._text import is_float
 from raybundle.io.atomic import atomic_write
 from raybundle.sfm.reconstruction import Image, Point3D, Reconstruction
 from raybundle.types import Camera
@@ -152,19 +153,12 @@ def _floats(toks: list[str], what: str, where: _Where, line: int) -> np.ndarray:
     try:
         out = np.array(toks, dtype=np.float64)
     except ValueError:
-        bad = next(t for t in toks if not _is_float(t))
+        bad = next(t for t in toks if not is_float(t))
         raise where.error(line, f"expected a number for {what}, found {bad!r}") from None
     if not np.all(np.isfinite(out)):
         raise where.error(line, f"{what} must be finite, found {toks}")
     return out
 
-
-def _is_float(tok: str) -> bool:
-    try:
-        float(tok)
-    except ValueError:
-        return False
-    return True
 
 
 def _model_by_name(name: str, where: _Where, loc: int, record=None) -> CameraModel:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
+from raybundle.io._text import is_float
 
 
 @dataclass
@@ -69,7 +70,7 @@ def read_matching_txt(path: str | os.PathLike, image_id: int | None = None) -> d
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            bad = next(f for f in fields if not _is_float(f))
+            bad = next(f for f in fields if not is_float(f))
             raise InputError(path, f"expected a number, found {bad!r}", number) from None
         if not np.all(np.isfinite(values)):
             raise InputError(path, "non-finite value", number)
@@ -110,10 +111,3 @@ def read_matching_folder(folder: str | os.PathLike) -> dict[tuple[int, int], Pai
         out.update(read_matching_txt(f))
     return out
 
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True

@@ -9,9 +9,10 @@ import os
 
 import numpy as np
 
-from raybundle.errors import InputError, MissingInputError
+from raybundle.errors import InputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_quaternion, quaternion_to_matrix
+from raybundle.io._text import read_lines
 from raybundle.io.atomic import atomic_write
 
 __all__ = ["read_pose_txt", "write_pose_txt"]
@@ -24,13 +25,7 @@ def read_pose_txt(path) -> dict[str, Rigid3]:
     8 fields, a non-numeric or non-finite value, a zero quaternion or a repeated name.
     """
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read as text: {exc}") from None
+    lines = read_lines(path)
     poses: dict[str, Rigid3] = {}
     for number, line in enumerate(lines, start=1):
         words = line.split()

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
+from raybundle.io._text import is_float
 
 
 @dataclass
@@ -107,7 +108,7 @@ def _read_txt(path: Path) -> np.ndarray:
         try:
             row = [float(v) for v in fields]
         except ValueError:
-            bad = next(v for v in fields if not _is_float(v))
+            bad = next(v for v in fields if not is_float(v))
             raise InputError(path, f"not a number: {bad!r}", line=lineno) from None
         if rows and len(row) != len(rows[0]):
             raise InputError(path, f"{len(row)} values, but the first row has {len(rows[0])}", line=lineno)
@@ -116,13 +117,6 @@ def _read_txt(path: Path) -> np.ndarray:
         raise InputError(path, "no data rows")
     return np.array(rows)
 
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 # Extension -> reader returning the stacked (2F, P) matrix.

@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
+from raybundle.io._text import read_lines
 
 __all__ = ["read_npy_points", "read_xyz"]
 
@@ -16,13 +17,7 @@ def read_xyz(path) -> np.ndarray:
     skipped; further columns such as colours or normals are ignored). Raises MissingInputError for a missing file
     and InputError naming the file and line for a row with fewer than 3 values or a bad or non-finite value."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read as text: {exc}") from None
+    lines = read_lines(path)
     rows = []
     for number, line in enumerate(lines, start=1):
         words = line.split("#", 1)[0].replace(",", " ").split()

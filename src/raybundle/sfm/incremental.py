@@ -170,23 +170,20 @@ def _grow(state: MapperState, pair, options: MapperOptions, fixed_intrinsics: bo
 
 def _global(state: MapperState, options: MapperOptions, fixed_intrinsics: bool, clock: _Clock, refine: bool):
     """Global BA, filtering, track completion and retriangulation, then a second adjustment if they changed much."""
-    start = time.perf_counter()
-    adjust(state, options, None, refine_intrinsics=refine and not fixed_intrinsics,
-           max_iterations=options.global_ba_max_iterations)
-    clock.add("global BA", start)
-    start = time.perf_counter()
-    filter_points(state, options)
-    clock.add("filtering", start)
+    _adjust_all_and_filter(state, options, refine and not fixed_intrinsics, clock)
     start = time.perf_counter()
     pending = np.flatnonzero(state.track_point < 0)
     created = triangulate_tracks(state, pending, options)
     added = complete_tracks(state, options)
     clock.add("triangulation", start)
     if created + added > 0.05 * max(state.rec.num_observations, 1):
-        start = time.perf_counter()
-        adjust(state, options, None, refine_intrinsics=refine and not fixed_intrinsics,
-               max_iterations=options.global_ba_max_iterations)
-        clock.add("global BA", start)
-        start = time.perf_counter()
-        filter_points(state, options)
-        clock.add("filtering", start)
+        _adjust_all_and_filter(state, options, refine and not fixed_intrinsics, clock)
+
+
+def _adjust_all_and_filter(state: MapperState, options: MapperOptions, refine_intrinsics: bool, clock: _Clock):
+    start = time.perf_counter()
+    adjust(state, options, None, refine_intrinsics=refine_intrinsics, max_iterations=options.global_ba_max_iterations)
+    clock.add("global BA", start)
+    start = time.perf_counter()
+    filter_points(state, options)
+    clock.add("filtering", start)
