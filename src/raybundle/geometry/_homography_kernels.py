@@ -2,7 +2,9 @@
 
 Verification fits a homography to every image pair, and on non-planar pairs RANSAC runs to its iteration cap; in
 numpy each sample cost ~100 µs of call overhead (an 8 × 9 SVD, an inverse, a dozen temporaries), here ~2 µs.
-Inputs are validated by the callers in ``two_view.py`` and ``homography.py``.
+The ``_batch`` variants run the same kernels over many RANSAC samples or models per call (see
+``raybundle.robust.ransac.BatchEstimator``). Inputs are validated by the callers in ``two_view.py`` and
+``homography.py``.
 """
 
 import numba as nb
@@ -55,6 +57,20 @@ def homography_4point(p, q, T1, T2_inv, min_area, H):
 
 
 @nb.njit(cache=True)
+def homography_4point_batch(n1, n2, samples, T1, T2_inv, min_area, H, ok):
+    """``homography_4point`` on each minimal sample s of indices samples (S, 4) into the normalised points
+    n1, n2 (N, 2): H[s] (3, 3) and ok[s] (False for a degenerate sample, H[s] then unset)."""
+    p = np.empty((4, 2))
+    q = np.empty((4, 2))
+    for s in range(samples.shape[0]):
+        for k in range(4):
+            i = samples[s, k]
+            p[k, 0], p[k, 1] = n1[i, 0], n1[i, 1]
+            q[k, 0], q[k, 1] = n2[i, 0], n2[i, 1]
+        ok[s] = homography_4point(p, q, T1, T2_inv, min_area, H[s])
+
+
+@nb.njit(cache=True)
 def _inverse3(H, out):
     """out = H⁻¹ by the adjugate; False when det H == 0."""
     c00 = H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1]
@@ -101,3 +117,10 @@ def transfer_errors(H, x1, x2, symmetric, out):
             e += _transfer_sq(H_inv, x2[i, 0], x2[i, 1], x1[i, 0], x1[i, 1])
         out[i] = e if np.isfinite(e) else np.inf
     return True
+
+
+@nb.njit(cache=True, error_model="numpy")
+def transfer_errors_batch(H, x1, x2, symmetric, out):
+    """``transfer_errors`` of each model H[m] (M, 3, 3) into out[m] (M, N)."""
+    for m in range(H.shape[0]):
+        transfer_errors(H[m], x1, x2, symmetric, out[m])

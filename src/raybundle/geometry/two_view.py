@@ -408,6 +408,22 @@ class HomographyEstimator:
         _homography_kernels.transfer_errors(np.ascontiguousarray(H, dtype=np.float64), self.x1, self.x2, True, out)
         return out
 
+    def estimate_batch(self, samples) -> tuple[np.ndarray, np.ndarray]:
+        """The 4-point H of each minimal sample (B, 4): (H (M, 3, 3), owner (M,)); degenerate samples give none."""
+        samples = np.ascontiguousarray(samples, dtype=np.intp)
+        H = np.empty((len(samples), 3, 3))
+        ok = np.zeros(len(samples), dtype=np.bool_)
+        _homography_kernels.homography_4point_batch(self._n1, self._n2, samples, self._T1, self._T2_inv,
+                                                    _COLLINEAR_AREA, H, ok)
+        return H[ok], np.flatnonzero(ok)
+
+    def residuals_batch(self, H) -> np.ndarray:
+        """``residuals`` of each H (M, 3, 3): (M, N) in px²."""
+        out = np.empty((len(H), len(self.x1)))
+        _homography_kernels.transfer_errors_batch(np.ascontiguousarray(H, dtype=np.float64), self.x1, self.x2, True,
+                                                  out)
+        return out
+
 
 def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hartley normalisation of all points (N, 2): (T (3, 3), normalised points (N, 2)); identity when N < 2."""

@@ -10,6 +10,8 @@ a few inner iterations on random inlier subsets of size min(#inliers, 7·s), the
 The winner is re-estimated and refined once more on all its inliers.
 
 The estimator holds its data (correspondences, 2D–3D matches, ...); this module deals only in indices into it.
+An estimator that also solves and scores many samples per call (``BatchEstimator``) gets its minimal samples in
+blocks (``raybundle.robust._batch``), which removes the per-sample Python overhead; the method is unchanged.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.robust import _batch
 
 Model = Any
 
@@ -57,6 +60,25 @@ class RefiningEstimator(Estimator, Protocol):
     """
 
     def refine(self, model: Model, inlier_indices: np.ndarray) -> Model | None: ...
+
+
+class BatchEstimator(Estimator, Protocol):
+    """An ``Estimator`` that also solves and scores many minimal samples per call; ``ransac`` then samples in blocks.
+
+    ``estimate_batch(samples (B, s) int)`` returns ``(models (M, ...), owner (M,) int)``: the candidate models of
+    all B minimal samples stacked in one array (several per sample for multi-solution solvers, none for a
+    degenerate one) and the row of ``samples`` each came from. ``residuals_batch(models (M, ...))`` returns the
+    (M, N) squared errors of every datum under every model, as ``residuals`` gives them one model at a time. Each
+    row ``models[m]`` must be a model that ``residuals``, ``estimate``'s LO fits and ``refine`` accept. ``ransac``
+    draws B = min(32, samples still needed) samples at a time, keeps the best model of the block, runs LO when
+    it beats the best so far and recomputes the adaptive sample count after each block; non-minimal fits (LO and
+    the final polish) still go through ``estimate``. ``ransac`` looks both methods up with ``getattr`` and uses
+    the per-sample path when either is absent.
+    """
+
+    def estimate_batch(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def residuals_batch(self, models: np.ndarray) -> np.ndarray: ...
 
 
 class EstimatorFactory(Protocol):
@@ -189,7 +211,8 @@ def required_iterations(
 def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> RansacResult:
     """Robustly fit ``estimator``'s model to its ``num_data`` data (see the module docstring for the method).
 
-    estimator: an ``Estimator`` (optionally with ``refine``) over N = ``num_data`` data. Returns a ``RansacResult``
+    estimator: an ``Estimator`` (optionally with ``refine``, or a ``BatchEstimator``, whose minimal samples are
+    drawn, solved and scored in blocks) over N = ``num_data`` data. Returns a ``RansacResult``
     with inlier_mask (N,). Too few data for a minimal sample, or no model from any sample, gives success=False
     with a message, not an error. Raises ValueError for bad options, a negative ``num_data``, a bad
     ``min_sample_size`` or residuals of the wrong shape; TypeError when ``estimator`` or ``options`` is not one.
@@ -215,10 +238,16 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
     best: _Hypothesis | None = None
     needed = options.max_iterations
     iterations = 0
+    batch = _batch.is_batch_estimator(estimator)
     while iterations < needed:
-        iterations += 1
-        sample = sample_rng.choice(num_data, size=s, replace=False)
-        improved = scorer.best_of(estimator.estimate(sample), best)
+        if batch:
+            count = min(_batch.BLOCK_SIZE, needed - iterations)
+            iterations += count
+            improved = scorer.best_of_block(_batch.draw_samples(sample_rng, num_data, s, count), best)
+        else:
+            iterations += 1
+            sample = sample_rng.choice(num_data, size=s, replace=False)
+            improved = scorer.best_of(estimator.estimate(sample), best)
         if improved is best:
             continue
         best = improved
@@ -271,6 +300,14 @@ class _Scorer:
             if best is None or score < best.score:
                 best = _Hypothesis(model, score, sq <= self.threshold_sq)
         return best
+
+    def best_of_block(self, samples: np.ndarray, best: _Hypothesis | None) -> _Hypothesis | None:
+        """``best_of`` for the models of a block of minimal samples (B, s) of a ``BatchEstimator``."""
+        found = _batch.best_of_block(self.estimator, samples, self.num_data, self.threshold_sq)
+        if found is None or (best is not None and not found[1] < best.score):
+            return best
+        model, score, sq = found
+        return _Hypothesis(model, score, sq <= self.threshold_sq)
 
     def refined(self, best: _Hypothesis) -> _Hypothesis:
         """``best`` after the estimator's optional ``refine`` on its inliers, kept only if the score improves."""

@@ -1,0 +1,67 @@
+"""Block sampling and scoring for ``ransac`` with a ``BatchEstimator``: B minimal samples drawn, solved and scored
+per call, so that Python's per-sample overhead (one ``estimate`` and one ``residuals`` call per sample, ~45 µs)
+is paid once per block instead.
+
+The scoring is the same MSAC cost as the per-sample path (Torr & Zisserman 2000), Σ min(e², t²) over the data,
+taken for all models of the block at once; only the block's best model leaves this module.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from raybundle._validation import as_array
+
+# Samples drawn, solved and scored together. Large enough that the per-call overhead is spread thin, small enough
+# that the adaptive stop overshoots the needed count by few samples (at most BLOCK_SIZE − 1 once a good model is
+# found, before the count is recomputed).
+BLOCK_SIZE = 32
+# Populations up to this size draw samples by ranking random keys (exactly without replacement, O(B·N log N));
+# larger ones draw with replacement and redraw the rows that repeat an index, which become rare as N grows.
+_SMALL_POPULATION = 64
+
+
+def is_batch_estimator(estimator: Any) -> bool:
+    """Whether ``estimator`` has callable ``estimate_batch`` and ``residuals_batch`` (the ``BatchEstimator``
+    extension)."""
+    return callable(getattr(estimator, "estimate_batch", None)) and callable(
+        getattr(estimator, "residuals_batch", None))
+
+
+def draw_samples(rng: np.random.Generator, num_data: int, size: int, count: int) -> np.ndarray:
+    """``count`` minimal samples (count, size) intp of distinct indices into range(num_data) (num_data ≥ size),
+    each uniform over the size-subsets (in random order); reproducible for the state of ``rng``."""
+    if num_data <= _SMALL_POPULATION:
+        keys = rng.random((count, num_data))
+        return np.argsort(keys, axis=1)[:, :size].astype(np.intp, copy=False)
+    samples = rng.integers(0, num_data, size=(count, size), dtype=np.intp)
+    while True:
+        ordered = np.sort(samples, axis=1)
+        repeats = np.flatnonzero(np.any(ordered[:, 1:] == ordered[:, :-1], axis=1))
+        if repeats.size == 0:
+            return samples
+        samples[repeats] = rng.integers(0, num_data, size=(repeats.size, size), dtype=np.intp)
+
+
+def best_of_block(estimator: Any, samples: np.ndarray, num_data: int,
+                  threshold_sq: float) -> tuple[Any, float, np.ndarray] | None:
+    """The lowest-cost model of the block: (model, MSAC score, squared errors (N,)), or None when every sample of
+    ``samples`` (B, s) was degenerate. Ties go to the earlier model, as in the per-sample path.
+
+    Raises ValueError when ``estimate_batch`` or ``residuals_batch`` returns arrays of inconsistent shapes.
+    """
+    models, owner = estimator.estimate_batch(samples)
+    num_models = len(models)
+    owner = as_array("estimator.estimate_batch(samples) owner", owner, (num_models,), dtype=np.intp)
+    if num_models == 0:
+        return None
+    if owner.min() < 0 or owner.max() >= len(samples):
+        raise ValueError(f"estimator.estimate_batch returned owners outside [0, {len(samples)})")
+    sq = as_array("estimator.residuals_batch(models)", estimator.residuals_batch(models), (num_models, num_data),
+                  finite=False)
+    # fmin ignores NaN, so a NaN residual costs t², like any outlier.
+    scores = np.fmin(sq, threshold_sq).sum(axis=1)
+    k = int(np.argmin(scores))
+    return np.array(models[k]), float(scores[k]), sq[k]
