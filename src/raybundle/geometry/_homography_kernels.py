@@ -10,7 +10,7 @@ The ``_batch`` variants run the same kernels over many RANSAC samples or models 
 import numba as nb
 import numpy as np
 
-from raybundle.geometry._kernels import solve_in_place
+from raybundle.geometry._kernels import gather_rows, solve_in_place
 
 
 @nb.njit(cache=True)
@@ -63,10 +63,7 @@ def homography_4point_batch(n1, n2, samples, T1, T2_inv, min_area, H, ok):
     p = np.empty((4, 2))
     q = np.empty((4, 2))
     for s in range(samples.shape[0]):
-        for k in range(4):
-            i = samples[s, k]
-            p[k, 0], p[k, 1] = n1[i, 0], n1[i, 1]
-            q[k, 0], q[k, 1] = n2[i, 0], n2[i, 1]
+        gather_rows(n1, n2, samples[s], p, q)
         ok[s] = homography_4point(p, q, T1, T2_inv, min_area, H[s])
 
 

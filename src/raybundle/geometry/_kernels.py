@@ -6,7 +6,11 @@ one-sided Jacobi SVD (Hestenes 1958; Demmel & Veselić 1992), cyclic Jacobi for 
 Householder reduction to Hessenberg form followed by the Francis double-shift QR iteration for real eigenvalues
 (Martin, Peters & Wilkinson, "The QR algorithm for real Hessenberg matrices", Numer. Math. 14, 1970 — EISPACK
 ``hqr``), and Gaussian elimination with partial or complete pivoting. Inputs are validated by the Python wrappers
-in ``essential.py`` and ``pnp.py``; the kernels report degenerate configurations by status code.
+in ``essential.py``, ``epipolar.py`` and ``pnp.py``; the kernels report degenerate configurations by status code.
+
+Also here: the 7-point fundamental matrix (H&Z §11.1.2) and the Sampson distance (H&Z eq. 11.9), and ``_batch`` /
+``_samples`` variants that run a minimal solver or the Sampson distance over many RANSAC samples or models per
+call (see ``raybundle.robust.ransac.BatchEstimator``), reusing the single-sample kernels.
 """
 
 import math
@@ -952,12 +956,56 @@ def sampson_signed(M, x1, x2, out):
             out[i] = math.copysign(np.inf, r)
 
 
+@nb.njit(cache=True)
+def sampson_sq_batch(M, x1, x2, scale, out):
+    """scale × squared Sampson distance (``sampson_signed``) of x1, x2 (N, 2) under each M[m] (K, 3, 3) into
+    out[m] (K, N)."""
+    for m in range(M.shape[0]):
+        row = out[m]
+        sampson_signed(M[m], x1, x2, row)
+        for i in range(row.shape[0]):
+            v = row[i]
+            row[i] = (v * v) * scale
+
+
 # --- 7-point fundamental matrix -------------------------------------------------------------------------------------
 
 F7_COINCIDENT = 1  # the points of one image coincide
 F7_COLLINEAR = 2  # the points of one image lie on a line
 F7_RANK_DEFICIENT = 3  # the 7 × 9 design matrix has rank < 7
 F7_ALL_SINGULAR = 4  # every matrix of the pencil is singular
+
+
+@nb.njit(cache=True)
+def _scatter_collinear(a, b, c, tol):
+    """Whether centred points with scatter matrix [[a, b], [b, c]] lie on a line: σ2/σ1 ≤ tol, i.e. λmin ≤ tol²·λmax
+    from the closed-form eigenvalues (λmin = det / λmax: no cancellation)."""
+    lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
+    lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0
+    return not lam_min > tol * tol * lam_max
+
+
+@nb.njit(cache=True)
+def collinear(x, tol):
+    """Whether points x (K, 2) lie on one line or coincide: σ2/σ1 of the centred points ≤ tol."""
+    n = x.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(n):
+        cx += x[i, 0]
+        cy += x[i, 1]
+    cx /= n
+    cy /= n
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for i in range(n):
+        dx = x[i, 0] - cx
+        dy = x[i, 1] - cy
+        a += dx * dx
+        b += dx * dy
+        c += dy * dy
+    return _scatter_collinear(a, b, c, tol)
 
 
 @nb.njit(cache=True)
@@ -989,10 +1037,7 @@ def _hartley(x, coincident_tol, collinear_tol, T, xn):
         a += xn[i, 0] * xn[i, 0]
         b += xn[i, 0] * xn[i, 1]
         c += xn[i, 1] * xn[i, 1]
-    # σ2/σ1 of the centred points from the 2 × 2 scatter matrix: λmin ≤ tol²·λmax means collinear.
-    lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
-    lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0
-    if not lam_min > collinear_tol * collinear_tol * lam_max:
+    if _scatter_collinear(a, b, c, collinear_tol):
         return F7_COLLINEAR
     T[:, :] = 0.0
     T[0, 0] = s
@@ -1074,3 +1119,38 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
         out[written] = F
         written += 1
     return OK, written
+
+
+@nb.njit(cache=True)
+def fundamental_7point_batch(x1, x2, samples, rank_tol, collinear_tol, coincident_tol, out, counts):
+    """``fundamental_7point`` on each minimal sample s of indices samples (S, 7) into x1, x2 (N, 2): out[s]
+    (3, 3, 3) and counts[s] (0 when the sample is degenerate)."""
+    a = np.empty((7, 2))
+    b = np.empty((7, 2))
+    for s in range(samples.shape[0]):
+        gather_rows(x1, x2, samples[s], a, b)
+        _, counts[s] = fundamental_7point(a, b, rank_tol, collinear_tol, coincident_tol, out[s])
+
+
+@nb.njit(cache=True)
+def essential_5point_samples(y1, y2, samples, collinear_tol, rank_tol, ll, lq, reduced, unit, out, counts):
+    """``essential_5point`` on each minimal sample s of indices samples (S, 5) into y1, y2 (N, 2): out[s]
+    (10, 3, 3) and counts[s]; 0 when the sample is degenerate, including points on one line in either image
+    (``collinear`` with collinear_tol), which the solver would not reject itself."""
+    a = np.empty((5, 2))
+    b = np.empty((5, 2))
+    for s in range(samples.shape[0]):
+        gather_rows(y1, y2, samples[s], a, b)
+        if collinear(a, collinear_tol) or collinear(b, collinear_tol):
+            counts[s] = 0
+        else:
+            _, _, counts[s] = essential_5point(a, b, rank_tol, ll, lq, reduced, unit, out[s])
+
+
+@nb.njit(cache=True)
+def gather_rows(x1, x2, idx, a, b):
+    """a, b = x1[idx], x2[idx] (K, 2) without allocating: a RANSAC sample of two point arrays (N, 2)."""
+    for k in range(idx.shape[0]):
+        i = idx[k]
+        a[k, 0], a[k, 1] = x1[i, 0], x1[i, 1]
+        b[k, 0], b[k, 1] = x2[i, 0], x2[i, 1]

@@ -166,6 +166,23 @@ def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return np.square(_signed_sampson(M, x1, x2))
 
 
+def _sampson_batch(M: np.ndarray, x1: np.ndarray, x2: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """scale × ``_sampson`` of validated points (N, 2) under each of M (K, 3, 3): (K, N)."""
+    out = np.empty((len(M), x1.shape[0]))
+    _kernels.sampson_sq_batch(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
+                              np.ascontiguousarray(x2), float(scale), out)
+    return out
+
+
+def _stack_solutions(out: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solutions out[s, :counts[s]] of S samples (S, k, 3, 3) stacked: (models (M, 3, 3), owner (M,) sample index),
+    sample by sample, dropping any with a non-finite entry (as the single-sample wrappers do)."""
+    mask = np.arange(out.shape[1]) < counts[:, None]
+    models, owner = out[mask], np.nonzero(mask)[0]
+    finite = np.isfinite(models).all(axis=(1, 2))
+    return models[finite], owner[finite]
+
+
 def normalize_points(x) -> tuple[np.ndarray, np.ndarray]:
     """Hartley normalisation: x (N, 2) -> (x_normalized (N, 2), T (3, 3)).
 
@@ -218,6 +235,17 @@ def _fundamental_7point_checked(x1: np.ndarray, x2: np.ndarray) -> tuple[int, li
     status, count = _kernels.fundamental_7point(np.ascontiguousarray(x1), np.ascontiguousarray(x2), _RANK_TOL,
                                                 _COLLINEAR_TOL, _COINCIDENT_TOL, out)
     return status, [out[k].copy() for k in range(count)]
+
+
+def _fundamental_7point_samples(x1: np.ndarray, x2: np.ndarray, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 7-point kernel on validated points x1, x2 (N, 2) for each sample of indices (S, 7): (F (M, 3, 3),
+    owner (M,)), as ``_fundamental_7point_checked`` gives them sample by sample; degenerate samples give none."""
+    out = np.empty((len(samples), 3, 3, 3))
+    counts = np.zeros(len(samples), dtype=np.int64)
+    _kernels.fundamental_7point_batch(np.ascontiguousarray(x1), np.ascontiguousarray(x2),
+                                      np.ascontiguousarray(samples, dtype=np.intp), _RANK_TOL, _COLLINEAR_TOL,
+                                      _COINCIDENT_TOL, out, counts)
+    return _stack_solutions(out, counts)
 
 
 def sampson_error(F, x1, x2) -> np.ndarray:

@@ -33,6 +33,7 @@ from raybundle.geometry.epipolar import (
     _check_pair,
     _eight_point,
     _sampson,
+    _stack_solutions,
     _unit,
 )
 from raybundle.geometry.rigid import Rigid3
@@ -186,6 +187,19 @@ def _essential_5point_checked(y1: np.ndarray, y2: np.ndarray) -> list[np.ndarray
     if status == _kernels.SINGULAR_TEMPLATE:
         raise DegenerateConfigurationError("the 5-point elimination template is singular")
     return list(out[:count])
+
+
+def _essential_5point_samples(y1: np.ndarray, y2: np.ndarray, samples: np.ndarray,
+                              collinear_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 5-point kernel on validated y1, y2 (N, 2) for each sample of indices (S, 5): (E (M, 3, 3), owner (M,)),
+    as ``_essential_5point_checked`` gives them sample by sample; degenerate samples, and samples whose points lie
+    on one line in either image (σ2/σ1 ≤ collinear_tol), give none."""
+    out = np.empty((len(samples), _MAX_5POINT_SOLUTIONS, 3, 3))
+    counts = np.zeros(len(samples), dtype=np.int64)
+    _kernels.essential_5point_samples(np.ascontiguousarray(y1), np.ascontiguousarray(y2),
+                                      np.ascontiguousarray(samples, dtype=np.intp), float(collinear_tol), _RANK_TOL,
+                                      *_5POINT_TABLES, out, counts)
+    return _stack_solutions(out, counts)
 
 
 def essential_5point_batch(y1, y2) -> EssentialBatch:

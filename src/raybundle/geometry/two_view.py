@@ -37,16 +37,19 @@ from scipy.optimize import least_squares
 
 from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
-from raybundle.geometry import _homography_kernels
+from raybundle.geometry import _homography_kernels, _kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
     _fundamental_7point_checked,
+    _fundamental_7point_samples,
     _sampson,
+    _sampson_batch,
     _signed_sampson,
     fundamental_8point,
 )
 from raybundle.geometry.essential import (
     _essential_5point_checked,
+    _essential_5point_samples,
     decompose_essential,
     essential_8point,
     select_pose_by_cheirality,
@@ -300,6 +303,15 @@ class FundamentalEstimator:
         """Squared Sampson distance (N,) in px²."""
         return _sampson(F, self.x1, self.x2)  # the data were validated once, in __init__
 
+    def estimate_batch(self, samples) -> tuple[np.ndarray, np.ndarray]:
+        """The 7-point F of each minimal sample (B, 7): (F (M, 3, 3), owner (M,)); 1 to 3 per sample, none for a
+        degenerate one."""
+        return _fundamental_7point_samples(self.x1, self.x2, samples)
+
+    def residuals_batch(self, F) -> np.ndarray:
+        """``residuals`` of each F (M, 3, 3): (M, N) in px²."""
+        return _sampson_batch(F, self.x1, self.x2)
+
 
 @register_estimator("essential")
 class EssentialEstimator:
@@ -340,6 +352,15 @@ class EssentialEstimator:
     def residuals(self, E) -> np.ndarray:
         """Squared Sampson distance (N,) scaled to px² by focal²."""
         return _sampson(E, self.y1, self.y2) * (self.focal * self.focal)
+
+    def estimate_batch(self, samples) -> tuple[np.ndarray, np.ndarray]:
+        """The 5-point E of each minimal sample (B, 5): (E (M, 3, 3), owner (M,)); up to 10 per sample, none for a
+        degenerate one or one with its points on a line in either image (as in ``estimate``)."""
+        return _essential_5point_samples(self.y1, self.y2, samples, _COLLINEAR_TOL)
+
+    def residuals_batch(self, E) -> np.ndarray:
+        """``residuals`` of each E (M, 3, 3): (M, N) in px²."""
+        return _sampson_batch(E, self.y1, self.y2, self.focal * self.focal)
 
     def refine(self, E, inlier_indices) -> np.ndarray | None:
         """E refined on the inliers (K,) by Levenberg–Marquardt over the pose; None when it cannot be refined."""
@@ -438,13 +459,9 @@ def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _collinear(x: np.ndarray) -> bool:
     """Whether points (K, 2) lie on one line (or coincide): σ2 / σ1 of the centred points below _COLLINEAR_TOL."""
-    # σ2/σ1 from the eigenvalues of the 2 × 2 scatter matrix in closed form: an SVD per RANSAC sample cost more
-    # than the 5-point solver.
-    d = x - x.mean(axis=0)
-    a, b, c = float(d[:, 0] @ d[:, 0]), float(d[:, 0] @ d[:, 1]), float(d[:, 1] @ d[:, 1])
-    lam_max = 0.5 * (a + c) + math.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0))
-    lam_min = (a * c - b * b) / lam_max if lam_max > 0.0 else 0.0  # det / λmax: no cancellation
-    return not lam_min > _COLLINEAR_TOL * _COLLINEAR_TOL * lam_max
+    # A kernel (closed-form 2 × 2 scatter eigenvalues), shared with the batch path: an SVD per RANSAC sample cost
+    # more than the 5-point solver.
+    return bool(_kernels.collinear(np.ascontiguousarray(x), _COLLINEAR_TOL))
 
 
 # ---------------------------------------------------------------------------------------------------------------
