@@ -277,7 +277,11 @@ class TwoViewGeometry:
 
 @register_estimator("fundamental")
 class FundamentalEstimator:
-    """RANSAC estimator of F over pixel correspondences x1, x2 (N, 2); residuals: squared Sampson distance, px²."""
+    """RANSAC estimator of F over pixel correspondences x1, x2 (N, 2); residuals: squared Sampson distance, px².
+
+    A ``BatchEstimator``: ``estimate_batch`` / ``residuals_batch`` run the same 7-point and Sampson kernels over a
+    block of minimal samples per call.
+    """
 
     min_sample_size = 7
 
@@ -319,7 +323,8 @@ class EssentialEstimator:
 
     Residual: ``essential_sampson_error`` × focal², so that RANSAC's threshold is in pixels; focal is the mean focal
     length of the two cameras. ``refine`` runs Levenberg–Marquardt on the Sampson distance of the inliers over the
-    pose (rotation and translation direction, 5 degrees of freedom).
+    pose (rotation and translation direction, 5 degrees of freedom). A ``BatchEstimator``: ``estimate_batch`` /
+    ``residuals_batch`` run the same collinearity test, 5-point and Sampson kernels over a block of minimal samples.
     """
 
     min_sample_size = 5
@@ -396,7 +401,8 @@ class HomographyEstimator:
 
     The minimal solver is the 4-point DLT on coordinates normalised once for all data (H&Z §4.4.4), rejecting
     samples with three collinear points; more points go to ``homography_dlt``. Residuals equal
-    ``homography_transfer_error(H, x1, x2, symmetric=True)``, inf for a singular H.
+    ``homography_transfer_error(H, x1, x2, symmetric=True)``, inf for a singular H. A ``BatchEstimator``:
+    ``estimate_batch`` / ``residuals_batch`` run the same 4-point and transfer-error kernels over a block of samples.
     """
 
     min_sample_size = 4
