@@ -411,3 +411,16 @@ def test_register_estimator():
             register_estimator(name)(RefiningLineEstimator)
     finally:
         ESTIMATORS.pop(name, None)
+
+
+def test_min_inliers_bounds_the_samples_on_hopeless_data():
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-50.0, 50.0, (40, 2))  # no line has 20 of these within the threshold
+    plain = ransac(LineEstimator(points), 40, RansacOptions(max_error=0.01, max_iterations=5000))
+    bounded = ransac(LineEstimator(points), 40, RansacOptions(max_error=0.01, max_iterations=5000, min_inliers=20))
+    assert plain.iterations > 40 * required_iterations(0.5, 2, 0.999)  # driven by its best, a 2-3 point "line"
+    assert bounded.iterations == required_iterations(0.5, 2, 0.999)  # 25 samples catch a 50 % line
+    assert bounded.num_inliers < 20
+    # On data with a real line the bound changes nothing that matters.
+    result, truth, _ = fit(0.3, min_inliers=20)
+    assert result.success and np.mean(result.inlier_mask[truth]) > 0.95

@@ -160,6 +160,8 @@ class TwoViewOptions:
             min_iterations=min(10, self.max_iterations) if _is_int(self.max_iterations) else 10,
             max_iterations=self.max_iterations,
             local_optimization=self.local_optimization,
+            # A model below min_inliers is rejected anyway, which bounds the samples a hopeless pair costs.
+            min_inliers=self.min_inliers if _is_int(self.min_inliers) and self.min_inliers >= 0 else 0,
             seed=self.seed,
         )
 

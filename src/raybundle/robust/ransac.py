@@ -119,6 +119,9 @@ class RansacOptions:
         estimator's ``refine``, applied to each new best model (or once to the winner without LO): right for models
         whose refined minimal solution beats any linear non-minimal fit and whose refinement is cheap (absolute
         pose: P3P then Levenberg–Marquardt). Default True.
+    min_inliers: the fewest inliers a model needs to be of use to the caller. RANSAC then draws no more samples
+        than an all-inlier sample at the inlier ratio min_inliers / N needs (at the confidence): if no model with
+        that support has appeared by then, with probability ``confidence`` there is none. 0 (default): no bound.
     seed: an int or None (fresh entropy) for ``numpy.random.default_rng``, or a ``numpy.random.Generator`` that is
         drawn from (and so advanced). Default 0: reproducible.
     """
@@ -130,6 +133,7 @@ class RansacOptions:
     local_optimization: bool = True
     lo_iterations: int = 10
     lo_refit: bool = True
+    min_inliers: int = 0
     seed: int | np.random.Generator | None = 0
 
     def check(self) -> None:
@@ -138,7 +142,7 @@ class RansacOptions:
             raise ValueError(f"max_error must be positive and finite, got {self.max_error!r}")
         if not (_is_real(self.confidence) and 0.0 < self.confidence < 1.0):
             raise ValueError(f"confidence must lie in (0, 1), got {self.confidence!r}")
-        for name, low in (("min_iterations", 0), ("max_iterations", 1), ("lo_iterations", 0)):
+        for name, low in (("min_iterations", 0), ("max_iterations", 1), ("lo_iterations", 0), ("min_inliers", 0)):
             value = getattr(self, name)
             if not (_is_int(value) and value >= low):
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -236,7 +240,10 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
     sample_rng, lo_rng = _generators(options.seed)
     scorer = _Scorer(estimator, num_data, float(options.max_error) ** 2)
     best: _Hypothesis | None = None
-    needed = options.max_iterations
+    # A model with fewer than min_inliers inliers is a failure anyway: once enough samples were drawn to catch an
+    # all-inlier sample at the inlier ratio min_inliers / N, a model that would count cannot have been missed.
+    floor = min(options.min_inliers, num_data) / num_data
+    needed = required_iterations(floor, s, options.confidence, options.min_iterations, options.max_iterations)
     iterations = 0
     batch = _batch.is_batch_estimator(estimator)
     while iterations < needed:
@@ -255,7 +262,8 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
             best = (_local_optimization(scorer, best, s, options.lo_iterations, lo_rng) if options.lo_refit
                     else scorer.refined(best))
         needed = required_iterations(
-            best.num_inliers / num_data, s, options.confidence, options.min_iterations, options.max_iterations
+            max(best.num_inliers / num_data, floor), s, options.confidence, options.min_iterations,
+            options.max_iterations,
         )
 
     if best is None:
