@@ -23,9 +23,10 @@ from raybundle.types import Camera
 log = logging.getLogger(__name__)
 
 # A worker process costs 2–3 s to start here (it imports numpy, OpenCV and numba afresh): about 6 SIFT extractions
-# or 10 pair verifications. Small jobs therefore run in-process; a pool gets at least this many items per worker.
+# or 100 pair verifications (~20 ms each). Small jobs therefore run in-process; a pool gets at least this many
+# items per worker.
 _IMAGES_PER_WORKER = 8
-_PAIRS_PER_WORKER = 20
+_PAIRS_PER_WORKER = 200
 # Fewest pairwise focal-length estimates whose median replaces the default prior.
 _MIN_FOCAL_ESTIMATES = 3
 # A focal-length prior of this many times the long side when EXIF has none (COLMAP's default_focal_length_factor).
