@@ -61,7 +61,9 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
                         matches: Mapping[tuple[int, int], np.ndarray],
                         configurations: Mapping[tuple[int, int], TwoViewConfiguration] | None = None,
                         options: MapperOptions | None = None, fixed_intrinsics: bool = False,
-                        progress: Callable[[str], None] | None = None) -> MappingSummary:
+                        progress: Callable[[str], None] | None = None,
+                        known_poses: Mapping[tuple[int, int], tuple[Rigid3, float]] | None = None,
+                        ) -> MappingSummary:
     """Reconstruct cameras and points from verified matches.
 
     cameras: camera id -> ``Camera`` (the intrinsics' starting values); images: the photographs, each naming its
@@ -77,13 +79,14 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
     # where numba's parallel start-up dominates; ``adjust`` raises the thread count for large adjustments.
     numba.set_num_threads(1)
     try:
-        return _mapping(cameras, images, matches, configurations or {}, options, fixed_intrinsics, progress)
+        return _mapping(cameras, images, matches, configurations or {}, options, fixed_intrinsics, progress,
+                        known_poses or {})
     finally:
         numba.set_num_threads(previous)
 
 
 def _mapping(cameras, images, matches, configurations, options: MapperOptions, fixed_intrinsics: bool,
-             progress) -> MappingSummary:
+             progress, known_poses) -> MappingSummary:
     say = progress or (lambda line: None)
     clock = _Clock()
     start = time.perf_counter()
@@ -94,7 +97,7 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
     models, orders, excluded = [], [], set()
     while True:
         start = time.perf_counter()
-        pair = choose_initial_pair(cameras, images, matches, configurations, excluded, options)
+        pair = choose_initial_pair(cameras, images, matches, configurations, excluded, options, known_poses)
         clock.add("initial pair", start)
         if pair is None:
             break

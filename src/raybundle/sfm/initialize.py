@@ -39,13 +39,24 @@ class InitialPair:
 def choose_initial_pair(cameras: Mapping[int, Camera], images: list[MapperImage],
                         matches: Mapping[tuple[int, int], np.ndarray],
                         configurations: Mapping[tuple[int, int], TwoViewConfiguration],
-                        excluded: set[int], options: MapperOptions) -> InitialPair | None:
-    """The best initial pair among images not in ``excluded``, or None when no pair qualifies."""
+                        excluded: set[int], options: MapperOptions,
+                        known_poses: Mapping[tuple[int, int], tuple[Rigid3, float]] | None = None,
+                        ) -> InitialPair | None:
+    """The best initial pair among images not in ``excluded``, or None when no pair qualifies.
+
+    known_poses: {(i, j): (cam2_from_cam1, median triangulation angle in degrees)} from the verification of
+    calibrated pairs; those pairs are not estimated again.
+    """
+    known_poses = known_poses or {}
     ranked = sorted(((len(m), pair) for pair, m in matches.items()
                      if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
                      and len(m) >= options.init_min_num_inliers), reverse=True)
     evaluated: list[InitialPair] = []
-    for _, (i, j) in ranked[:options.init_max_pairs]:
+    for count, (i, j) in ranked[:options.init_max_pairs]:
+        if (i, j) in known_poses:
+            pose, angle = known_poses[(i, j)]
+            evaluated.append(InitialPair(i, j, pose, count, float(angle)))
+            continue
         found = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options)
         if found is not None:
             evaluated.append(found)

@@ -232,15 +232,28 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
               for im, cid in zip(features.images, camera_ids, strict=True)]
     matches = {p: vp.matches for p, vp in graph.pairs.items()}
     configs = {p: vp.configuration for p, vp in graph.pairs.items()}
-    result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say)
+    result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
+                  _calibrated_poses(graph.pairs, options))
     return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds)
 
 
+def _calibrated_poses(pairs, options: SfmOptions) -> dict:
+    """(pose, median triangulation angle) of the verified calibrated pairs, unless focal priors changed since."""
+    if options.focal_from_pairs:
+        return {}
+    from raybundle.geometry.two_view import TwoViewConfiguration
+
+    return {p: (vp.cam2_from_cam1, vp.geometry.median_triangulation_angle_deg) for p, vp in pairs.items()
+            if vp.configuration is TwoViewConfiguration.CALIBRATED and vp.cam2_from_cam1 is not None
+            and vp.geometry is not None}
+
+
 def _map(cameras, images, matches, configs, options: SfmOptions, calibrated: bool, seconds: dict,
-         say: Callable[[str], None]) -> MappingSummary:
+         say: Callable[[str], None], known_poses: dict | None = None) -> MappingSummary:
     start = time.perf_counter()
     mapping = incremental_mapping(cameras, images, matches, configs, options.mapper,
-                                  fixed_intrinsics=calibrated and not options.refine_calibration, progress=say)
+                                  fixed_intrinsics=calibrated and not options.refine_calibration, progress=say,
+                                  known_poses=known_poses)
     seconds["mapping"] = time.perf_counter() - start
     for step, value in mapping.seconds.items():
         seconds[f"mapping/{step}"] = value
@@ -316,7 +329,8 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     images = [MapperImage(os.path.basename(p), cid, xy, rgb)
               for p, cid, xy, rgb in zip(image_paths, camera_ids, keypoints, keypoint_colors, strict=True)]
     mapping = _map(cameras, images, {p: vp.matches for p, vp in good.items()},
-                   {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say)
+                   {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say,
+                   _calibrated_poses(good, options))
     stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
              "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()]}
     return SfmResult(mapping, list(image_paths), {}, stats, seconds)
