@@ -149,7 +149,9 @@ def markdown(report: dict) -> str:
              "SIMPLE_RADIAL, shared camera, focal prior 1.2 × max(w, h); pycolmap: its defaults). raybundle "
              "`reconstruct_images` with 2 worker processes allowed (it runs small jobs in-process); pycolmap "
              "`extract_features`, `match_exhaustive`, `incremental_mapping` with default options (all cores). "
-             "Fresh workspace and database for each run. Errors against ground truth after a robust Sim(3) "
+             "Fresh workspace and database for each run, after one untimed raybundle run on two images (it loads "
+             f"the cached numba kernels: {report['warm_up_seconds']:.1f} s in this process). Errors against ground "
+             "truth after a robust Sim(3) "
              "alignment of the camera centres (`raybundle.registration.align_and_compare_poses`).",
              "", "| set | method | registered (largest model) | models | points | mean track length | "
              "mean reproj. error px | median rot. err ° | median centre err | AUC@5° | features s | "
@@ -192,9 +194,16 @@ def main(argv=None) -> int:
     import cv2
     import pycolmap
 
-    report = {"environment": base_environment(["raybundle", "numpy", "scipy", "numba", "opencv-python-headless",
-                                                "pycolmap"], {"pycolmap": pycolmap.__version__,
-                                                              "cv2": cv2.__version__}), "sets": {}}
+    # One untimed run on two images first, as the other benchmarks warm up: it loads raybundle's cached numba
+    # kernels (about 1 s of a cold process; pycolmap is compiled ahead of time) and pycolmap's database code.
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        warm = _copy_images(DATASETS / SETS["unityhall"][0], Path(tmp) / "images")[:2]
+        run_raybundle(warm, Path(tmp), None)
+        warm_up_seconds = time.perf_counter() - start
+    packages = ["raybundle", "numpy", "scipy", "numba", "opencv-python-headless", "pycolmap"]
+    environment = base_environment(packages, {"pycolmap": pycolmap.__version__, "cv2": cv2.__version__})
+    report = {"warm_up_seconds": warm_up_seconds, "environment": environment, "sets": {}}
     for name in args.sets.split(","):
         folder, par = SETS[name]
         with tempfile.TemporaryDirectory() as tmp:

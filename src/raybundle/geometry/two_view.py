@@ -33,18 +33,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
-from raybundle.geometry import _homography_kernels, _kernels
+from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
     _fundamental_7point_checked,
     _fundamental_7point_samples,
     _sampson,
     _sampson_batch,
-    _signed_sampson,
     fundamental_8point,
 )
 from raybundle.geometry.essential import (
@@ -57,7 +55,6 @@ from raybundle.geometry.essential import (
 )
 from raybundle.geometry.homography import homography_dlt
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import rotvec_to_matrix, skew
 from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
 from raybundle.types import Camera
@@ -83,7 +80,9 @@ __all__ = [
 # Errors a solver may raise on a degenerate sample; RANSAC treats the sample as giving no model.
 _SAMPLE_ERRORS = (DegenerateConfigurationError, np.linalg.LinAlgError)
 # Levenberg–Marquardt evaluations allowed to the essential-matrix refinement.
-_REFINE_MAX_NFEV = 60
+# Levenberg–Marquardt iterations and relative cost decrease that stop the refinement of E.
+_REFINE_MAX_ITERATIONS = 10
+_REFINE_FUNCTION_TOLERANCE = 1e-10
 # Points whose spread across their principal direction is below this fraction of the spread along it are collinear.
 _COLLINEAR_TOL = 1e-9
 # Twice the area of a triangle of normalised points (mean distance √2) below which its points are collinear.
@@ -378,23 +377,14 @@ class EssentialEstimator:
             R0, t0 = decompose_essential(E)[0]
         except _SAMPLE_ERRORS:
             return None
-        basis = np.linalg.svd(t0[None, :])[2][1:]  # (2, 3), orthonormal to t0
-        y1, y2 = self.y1[idx], self.y2[idx]
-
-        def pose_essential(p: np.ndarray) -> np.ndarray:
-            t = t0 + p[3:] @ basis
-            return skew(t / np.linalg.norm(t)) @ (rotvec_to_matrix(p[:3]) @ R0)
-
-        def signed_sampson(p: np.ndarray) -> np.ndarray:
-            return _signed_sampson(pose_essential(p), y1, y2)
-
-        try:
-            fit = least_squares(signed_sampson, np.zeros(5), method="lm", max_nfev=_REFINE_MAX_NFEV)
-        except (ValueError, np.linalg.LinAlgError):
+        basis = np.ascontiguousarray(np.linalg.svd(t0[None, :])[2][1:])  # (2, 3), orthonormal to t0
+        E_out = np.empty((3, 3))
+        iterations = _essential_kernels.refine_essential(
+            np.ascontiguousarray(R0), np.ascontiguousarray(t0), basis, self.y1[idx], self.y2[idx],
+            _REFINE_MAX_ITERATIONS, _REFINE_FUNCTION_TOLERANCE, E_out)
+        if iterations < 0 or not np.all(np.isfinite(E_out)):
             return None
-        if not np.all(np.isfinite(fit.x)):
-            return None
-        return pose_essential(fit.x)
+        return E_out
 
 
 @register_estimator("homography")
