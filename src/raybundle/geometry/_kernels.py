@@ -1049,6 +1049,50 @@ def _hartley(x, coincident_tol, collinear_tol, T, xn):
 
 
 @nb.njit(cache=True)
+def _null_space_7x9(A, rank_tol, F1, F2):
+    """Two vectors spanning the null space of A (7, 9), written as 3 × 3 matrices F1, F2 (row-major).
+
+    Gaussian elimination with complete pivoting (A is overwritten) instead of an SVD: a Jacobi SVD of the 7 × 9
+    matrix was most of the 7-point solver's cost, and any basis of the null space gives the same pencil of F.
+    Returns False when the 7th pivot is below rank_tol times the first (rank < 7).
+    """
+    cols = np.arange(9)
+    first = 0.0
+    for k in range(7):
+        best, bi, bj = -1.0, k, k
+        for i in range(k, 7):
+            for j in range(k, 9):
+                v = abs(A[i, cols[j]])
+                if v > best:
+                    best, bi, bj = v, i, j
+        if k == 0:
+            first = best
+        if not best > rank_tol * first or best == 0.0:
+            return False
+        if bi != k:
+            for j in range(9):
+                A[k, j], A[bi, j] = A[bi, j], A[k, j]
+        cols[k], cols[bj] = cols[bj], cols[k]
+        pivot = A[k, cols[k]]
+        for i in range(7):
+            if i != k:
+                f = A[i, cols[k]] / pivot
+                if f != 0.0:
+                    for j in range(9):
+                        A[i, j] -= f * A[k, j]
+    # Reduced echelon form: pivot column cols[k] of row k alone is non-zero, so x[cols[k]] = −A[k, free] / pivot.
+    for out, free in ((F1, cols[7]), (F2, cols[8])):
+        x = np.zeros(9)
+        x[free] = 1.0
+        for k in range(7):
+            x[cols[k]] = -A[k, free] / A[k, cols[k]]
+        norm = math.sqrt(np.sum(x * x))
+        for q in range(9):
+            out[q // 3, q % 3] = x[q] / norm
+    return True
+
+
+@nb.njit(cache=True)
 def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
     """F matrices (up to 3, in out (3, 3, 3)) through 7 correspondences x1, x2 (7, 2) (H&Z §11.1.2).
 
@@ -1069,14 +1113,10 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
         A[i, 0], A[i, 1], A[i, 2] = u2 * u1, u2 * v1, u2
         A[i, 3], A[i, 4], A[i, 5] = v2 * u1, v2 * v1, v2
         A[i, 6], A[i, 7], A[i, 8] = u1, v1, 1.0
-    s, V = right_singular_vectors(A)
-    if s[6] <= rank_tol * s[0]:
-        return F7_RANK_DEFICIENT, 0
     F1 = np.empty((3, 3))
     F2 = np.empty((3, 3))
-    for k in range(9):
-        F1[k // 3, k % 3] = V[k, 7]
-        F2[k // 3, k % 3] = V[k, 8]
+    if not _null_space_7x9(A, rank_tol, F1, F2):
+        return F7_RANK_DEFICIENT, 0
     # The cubic det(α·F1 + (1 − α)·F2) through four samples; coefficients highest degree first.
     alphas = np.array([0.0, 1.0, -1.0, 2.0])
     vander = np.empty((4, 4))
