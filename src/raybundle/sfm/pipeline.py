@@ -22,10 +22,9 @@ from raybundle.types import Camera
 
 log = logging.getLogger(__name__)
 
-# A worker process costs 2–3 s to start here (it imports numpy, OpenCV and numba afresh): about 6 SIFT extractions
-# or 100 pair verifications (~20 ms each). Small jobs therefore run in-process; a pool gets at least this many
-# items per worker.
-_IMAGES_PER_WORKER = 8
+# A worker process costs 2–3 s to start here (it imports numpy, OpenCV and numba afresh): about 100 pair
+# verifications (~20 ms each). Verification therefore runs in-process below this many pairs per worker. (Feature
+# extraction chooses threads or processes itself.)
 _PAIRS_PER_WORKER = 200
 # Fewest pairwise focal-length estimates whose median replaces the default prior.
 _MIN_FOCAL_ESTIMATES = 3
@@ -203,8 +202,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     features = extract_features(image_paths, FeatureOptions(max_num_features=options.max_num_features),
-                                workspace=workspace,
-                                num_workers=_workers(options.num_workers, len(image_paths), _IMAGES_PER_WORKER),
+                                workspace=workspace, num_workers=options.num_workers,
                                 progress=progress_factory("features", len(image_paths)) if progress_factory else None)
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():

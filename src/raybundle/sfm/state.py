@@ -35,6 +35,8 @@ class MapperState:
         self.images = images
         self.tracks = tracks
         self.track_point = np.full(tracks.num_tracks, -1, dtype=np.int64)
+        # Registered members a track had when its triangulation last failed (−1: never tried).
+        self.tried_with = np.full(tracks.num_tracks, -1, dtype=np.int64)
         self.point_track: dict[int, int] = {}
 
     def registered(self) -> list[int]:

@@ -55,8 +55,10 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
             row = row_of.get(i)
             if row is not None:
                 uv[row, col] = state.images[i].keypoints[k]
-    enough = np.count_nonzero(np.isfinite(uv[:, :, 0]), axis=0) >= 2
-    tracks, uv = tracks[enough], uv[:, enough]
+    seen = np.count_nonzero(np.isfinite(uv[:, :, 0]), axis=0)
+    # A track that failed with the same registered members is not tried again until a new image sees it.
+    enough = (seen >= 2) & (state.tried_with[tracks] != seen)
+    tracks, uv, seen = tracks[enough], uv[:, enough], seen[enough]
     if tracks.size == 0:
         return 0
     poses = [state.rec.images[v + 1].cam_from_world for v in views]
@@ -80,6 +82,7 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     centers = np.stack([state.rec.images[v + 1].cam_from_world.inverse().translation for v in views])
     angle = _max_ray_angle(centers, X, observed)
     good &= angle >= math.radians(options.tri_min_angle_deg)
+    state.tried_with[tracks[~good]] = seen[~good]
     created = 0
     for col in np.flatnonzero(good).tolist():
         t = int(tracks[col])
