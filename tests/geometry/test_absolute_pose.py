@@ -192,7 +192,7 @@ def test_all_outliers_is_a_failure():
     uv = rng.uniform([0, 0], [WIDTH - 1, HEIGHT - 1], size=(50, 2))
     res = estimate_absolute_pose(X, uv, PINHOLE, AbsolutePoseOptions(max_iterations=500))
     assert not res.success and res.cam_from_world is None
-    assert "fewer than min_inliers" in res.message
+    assert "fewer than" in res.message  # min_sample_size (RANSAC) or min_inliers (after refinement)
     assert res.ransac.iterations == 500
 
 

@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 
 from raybundle.camera._kernels import project_general
-from raybundle.geometry._kernels import solve_in_place
+from raybundle.geometry._kernels import p3p, solve_in_place
 
 # refine_pose_lm status codes, in the order ``refine_pose`` reports them.
 MAX_ITERATIONS = 0
@@ -201,3 +201,41 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
             lam *= nu
             nu *= 2.0
     info[0], info[2], info[3], info[4] = f, cost, it, status
+
+
+@nb.njit(cache=True)
+def pose_squared_errors_batch(g, R, t, X, uv, out):
+    """``pose_squared_errors`` of M poses R (M, 3, 3), t (M, 3): out (M, N)."""
+    for m in range(R.shape[0]):
+        pose_squared_errors(g, R[m], t[m], X, uv, out[m])
+
+
+@nb.njit(cache=True)
+def p3p_fourth_batch(X, bearings, uv, usable, samples, g, R_out, t_out, ok):
+    """One pose per 4-point sample (B, 4): P3P on the first three correspondences, and of its poses the one whose
+    reprojection of the fourth point is closest (finite only: in front of the camera). ok (B,) marks the samples
+    that gave a pose; samples with an unusable bearing, degenerate geometry or no real solution give none."""
+    R = np.empty((4, 3, 3))
+    t = np.empty((4, 3))
+    Xs = np.empty((3, 3))
+    ys = np.empty((3, 3))
+    err = np.empty(1)
+    for b in range(samples.shape[0]):
+        ok[b] = False
+        s = samples[b]
+        if not (usable[s[0]] and usable[s[1]] and usable[s[2]] and usable[s[3]]):
+            continue
+        for r in range(3):
+            Xs[r] = X[s[r]]
+            ys[r] = bearings[s[r]]
+        status, _, count = p3p(Xs, ys, R, t)
+        if status != 0 or count == 0:
+            continue
+        best = np.inf
+        for c in range(count):
+            pose_squared_errors(g, R[c], t[c], X[s[3]:s[3] + 1], uv[s[3]:s[3] + 1], err)
+            if err[0] < best:
+                best = err[0]
+                R_out[b] = R[c]
+                t_out[b] = t[c]
+        ok[b] = np.isfinite(best)

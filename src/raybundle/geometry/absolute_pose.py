@@ -24,7 +24,7 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import unproject
-from raybundle.geometry import _kernels, _pose_kernels
+from raybundle.geometry import _pose_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import Pose, PoseRefinement, PoseRefinementOptions, p3p, pnp_dlt, refine_pose
 from raybundle.geometry.rigid import Rigid3
@@ -86,8 +86,9 @@ class AbsolutePoseEstimator:
     - residuals: squared reprojection error in px (N,), +inf behind the camera;
     - refine: Levenberg–Marquardt (``refine_pose``) on the inliers.
 
-    Degenerate samples (collinear points, parallel bearings, coplanar points for the DLT) give no model.
-    Raises ValueError for bad shapes or non-finite values.
+    Degenerate samples (collinear points, parallel bearings, coplanar points for the DLT) give no model. A
+    ``BatchEstimator``: ``estimate_batch`` / ``residuals_batch`` solve and score blocks of minimal samples in numba,
+    with poses as [R | t] (3, 4) arrays. Raises ValueError for bad shapes or non-finite values.
     """
 
     min_sample_size = 4
@@ -128,18 +129,10 @@ class AbsolutePoseEstimator:
 
     def _minimal(self, idx: np.ndarray) -> list[Pose]:
         """P3P on the first three, and of its up to four poses the one that best fits the fourth point: RANSAC then
-        scores one pose per sample instead of four (as OpenCV's SOLVEPNP_P3P does). The kernel is called directly:
-        the sample's data were validated once, and degenerate samples just give no pose."""
-        R, t = self._p3p_R, self._p3p_t
-        status, _, count = _kernels.p3p(self.points3d[idx[:3]], self.bearings[idx[:3]], R, t)
-        if status != _kernels.OK or count == 0:
-            return []
-        pc = R[:count] @ self.points3d[idx[3]] + t[:count]  # (count, 3): the fourth point in each candidate
-        err = np.empty(count)
-        uv = np.broadcast_to(self.points2d[idx[3]], (count, 2))
-        _pose_kernels.pose_squared_errors(self.general, np.eye(3), np.zeros(3), pc, np.ascontiguousarray(uv), err)
-        best = int(np.argmin(err))
-        return [Pose(R[best].copy(), t[best].copy())] if np.isfinite(err[best]) else []
+        scores one pose per sample instead of four (as OpenCV's SOLVEPNP_P3P does). The batch kernel on one
+        sample: the data were validated once, and a degenerate sample just gives no pose."""
+        models, _ = self.estimate_batch(idx[None, :])
+        return [_as_pose(m) for m in models]
 
     def _nonminimal(self, idx: np.ndarray) -> list[Pose]:
         X, uv = self.points3d[idx], self.points2d[idx]
@@ -165,7 +158,26 @@ class AbsolutePoseEstimator:
 
     def residuals(self, model: Pose) -> np.ndarray:
         """Squared reprojection errors (N,) in px² of every correspondence under ``model``; +inf behind it."""
-        return _general_squared_errors(model, self.points3d, self.points2d, self.general)
+        return _general_squared_errors(_as_pose(model), self.points3d, self.points2d, self.general)
+
+    def estimate_batch(self, samples) -> tuple[np.ndarray, np.ndarray]:
+        """``estimate`` on a block of minimal samples (B, 4): poses as [R | t] (M, 3, 4) and their samples (M,)."""
+        samples = np.ascontiguousarray(samples, dtype=np.intp)
+        R = np.empty((len(samples), 3, 3))
+        t = np.empty((len(samples), 3))
+        ok = np.zeros(len(samples), dtype=np.bool_)
+        _pose_kernels.p3p_fourth_batch(self.points3d, self.bearings, self.points2d, self.usable, samples,
+                                       self.general, R, t, ok)
+        return np.concatenate([R[ok], t[ok, :, None]], axis=2), np.flatnonzero(ok)
+
+    def residuals_batch(self, models) -> np.ndarray:
+        """``residuals`` of M poses [R | t] (M, 3, 4): (M, N) in px²."""
+        models = np.asarray(models, dtype=float)
+        out = np.empty((len(models), self.num_data))
+        _pose_kernels.pose_squared_errors_batch(self.general, np.ascontiguousarray(models[:, :, :3]),
+                                                np.ascontiguousarray(models[:, :, 3]), self.points3d,
+                                                self.points2d, out)
+        return out
 
     def refine(self, model: Pose, inlier_indices: np.ndarray, converge: bool = False) -> Pose | None:
         """``model`` refined by Levenberg–Marquardt on the inliers (K,) int; None when that is not possible.
@@ -179,6 +191,7 @@ class AbsolutePoseEstimator:
         if not converge and idx.size > _LO_REFINE_MAX_POINTS:
             # An evenly spread subset fixes six parameters as well as all inliers do, at a fraction of the cost.
             idx = idx[np.linspace(0, idx.size - 1, _LO_REFINE_MAX_POINTS).astype(np.intp)]
+        model = _as_pose(model)
         R, t = np.array(model.R, dtype=float), np.array(model.t, dtype=float)
         info = np.empty(5)
         _pose_kernels.refine_pose_lm(self.general, np.ones(2), False, self.points3d[idx], self.points2d[idx], R, t,
@@ -186,6 +199,14 @@ class AbsolutePoseEstimator:
         if int(info[4]) == _pose_kernels.BAD_START or not np.isfinite(info[2]):
             return None
         return Pose(R, t)
+
+
+def _as_pose(model) -> Pose:
+    """A ``Pose`` from a Pose or from RANSAC's batch form, an [R | t] (3, 4) array."""
+    if isinstance(model, Pose):
+        return model
+    m = np.asarray(model, dtype=float)
+    return Pose(m[:, :3].copy(), m[:, 3].copy())
 
 
 def _kernel_settings(o: PoseRefinementOptions) -> np.ndarray:
@@ -237,6 +258,7 @@ class AbsolutePoseOptions:
             max_iterations=self.max_iterations,
             min_iterations=self.min_iterations,
             local_optimization=self.local_optimization,
+            min_inliers=self.min_inliers if isinstance(self.min_inliers, int) and self.min_inliers >= 0 else 0,
             # A refined P3P hypothesis beats a DLT fit on the inliers, and one LM refinement costs ~0.1 ms.
             lo_refit=False,
             seed=self.seed,
@@ -365,7 +387,7 @@ def estimate_absolute_pose(
         return _failed(n, rr, f"RANSAC found no pose: {rr.message}")
 
     threshold_sq = float(opts.max_error_px) ** 2
-    pose, cam, mask = rr.model, camera, rr.inlier_mask
+    pose, cam, mask = _as_pose(rr.model), camera, rr.inlier_mask
     if opts.refine and np.count_nonzero(mask) >= _MIN_CORRESPONDENCES:
         for _ in range(_REFINE_ROUNDS):
             if opts.refine_focal:
