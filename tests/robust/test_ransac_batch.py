@@ -102,7 +102,7 @@ def test_batch_path_recovers_line_and_inliers(outlier_ratio):
 def test_iterations_count_the_samples_drawn():
     result, _, est = fit(0.5, min_iterations=70, max_iterations=70)
     assert result.iterations == 70
-    assert [len(b) for b in est.blocks] == [BLOCK_SIZE, BLOCK_SIZE, 70 - 2 * BLOCK_SIZE]
+    assert [len(b) for b in est.blocks] == [8, 8, 16, BLOCK_SIZE, 70 - 64]  # blocks double up to BLOCK_SIZE
     result, _, est = fit(0.7)
     assert result.iterations == sum(len(b) for b in est.blocks)
     assert all(len(b) <= BLOCK_SIZE for b in est.blocks)
@@ -111,7 +111,8 @@ def test_iterations_count_the_samples_drawn():
 
 def test_adaptive_count_stops_after_the_first_block_on_clean_data():
     result, _, est = fit(0.0)
-    assert len(est.blocks) == 1 and result.iterations == BLOCK_SIZE  # needed = min_iterations = 10 after it
+    # The first block of 8 finds the line; min_iterations = 10 asks for two more samples, and nothing else.
+    assert [len(b) for b in est.blocks] == [8, 2] and result.iterations == 10
 
 
 def test_same_seed_same_result_and_different_seed_different_samples():

@@ -18,6 +18,9 @@ from raybundle._validation import as_array
 # that the adaptive stop overshoots the needed count by few samples (at most BLOCK_SIZE − 1 once a good model is
 # found, before the count is recomputed).
 BLOCK_SIZE = 32
+# The first block is smaller (and blocks double up to BLOCK_SIZE), so that data with few outliers, which need
+# only a handful of samples, do not pay for a full block.
+FIRST_BLOCK_SIZE = 8
 # Populations up to this size draw samples by ranking random keys (exactly without replacement, O(B·N log N));
 # larger ones draw with replacement and redraw the rows that repeat an index, which become rare as N grows.
 _SMALL_POPULATION = 64

@@ -248,7 +248,8 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
     batch = _batch.is_batch_estimator(estimator)
     while iterations < needed:
         if batch:
-            count = min(_batch.BLOCK_SIZE, needed - iterations)
+            # Blocks grow 8, 8, 16, 32: clean data often needs fewer samples than one full block.
+            count = min(_batch.BLOCK_SIZE, needed - iterations, max(_batch.FIRST_BLOCK_SIZE, iterations))
             iterations += count
             improved = scorer.best_of_block(_batch.draw_samples(sample_rng, num_data, s, count), best)
         else:
