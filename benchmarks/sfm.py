@@ -8,7 +8,7 @@ images registered (largest model), points, mean track length, mean reprojection 
 ground-truth poses (templeSparseRing) the rotation and camera-centre errors after a robust Sim(3) alignment and
 the AUC of the rotation errors at 5°; wall time per stage. Writes benchmarks/results/sfm.md and sfm.json.
 
-    python benchmarks/sfm.py [--sets unityhall,temple,balbianello]
+    python benchmarks/sfm.py [--sets unityhall,temple,balbianello] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -122,6 +122,12 @@ def run_pycolmap(images: list[str], work: Path, reference: dict | None) -> dict:
     }
 
 
+def _median_run(runs: list[dict]) -> dict:
+    """The run with the median total time (its other numbers with it: every run of a method gives the same model
+    up to RANSAC's seeds)."""
+    return sorted(runs, key=lambda r: r["seconds"]["total"])[len(runs) // 2]
+
+
 def _reference(par: str | None) -> dict | None:
     if par is None:
         return None
@@ -147,9 +153,12 @@ def markdown(report: dict) -> str:
              f"{' (dirty)' if env['git_dirty'] else ''}",
              "- **Setup**: the same copied images for both; no calibration given to either (raybundle: "
              "SIMPLE_RADIAL, shared camera, focal prior 1.2 × max(w, h); pycolmap: its defaults). raybundle "
-             "`reconstruct_images` with 2 worker processes allowed (it runs small jobs in-process); pycolmap "
+             "`reconstruct_images` with 2 workers (threads for short feature runs, verification in-process below "
+             "200 pairs per worker); pycolmap "
              "`extract_features`, `match_exhaustive`, `incremental_mapping` with default options (all cores). "
-             "Fresh workspace and database for each run, after one untimed raybundle run on two images (it loads "
+             f"Each method runs {report['repeats']} times per set, interleaved; the table shows the run with the "
+             "median total time (all totals are in sfm.json). Fresh workspace and database for each run, after one "
+             "untimed raybundle run on two images (it loads "
              f"the cached numba kernels: {report['warm_up_seconds']:.1f} s in this process). Errors against ground "
              "truth after a robust Sim(3) "
              "alignment of the camera centres (`raybundle.registration.align_and_compare_poses`).",
@@ -189,6 +198,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sets", default=",".join(SETS), help="comma-separated subset of " + ", ".join(SETS))
     p.add_argument("--out", type=Path, default=HERE / "results")
+    p.add_argument("--repeats", type=int, default=3, help="runs per method and set; the median run is reported")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     import cv2
@@ -203,16 +213,21 @@ def main(argv=None) -> int:
         warm_up_seconds = time.perf_counter() - start
     packages = ["raybundle", "numpy", "scipy", "numba", "opencv-python-headless", "pycolmap"]
     environment = base_environment(packages, {"pycolmap": pycolmap.__version__, "cv2": cv2.__version__})
-    report = {"warm_up_seconds": warm_up_seconds, "environment": environment, "sets": {}}
+    report = {"warm_up_seconds": warm_up_seconds, "repeats": args.repeats, "environment": environment, "sets": {}}
     for name in args.sets.split(","):
         folder, par = SETS[name]
-        with tempfile.TemporaryDirectory() as tmp:
-            work = Path(tmp)
-            images = _copy_images(DATASETS / folder, work / "images")
-            reference = _reference(par)
-            rb = run_raybundle(images, work, reference)
-            pc = run_pycolmap(images, work, reference)
-        report["sets"][name] = {"num_images": len(images), "raybundle": rb, "pycolmap": pc}
+        reference = _reference(par)
+        runs = {"raybundle": [], "pycolmap": []}
+        for _ in range(args.repeats):  # interleaved, so that a burst of load hits both alike
+            for method, fn in (("raybundle", run_raybundle), ("pycolmap", run_pycolmap)):
+                with tempfile.TemporaryDirectory() as tmp:
+                    work = Path(tmp)
+                    images = _copy_images(DATASETS / folder, work / "images")
+                    runs[method].append(fn(images, work, reference))
+        rb, pc = (_median_run(runs[m]) for m in ("raybundle", "pycolmap"))
+        report["sets"][name] = {"num_images": len(images), "raybundle": rb, "pycolmap": pc,
+                                "total_seconds_per_run": {m: [r["seconds"]["total"] for r in v]
+                                                          for m, v in runs.items()}}
         print(f"{name}: raybundle {rb['registered_images']} images {rb['seconds']['total']:.1f} s; pycolmap "
               f"{pc['registered_images']} images {pc['seconds']['total']:.1f} s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
