@@ -10,7 +10,8 @@ from raybundle.sfm.reconstruction import Reconstruction
 
 
 def _robust_extent(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The 2nd–98th percentile box of the points, so that a few far-away points do not shrink the picture."""
+    """The 2nd–98th percentile box of the points (padded), so that a few far-away points do not shrink the
+    picture."""
     lo, hi = np.percentile(points, [2, 98], axis=0)
     pad = 0.1 * np.maximum(hi - lo, 1e-9)
     return lo - pad, hi + pad
@@ -31,8 +32,10 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
     poses = [rec.images[i].cam_from_world for i in ids]
     centers = np.stack([p.inverse().translation for p in poses]) if poses else np.zeros((0, 3))
     axes_z = np.stack([p.rotation[2] for p in poses]) if poses else np.zeros((0, 3))  # viewing directions
-    box = np.vstack([X, centers]) if len(X) else centers
-    lo, hi = _robust_extent(box) if len(box) else (np.zeros(3) - 1, np.zeros(3) + 1)
+    lo, hi = _robust_extent(X) if len(X) else (np.zeros(3) - 1, np.zeros(3) + 1)
+    if len(centers):  # every camera stays in the picture
+        pad = 0.05 * np.maximum(hi - lo, 1e-9)
+        lo, hi = np.minimum(lo, centers.min(axis=0) - pad), np.maximum(hi, centers.max(axis=0) + pad)
     arrow = 0.08 * float(np.max(hi - lo))
     keep = np.all((X >= lo) & (X <= hi), axis=1) if len(X) else np.zeros(0, bool)
 
@@ -44,7 +47,7 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
         top.plot([c[0], c[0] + arrow * d[0]], [c[2], c[2] + arrow * d[2]], color="crimson", lw=1)
     top.set_xlim(lo[0], hi[0])
     top.set_ylim(lo[2], hi[2])
-    top.set_aspect("equal", adjustable="datalim")
+    top.set_aspect("equal", adjustable="box")
     top.set_xlabel("x")
     top.set_ylabel("z")
     top.set_title("top view")
