@@ -986,16 +986,21 @@ def _scatter_collinear(a, b, c, tol):
 
 
 @nb.njit(cache=True)
+def _centroid(x):
+    """Mean (cx, cy) of points x (N, 2), N ≥ 1."""
+    cx = 0.0
+    cy = 0.0
+    for i in range(x.shape[0]):
+        cx += x[i, 0]
+        cy += x[i, 1]
+    return cx / x.shape[0], cy / x.shape[0]
+
+
+@nb.njit(cache=True)
 def collinear(x, tol):
     """Whether points x (K, 2) lie on one line or coincide: σ2/σ1 of the centred points ≤ tol."""
     n = x.shape[0]
-    cx = 0.0
-    cy = 0.0
-    for i in range(n):
-        cx += x[i, 0]
-        cy += x[i, 1]
-    cx /= n
-    cy /= n
+    cx, cy = _centroid(x)
     a = 0.0
     b = 0.0
     c = 0.0
@@ -1012,13 +1017,7 @@ def collinear(x, tol):
 def _hartley(x, coincident_tol, collinear_tol, T, xn):
     """Normalise x (N, 2) into xn (centroid 0, mean distance √2) with T (3, 3); returns a status code."""
     n = x.shape[0]
-    cx = 0.0
-    cy = 0.0
-    for i in range(n):
-        cx += x[i, 0]
-        cy += x[i, 1]
-    cx /= n
-    cy /= n
+    cx, cy = _centroid(x)
     mean_dist = 0.0
     biggest = 1.0
     for i in range(n):
