@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -18,62 +16,17 @@ from raybundle.geometry.epipolar import (
     sampson_error,
     symmetric_epipolar_distance,
 )
-from raybundle.geometry.rotation import rotvec_to_matrix, skew
+from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480
 K = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])
 
 
-@dataclass
-class Scene:
-    """Two views of points at depth 4–10 in front of camera 1: x2 = R·x1 + t (cam2_from_cam1), ‖t‖ = baseline."""
-
-    R: np.ndarray
-    t: np.ndarray
-    points: np.ndarray
-    x1: np.ndarray
-    x2: np.ndarray
-    K1: np.ndarray
-    K2: np.ndarray
-
-    @property
-    def E(self) -> np.ndarray:
-        return skew(self.t) @ self.R
-
-    @property
-    def F(self) -> np.ndarray:
-        return np.linalg.inv(self.K2).T @ self.E @ np.linalg.inv(self.K1)
-
-
-def project(Kmat: np.ndarray, X: np.ndarray) -> np.ndarray:
-    x = X @ Kmat.T
-    return x[:, :2] / x[:, 2:]
+Scene = TwoViewScene
 
 
 def make_scene(rng, n=100, max_angle_deg=30.0, baseline=1.0, K1=K, K2=K, noise=0.0, planar=False) -> Scene:
-    """Random rotation up to max_angle_deg, camera-2 centre at distance ``baseline``; pixels of camera 1 uniform in
-    the image, depth uniform in [4, 10] (or on a tilted plane); points kept where camera 2 sees them at depth > 0.5.
-    Image-2 pixels may fall outside the 640×480 frame: the algebra does not care."""
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    R = rotvec_to_matrix(np.radians(rng.uniform(2.0, max_angle_deg)) * axis)
-    c2 = rng.normal(size=3)
-    c2 *= baseline / np.linalg.norm(c2)
-    t = -R @ c2
-    kept = np.zeros((0, 3))
-    while len(kept) < n:
-        uv = rng.uniform([0.0, 0.0], [WIDTH - 1.0, HEIGHT - 1.0], size=(4 * n, 2))
-        rays = np.hstack([uv, np.ones((4 * n, 1))]) @ np.linalg.inv(K1).T
-        if planar:  # the plane z = 7 + 0.3·x − 0.2·y in camera 1
-            depth = 7.0 / (1.0 - 0.3 * rays[:, 0] + 0.2 * rays[:, 1])
-        else:
-            depth = rng.uniform(4.0, 10.0, size=4 * n)
-        X = depth[:, None] * rays
-        kept = np.vstack([kept, X[(X @ R.T + t)[:, 2] > 0.5]])
-    X = kept[:n]
-    x1 = project(K1, X) + noise * rng.normal(size=(n, 2))
-    x2 = project(K2, X @ R.T + t) + noise * rng.normal(size=(n, 2))
-    return Scene(R, t, X, x1, x2, K1, K2)
+    return make_two_view_scene(rng, n, max_angle_deg, baseline, K1, K2, noise, planar)
 
 
 def scale_sign_distance(A: np.ndarray, B: np.ndarray) -> float:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -19,72 +18,18 @@ from raybundle.geometry.essential import (
     select_pose_by_cheirality,
     triangulate_two_view,
 )
-from raybundle.geometry.rotation import angle_between, rotvec_to_matrix, skew
+from raybundle.geometry.rotation import angle_between, skew
+from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480
 K = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])
 
 
-@dataclass
-class Scene:
-    """Two views of points at depth 4–10 in front of camera 1: x2 = R·x1 + t (cam2_from_cam1), ‖t‖ = baseline.
-
-    x1, x2 are pixels, y1, y2 normalised camera coordinates (K⁻¹·x), both with the same noise.
-    """
-
-    R: np.ndarray
-    t: np.ndarray
-    points: np.ndarray
-    x1: np.ndarray
-    x2: np.ndarray
-    K1: np.ndarray
-    K2: np.ndarray
-
-    @property
-    def E(self) -> np.ndarray:
-        return skew(self.t) @ self.R
-
-    @property
-    def F(self) -> np.ndarray:
-        return np.linalg.inv(self.K2).T @ self.E @ np.linalg.inv(self.K1)
-
-    @property
-    def y1(self) -> np.ndarray:
-        return normalized(self.K1, self.x1)
-
-    @property
-    def y2(self) -> np.ndarray:
-        return normalized(self.K2, self.x2)
-
-
-def normalized(Kmat: np.ndarray, x: np.ndarray) -> np.ndarray:
-    y = np.hstack([x, np.ones((len(x), 1))]) @ np.linalg.inv(Kmat).T
-    return y[:, :2] / y[:, 2:]
-
-
-def project(Kmat: np.ndarray, X: np.ndarray) -> np.ndarray:
-    x = X @ Kmat.T
-    return x[:, :2] / x[:, 2:]
+Scene = TwoViewScene
 
 
 def make_scene(rng, n=100, max_angle_deg=30.0, baseline=1.0, K1=K, K2=K, noise=0.0) -> Scene:
-    """Random rotation up to max_angle_deg, camera-2 centre at distance ``baseline``; pixels of camera 1 uniform in
-    the image, depth uniform in [4, 10]; points kept where camera 2 sees them at depth > 0.5."""
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    R = rotvec_to_matrix(np.radians(rng.uniform(2.0, max_angle_deg)) * axis)
-    c2 = rng.normal(size=3)
-    c2 *= baseline / np.linalg.norm(c2)
-    t = -R @ c2
-    kept = np.zeros((0, 3))
-    while len(kept) < n:
-        uv = rng.uniform([0.0, 0.0], [WIDTH - 1.0, HEIGHT - 1.0], size=(4 * n, 2))
-        X = rng.uniform(4.0, 10.0, size=(4 * n, 1)) * (np.hstack([uv, np.ones((4 * n, 1))]) @ np.linalg.inv(K1).T)
-        kept = np.vstack([kept, X[(X @ R.T + t)[:, 2] > 0.5]])
-    X = kept[:n]
-    x1 = project(K1, X) + noise * rng.normal(size=(n, 2))
-    x2 = project(K2, X @ R.T + t) + noise * rng.normal(size=(n, 2))
-    return Scene(R, t, X, x1, x2, K1, K2)
+    return make_two_view_scene(rng, n, max_angle_deg, baseline, K1, K2, noise)
 
 
 def scale_sign_distance(A: np.ndarray, B: np.ndarray) -> float:
