@@ -46,6 +46,7 @@ from _common import (  # noqa: E402  (needs the path above)
     _pct,
     _ratio,
     base_environment,
+    save_figure,
 )
 
 # The real data lies beside the checkout (../shared/datasets), as in the tests.
@@ -972,16 +973,8 @@ def plot_convergence(entry: dict, path: Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        save_figure(fig, path)
     finally:
         plt.close(fig)
 

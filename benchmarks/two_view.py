@@ -44,7 +44,6 @@ import json  # noqa: E402
 import math  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -65,6 +64,7 @@ from _common import (  # noqa: E402  (needs the path above)
     _ratio,
     _version,
     base_environment,
+    save_figure,
 )
 
 from raybundle.registration.evaluate import pose_auc  # noqa: E402  (the AUC every pose benchmark reports)
@@ -929,16 +929,8 @@ def plot_auc(cells: list[dict], path: Path) -> None:
     fig.suptitle("Essential matrix: raybundle estimate_essential vs cv2.findEssentialMat + recoverPose "
                  f"({THREADS} threads)", fontsize=10)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        save_figure(fig, path)
     finally:
         plt.close(fig)
 
