@@ -150,3 +150,25 @@ def test_bad_input(images):
         extract_features(images, FeatureOptions(max_num_features=-1))
     assert len(extract_features([], OPTIONS)) == 0
     assert os.path.exists(images[0])
+
+
+def test_ctrl_c_keeps_the_features_already_cached(images, tmp_path, monkeypatch):
+    """Interrupted on the second image (as by Ctrl-C), the first image's features stay cached and usable."""
+    work = tmp_path / "work"
+    real = ex.detect_features
+    calls = []
+
+    def interrupt_second(image, options):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(image, options)
+
+    monkeypatch.setattr(ex, "detect_features", interrupt_second)
+    with pytest.raises(KeyboardInterrupt):
+        extract_features(images, OPTIONS, workspace=work)
+    monkeypatch.setattr(ex, "detect_features", real)
+    again = extract_features(images, OPTIONS, workspace=work)
+    assert [im.from_cache for im in again.images] == [True, False]
+    assert not list((work / "features").glob("*.tmp")) and not list((work / "features").glob(".*.tmp"))
+    np.testing.assert_array_equal(again[0].keypoints.xy, real(read_image(images[0]), OPTIONS).xy)
