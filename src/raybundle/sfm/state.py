@@ -34,6 +34,8 @@ class MapperState:
             self.rec.add_image(im.name, im.camera_id, im.keypoints, image_id=i + 1)
         self.images = images
         self.tracks = tracks
+        # Every image's keypoints end to end, indexed like the tracks' global keypoints.
+        self.keypoint_xy = np.concatenate([im.keypoints for im in images]) if images else np.zeros((0, 2))
         self.track_point = np.full(tracks.num_tracks, -1, dtype=np.int64)
         # Registered members a track had when its triangulation last failed (−1: never tried).
         self.tried_with = np.full(tracks.num_tracks, -1, dtype=np.int64)

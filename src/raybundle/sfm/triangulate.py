@@ -44,21 +44,20 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
 
     Returns the number of points created.
     """
-    tracks = np.asarray([t for t in np.asarray(tracks, dtype=np.int64).tolist() if state.track_point[t] < 0])
-    views, row_of = _registered_views(state)
+    tracks = np.asarray(tracks, dtype=np.int64)
+    tracks = tracks[state.track_point[tracks] < 0]
+    views, _ = _registered_views(state)
     if tracks.size == 0 or len(views) < 2:
         return 0
+    rows, cols, members = _registered_members(state, tracks, views)
     uv = np.full((len(views), tracks.size, 2), np.nan)
-    for col, t in enumerate(tracks.tolist()):
-        images, keypoints = state.tracks.members(t)
-        for i, k in zip(images.tolist(), keypoints.tolist(), strict=True):
-            row = row_of.get(i)
-            if row is not None:
-                uv[row, col] = state.images[i].keypoints[k]
+    uv[rows, cols] = state.keypoint_xy[members]
     seen = np.count_nonzero(np.isfinite(uv[:, :, 0]), axis=0)
     # A track that failed with the same registered members is not tried again until a new image sees it.
     enough = (seen >= 2) & (state.tried_with[tracks] != seen)
     tracks, uv, seen = tracks[enough], uv[:, enough], seen[enough]
+    kept = enough[cols]
+    rows, cols, members = rows[kept], (np.cumsum(enough) - 1)[cols[kept]], members[kept]
     if tracks.size == 0:
         return 0
     poses = [state.rec.images[v + 1].cam_from_world for v in views]
@@ -83,15 +82,36 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     angle = _max_ray_angle(centers, X, observed)
     good &= angle >= math.radians(options.tri_min_angle_deg)
     state.tried_with[tracks[~good]] = seen[~good]
-    created = 0
-    for col in np.flatnonzero(good).tolist():
-        t = int(tracks[col])
-        images, keypoints = state.tracks.members(t)
-        members = [(i, k) for i, k in zip(images.tolist(), keypoints.tolist(), strict=True)
-                   if i in row_of and observed[row_of[i], col]]
-        state.add_point(t, X[col], members)
-        created += 1
-    return created
+    # The new points' observations: every registered member that survived the reprojection check.
+    keep = good[cols] & observed[rows, cols]
+    order = np.argsort(cols[keep], kind="stable")
+    kept_cols = cols[keep][order]
+    kept_members = members[keep][order]
+    kept_images = np.searchsorted(state.tracks.offsets, kept_members, side="right") - 1
+    kept_keypoints = kept_members - state.tracks.offsets[kept_images]
+    bounds = np.flatnonzero(np.diff(kept_cols)) + 1
+    for c, im, kp in zip(np.split(kept_cols, bounds), np.split(kept_images, bounds), np.split(kept_keypoints, bounds),
+                         strict=True):
+        if c.size:
+            state.add_point(int(tracks[c[0]]), X[c[0]], list(zip(im.tolist(), kp.tolist(), strict=True)))
+    return int(np.count_nonzero(good))
+
+
+def _registered_members(state: MapperState, tracks: np.ndarray, views: list[int]):
+    """For the members of ``tracks`` (K,) in registered images: their row in ``views``, their column (the track's
+    position in ``tracks``) and their global keypoint index (into ``state.keypoint_xy``), vectorised over the
+    tracks' compressed member lists."""
+    T = state.tracks
+    lengths = T.starts[tracks + 1] - T.starts[tracks]
+    within = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    member = np.repeat(T.starts[tracks], lengths) + within
+    cols = np.repeat(np.arange(tracks.size), lengths)
+    images = T.images[member]
+    row_of = np.full(len(state.images), -1, dtype=np.int64)
+    row_of[views] = np.arange(len(views))
+    rows = row_of[images]
+    seen = rows >= 0
+    return rows[seen], cols[seen], (T.offsets[images] + T.keypoints[member])[seen]
 
 
 def _max_ray_angle(centers: np.ndarray, X: np.ndarray, observed: np.ndarray) -> np.ndarray:
