@@ -50,16 +50,17 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     if tracks.size == 0 or len(views) < 2:
         return 0
     rows, cols, members = _registered_members(state, tracks, views)
-    uv = np.full((len(views), tracks.size, 2), np.nan)
-    uv[rows, cols] = state.keypoint_xy[members]
-    seen = np.count_nonzero(np.isfinite(uv[:, :, 0]), axis=0)
-    # A track that failed with the same registered members is not tried again until a new image sees it.
+    seen = np.bincount(cols, minlength=tracks.size)
+    # A track that failed with the same registered members is not tried again until a new image sees it. The
+    # selection comes before the dense (views × tracks) arrays, which only the tracks to try then occupy.
     enough = (seen >= 2) & (state.tried_with[tracks] != seen)
-    tracks, uv, seen = tracks[enough], uv[:, enough], seen[enough]
+    tracks, seen = tracks[enough], seen[enough]
     kept = enough[cols]
     rows, cols, members = rows[kept], (np.cumsum(enough) - 1)[cols[kept]], members[kept]
     if tracks.size == 0:
         return 0
+    uv = np.full((len(views), tracks.size, 2), np.nan)
+    uv[rows, cols] = state.keypoint_xy[members]
     poses = [state.rec.images[v + 1].cam_from_world for v in views]
     cameras = [state.rec.cameras[state.rec.images[v + 1].camera_id] for v in views]
     max_err = options.max_reproj_error_px
