@@ -5,6 +5,29 @@ import numpy as np
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
+def _distort(g, x, y):
+    """Radial and tangential distortion of normalised (x, y) with general parameters g (8,): (r², d, xd, yd)."""
+    k1, k2, p1, p2 = g[4], g[5], g[6], g[7]
+    r2 = x * x + y * y
+    d = 1.0 + r2 * (k1 + k2 * r2)
+    xd = x * d + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * d + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return r2, d, xd, yd
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def project_uv(g, pc, uv):
+    """``project_general`` without the Jacobians: uv (2,) of pc (3,); False when z == 0."""
+    z = pc[2]
+    if z == 0.0:
+        return False
+    _, _, xd, yd = _distort(g, pc[0] / z, pc[1] / z)
+    uv[0] = g[0] * xd + g[2]
+    uv[1] = g[1] * yd + g[3]
+    return True
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
 def project_general(g, pc, uv, j_pc, j_g):
     """Project pc (3,) with general parameters g (8,) = fx, fy, cx, cy, k1, k2, p1, p2.
 
@@ -18,10 +41,7 @@ def project_general(g, pc, uv, j_pc, j_g):
     x = pc[0] * iz
     y = pc[1] * iz
     fx, fy, k1, k2, p1, p2 = g[0], g[1], g[4], g[5], g[6], g[7]
-    r2 = x * x + y * y
-    d = 1.0 + r2 * (k1 + k2 * r2)
-    xd = x * d + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * d + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    r2, d, xd, yd = _distort(g, x, y)
     uv[0] = fx * xd + g[2]
     uv[1] = fy * yd + g[3]
     # d distortion / d (x, y)

@@ -12,7 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
-from raybundle.camera._kernels import project_general
+from raybundle.camera._kernels import project_general, project_uv
 from raybundle.geometry._kernels import p3p, solve_in_place
 
 # refine_pose_lm status codes, in the order ``refine_pose`` reports them.
@@ -32,12 +32,10 @@ def pose_squared_errors(g, R, t, X, uv, out):
     """Squared pixel errors (N,) of X (N, 3) under cam_from_world (R, t) against uv (N, 2); +inf where z ≤ 0."""
     pc = np.empty(3)
     proj = np.empty(2)
-    j_pc = np.empty((2, 3))
-    j_g = np.empty((2, 8))
     for i in range(X.shape[0]):
         for k in range(3):
             pc[k] = R[k, 0] * X[i, 0] + R[k, 1] * X[i, 1] + R[k, 2] * X[i, 2] + t[k]
-        if pc[2] <= 0.0 or not project_general(g, pc, proj, j_pc, j_g):
+        if pc[2] <= 0.0 or not project_uv(g, pc, proj):
             out[i] = np.inf
             continue
         du = proj[0] - uv[i, 0]
