@@ -147,9 +147,9 @@ class AbsolutePoseEstimator:
             candidates = p3p(X[triple], self.bearings[idx[triple]])
             if not candidates:
                 return []
-            costs = [float(np.sum(_squared_errors(p, X, uv, self.camera))) for p in candidates]
+            costs = [float(np.sum(_general_squared_errors(p, X, uv, self.general))) for p in candidates]
             pose = candidates[int(np.argmin(costs))]
-        if not np.all(np.isfinite(_squared_errors(pose, X, uv, self.camera))):
+        if not np.all(np.isfinite(_general_squared_errors(pose, X, uv, self.general))):
             return [pose]  # some points behind the camera: LM cannot start here, let scoring judge the pose
         try:
             return [refine_pose(pose.R, pose.t, X, uv, self.camera, iterations=_NONMINIMAL_STEPS).pose]

@@ -15,14 +15,9 @@ import math
 import numpy as np
 
 from raybundle.camera.projection import img_from_cam
-from raybundle.geometry.triangulation import triangulate_points
+from raybundle.geometry.triangulation import triangulate_points, triangulation_angle
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperState
-
-
-def _registered_views(state: MapperState) -> tuple[list[int], dict[int, int]]:
-    views = state.registered()
-    return views, {v: row for row, v in enumerate(views)}
 
 
 def _observation_errors(state: MapperState, views: list[int], X: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -46,7 +41,7 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     """
     tracks = np.asarray(tracks, dtype=np.int64)
     tracks = tracks[state.track_point[tracks] < 0]
-    views, _ = _registered_views(state)
+    views = state.registered()
     if tracks.size == 0 or len(views) < 2:
         return 0
     rows, cols, members = _registered_members(state, tracks, views)
@@ -116,8 +111,6 @@ def _registered_members(state: MapperState, tracks: np.ndarray, views: list[int]
 
 
 def _max_ray_angle(centers: np.ndarray, X: np.ndarray, observed: np.ndarray) -> np.ndarray:
-    from raybundle.geometry.triangulation import triangulation_angle
-
     finite = np.all(np.isfinite(X), axis=1)
     angle = np.zeros(X.shape[0])
     if np.any(finite):
