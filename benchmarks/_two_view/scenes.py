@@ -1,0 +1,158 @@
+"""Seeded synthetic scenes (two-view and absolute pose) and the errors of an estimate against their ground truth.
+
+The benchmark's own scene model, not ``raybundle.synthetic_two_view``'s: camera 2 looks at a random point ahead of
+camera 1 (rolled by up to ±MAX_ROLL_DEG), every point lies inside both images (IMAGE_MARGIN_PX), and a fraction of
+the correspondences are replaced by outliers; the absolute-pose scenes have no counterpart in the library.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import (
+    BASELINE,
+    DEPTH_RANGE,
+    FOCAL,
+    HEIGHT,
+    IMAGE_MARGIN_PX,
+    MAX_ROLL_DEG,
+    NOISE_PX,
+    PNP_CENTRE_BOX,
+    SEED,
+    WIDTH,
+)
+
+
+def intrinsics() -> np.ndarray:
+    return np.array([[FOCAL, 0.0, WIDTH / 2.0], [0.0, FOCAL, HEIGHT / 2.0], [0.0, 0.0, 1.0]])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """Uniform on SO(3), from a uniform unit quaternion."""
+    w, x, y, z = _unit(rng.normal(size=4))
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rotation_error_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
+    """Angle of R_estᵀ·R_gt in degrees."""
+    c = (np.trace(R_est.T @ R_gt) - 1.0) / 2.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def direction_error_deg(t_est: np.ndarray, t_gt: np.ndarray) -> float:
+    """Angle between two translation directions in degrees (signed: a reversed t is 180°)."""
+    n = np.linalg.norm(t_est) * np.linalg.norm(t_gt)
+    if not n > 0.0 or not np.isfinite(n):
+        return math.inf
+    c = float(t_est @ t_gt) / n
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def _precision_recall(mask, gt_inliers: np.ndarray) -> tuple[float | None, float | None]:
+    if mask is None:
+        return None, None
+    mask = np.asarray(mask, dtype=bool).ravel()
+    if mask.shape != gt_inliers.shape:
+        return None, None
+    tp = int(np.count_nonzero(mask & gt_inliers))
+    found = int(np.count_nonzero(mask))
+    precision = tp / found if found else None
+    recall = tp / int(np.count_nonzero(gt_inliers)) if gt_inliers.any() else None
+    return precision, recall
+
+
+# ---------------------------------------------------------------------------
+# Seeded synthetic scenes
+# ---------------------------------------------------------------------------
+
+
+def _scene_rng(task: str, n: int, ratio: float, trial: int) -> np.random.Generator:
+    task_id = {"two_view": 1, "pnp": 2, "warmup": 3}[task]
+    return np.random.default_rng([SEED, task_id, n, round(1000 * ratio), trial])
+
+
+def _project(K: np.ndarray, X: np.ndarray) -> np.ndarray:
+    x = X @ K.T
+    return x[:, :2] / x[:, 2:3]
+
+
+def _inside(x: np.ndarray, margin: float) -> np.ndarray:
+    return ((x[:, 0] >= margin) & (x[:, 0] <= WIDTH - margin) & (x[:, 1] >= margin) & (x[:, 1] <= HEIGHT - margin))
+
+
+def _points_in_view(rng: np.random.Generator, K: np.ndarray, count: int) -> np.ndarray:
+    """count points (camera frame) whose projection is uniform over the image (within the margin), depth 4–10."""
+    m = IMAGE_MARGIN_PX
+    u = rng.uniform([m, m], [WIDTH - m, HEIGHT - m], size=(count, 2))
+    depth = rng.uniform(*DEPTH_RANGE, size=count)
+    rays = np.column_stack([u, np.ones(count)]) @ np.linalg.inv(K).T
+    return rays * depth[:, None]
+
+
+def _outliers(rng: np.random.Generator, n: int, ratio: float) -> np.ndarray:
+    """Boolean mask (n,) of round(ratio·n) outliers at random positions."""
+    mask = np.zeros(n, dtype=bool)
+    mask[rng.choice(n, size=round(ratio * n), replace=False)] = True
+    return mask
+
+
+def make_two_view_scene(rng: np.random.Generator, n: int, ratio: float) -> dict:
+    """A relative pose cam2_from_cam1 (x2 = R·x1 + t, ‖t‖ = baseline) and n noisy correspondences with outliers."""
+    K = intrinsics()
+    for _ in range(1000):
+        centre2 = BASELINE * _unit(rng.normal(size=3))
+        target = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-0.75, 0.75), rng.uniform(5.0, 9.0)])
+        z = _unit(target - centre2)
+        x = _unit(np.cross([0.0, 1.0, 0.0], z))
+        R = _rot_z(math.radians(rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG))) @ np.vstack([x, np.cross(z, x), z])
+        t = -R @ centre2
+        X, tries = [], 0
+        while sum(len(b) for b in X) < n and tries < 50:
+            tries += 1
+            cand = _points_in_view(rng, K, 2 * n)
+            X2 = cand @ R.T + t
+            ok = X2[:, 2] > 0.1
+            ok[ok] &= _inside(_project(K, X2[ok]), IMAGE_MARGIN_PX)
+            X.append(cand[ok])
+        X = np.concatenate(X)
+        if len(X) >= n:
+            break
+    else:  # pragma: no cover - the overlap is always large enough for these settings
+        raise RuntimeError("could not generate a two-view scene")
+    X = X[:n]
+    x1 = _project(K, X) + rng.normal(scale=NOISE_PX, size=(n, 2))
+    x2 = _project(K, X @ R.T + t) + rng.normal(scale=NOISE_PX, size=(n, 2))
+    out = _outliers(rng, n, ratio)
+    x2[out] = rng.uniform([0.0, 0.0], [WIDTH, HEIGHT], size=(int(out.sum()), 2))
+    return {"K": K, "x1": x1, "x2": x2, "R": R, "t": t, "inliers": ~out,
+            "rotation_deg": rotation_error_deg(R, np.eye(3))}
+
+
+def make_pnp_scene(rng: np.random.Generator, n: int, ratio: float) -> dict:
+    """cam_from_world (x_cam = R·x_world + t) and n 3D–2D correspondences (exact 3D, noisy 2D) with outliers."""
+    K = intrinsics()
+    X_cam = _points_in_view(rng, K, n)
+    R = _random_rotation(rng)
+    centre = rng.uniform(-PNP_CENTRE_BOX, PNP_CENTRE_BOX, size=3)
+    t = -R @ centre
+    X_world = (X_cam - t) @ R  # Rᵀ·(x_cam − t)
+    x = _project(K, X_cam) + rng.normal(scale=NOISE_PX, size=(n, 2))
+    out = _outliers(rng, n, ratio)
+    x[out] = rng.uniform([0.0, 0.0], [WIDTH, HEIGHT], size=(int(out.sum()), 2))
+    return {"K": K, "X": X_world, "x": x, "R": R, "t": t, "centre": centre, "inliers": ~out}
+
