@@ -30,7 +30,8 @@ where ``k`` counts the trust-region trial steps taken so far, so ``k`` means
 the same for both solvers.
 
 Run ``python benchmarks/_peers.py [path/to/problem.txt]`` for a self-check on
-the ladybug-49 problem restricted to front observations.
+a BAL problem restricted to front observations (default: ladybug-49 from
+``$RAYBUNDLE_DATASETS/bal``).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ __all__ = [
     "run_scipy",
 ]
 
-DEFAULT_PROBLEM = Path(__file__).resolve().parents[2] / "shared/datasets/bal/ladybug-problem-49-7776-pre.txt"
+DEFAULT_PROBLEM = ("bal", "ladybug-problem-49-7776-pre.txt")  # under $RAYBUNDLE_DATASETS
 
 # COLMAP <-> BAL camera frames: BAL looks down -z with +y up, COLMAP looks down +z with +y down.
 _FLIP = np.diag([1.0, -1.0, -1.0])
@@ -561,8 +562,12 @@ def read_bal(path):
     return cameras, points, obs[:, 0].astype(np.int64), obs[:, 1].astype(np.int64), obs[:, 2:].copy()
 
 
-def self_check(path=DEFAULT_PROBLEM, threads=2) -> dict:
-    """Run both peers on the front observations of a BAL problem and print a summary."""
+def self_check(path=None, threads=2) -> dict:
+    """Run both peers on the front observations of a BAL problem (default: ladybug-49) and print a summary."""
+    if path is None:
+        from _common import datasets_dir  # standard library only; beside this file
+
+        path = datasets_dir(*DEFAULT_PROBLEM)
     cameras, points, cam_idx, pt_idx, xy = read_bal(path)
     front = front_mask(cameras, points, cam_idx, pt_idx)
     cam_idx, pt_idx, xy = cam_idx[front], pt_idx[front], xy[front]
@@ -592,4 +597,4 @@ def self_check(path=DEFAULT_PROBLEM, threads=2) -> dict:
 
 
 if __name__ == "__main__":
-    self_check(sys.argv[1] if len(sys.argv) > 1 else DEFAULT_PROBLEM)
+    self_check(sys.argv[1] if len(sys.argv) > 1 else None)

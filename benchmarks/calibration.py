@@ -37,12 +37,11 @@ import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _common import REPO, _atomic_write_text, base_environment  # noqa: E402
+from _common import _atomic_write_text, base_environment, datasets_dir, load_text  # noqa: E402
 
 from raybundle.calibration import CalibrationOptions, board_points, calibrate_camera, detect_chessboard  # noqa: E402
 from raybundle.io.images import list_images, read_image  # noqa: E402
 
-DATASETS = Path(os.environ.get("RAYBUNDLE_DATASETS", REPO.parent / "shared" / "datasets"))
 MODELS = {
     "OPENCV (k3 = 0)": ((), cv2.CALIB_FIX_K3),
     "radial only (p1 = p2 = 0)": (("p1", "p2"), cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST),
@@ -50,8 +49,8 @@ MODELS = {
 
 
 def _datasets() -> list[dict]:
-    stereo = DATASETS / "opencv_samples_chessboard_stereo"
-    unity = DATASETS / "wpi_rbe549_p3data_unityhall"
+    stereo = datasets_dir("opencv_samples_chessboard_stereo")
+    unity = datasets_dir("wpi_rbe549_p3data_unityhall")
     k_unity = np.loadtxt(unity / "calibration.txt")
     return [
         {"name": "opencv_samples_chessboard_stereo (left)", "images": sorted(str(p) for p in stereo.glob("left*.jpg")),
@@ -142,7 +141,7 @@ def _markdown(report: dict) -> str:
         "# Chessboard calibration: raybundle vs OpenCV on the same corners", "",
         f"- **Date**: {env['date']}",
         f"- **Machine**: {env['cpu']}, {env['logical_cores']} logical cores; load average at start "
-        f"{', '.join(f'{x:.2f}' for x in env['load_average'] or [])}",
+        f"{load_text(env)}",
         f"- **Versions**: raybundle {v.get('raybundle')} (git {env['git_commit']}"
         f"{', dirty' if env['git_dirty'] else ''}), Python {env['python']}, numpy {v.get('numpy')}, "
         f"scipy {v.get('scipy')}, numba {v.get('numba')}, "
@@ -198,9 +197,6 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5, help="timed runs per method (default 5)")
     p.add_argument("--out", type=Path, default=HERE / "results", help="output folder (default benchmarks/results)")
     args = p.parse_args(argv)
-    if not DATASETS.is_dir():
-        print(f"datasets not found at {DATASETS}", file=sys.stderr)
-        return 2
     report = run(args.repeats)
     _atomic_write_text(args.out / "calibration.json", json.dumps(report, indent=2) + "\n")
     _atomic_write_text(args.out / "calibration.md", _markdown(report) + "\n")

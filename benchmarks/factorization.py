@@ -28,17 +28,16 @@ import numpy as np  # noqa: E402
 from scipy.linalg import orthogonal_procrustes  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from _common import _atomic_write_bytes, _atomic_write_text, base_environment  # noqa: E402
+from _common import _atomic_write_bytes, _atomic_write_text, base_environment, datasets_dir, load_text  # noqa: E402
 
 from raybundle.factorization import FactorizationOptions, factorize, factorize_missing  # noqa: E402
 from raybundle.io.images import read_image  # noqa: E402
 from raybundle.io.tracks import read_tracks  # noqa: E402
 
-DATA = Path(os.environ.get("RAYBUNDLE_DATASETS", REPO.parent / "shared" / "datasets")) / "cmu_hotel_tracked_points"
+DATA = "cmu_hotel_tracked_points"  # under $RAYBUNDLE_DATASETS
 MISSING_FRACTION, MISSING_SEED = 0.3, 0
 SHOWN_FRAMES = (0, 50)
 
@@ -60,7 +59,7 @@ def numpy_rank3_rms(w: np.ndarray) -> float:
     return float(np.sqrt(np.sum((c - (u[:, :3] * s[:3]) @ vt[:3]) ** 2) / (w.size // 2)))
 
 
-def draw(path: Path, w: np.ndarray, model: np.ndarray, title: str) -> None:
+def draw(path: Path, data: Path, w: np.ndarray, model: np.ndarray, title: str) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -70,7 +69,7 @@ def draw(path: Path, w: np.ndarray, model: np.ndarray, title: str) -> None:
     for k, frame in enumerate(SHOWN_FRAMES):
         ax = fig.add_subplot(1, 2, k + 1)
         # imshow puts pixel centres on integer coordinates: raybundle's convention (read_tracks made W 0-based).
-        ax.imshow(read_image(DATA / "images" / f"hotel.seq{frame}.png"), cmap="gray")
+        ax.imshow(read_image(data / "images" / f"hotel.seq{frame}.png"), cmap="gray")
         ax.scatter(w[frame], w[f + frame], s=22, facecolors="none", edgecolors="lime", linewidths=0.8,
                    label="measured")
         ax.scatter(model[frame], model[f + frame], s=14, marker="x", c="red", linewidths=0.8, label="M S + t")
@@ -89,7 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=HERE / "results")
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args(argv)
-    tracks = read_tracks(DATA / "point_trajectory.mat")
+    data = datasets_dir(DATA)
+    tracks = read_tracks(data / "point_trajectory.mat")
     w, num_frames, num_points = tracks.w, tracks.num_frames, tracks.num_points
     ortho, t_ortho = timed(lambda: factorize(w), args.repeats)
     scaled, t_scaled = timed(lambda: factorize(w, FactorizationOptions(camera="scaled_orthographic")), args.repeats)
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
     sv = ortho.singular_values
     worst = np.argsort(err.max(axis=0))[::-1]
     trimmed = factorize(w[:, np.setdiff1d(np.arange(num_points), worst[:10])])
-    draw(args.out / "factorization_hotel.png", w, model,
+    draw(args.out / "factorization_hotel.png", data, w, model,
          f"CMU hotel, Tomasi–Kanade rank-3 (orthographic): residual RMS {ortho.residual_rms_px:.3f} px over "
          f"{num_frames} frames × {num_points} points")
 
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
     lines = [
         "# Factorization: Tomasi–Kanade on the CMU hotel sequence\n",
         f"- **Date**: {env['date']}; **machine**: {env['cpu']}, {env['logical_cores']} logical cores, load average "
-        f"at start {', '.join(f'{v:.2f}' for v in env['load_average'] or ())}",
+        f"at start {load_text(env)}",
         f"- **Versions**: raybundle {env['versions']['raybundle']} (git {env['git_commit']}"
         f"{', dirty' if env['git_dirty'] else ''}), numpy {env['versions']['numpy']}, "
         f"scipy {env['versions']['scipy']}; BLAS threads {os.environ['OPENBLAS_NUM_THREADS']}",
