@@ -233,6 +233,24 @@ def dump_json(report: dict) -> str:
     return _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text) + "\n"
 
 
+def write_report(out_dir: Path, name: str, report: dict, render, dump=dump_json) -> tuple[dict, str]:
+    """Write ``<name>.json`` (``dump(report)``) and ``<name>.md`` (``render(report)``) into ``out_dir``, machine
+    paths stripped (``portable``); returns the stripped report and the markdown."""
+    report = portable(report)
+    md = render(report)
+    _atomic_write_text(out_dir / f"{name}.json", dump(report))
+    _atomic_write_text(out_dir / f"{name}.md", md)
+    return report, md
+
+
+def render_only(out_dir: Path, name: str, render) -> int:
+    """``--render-only``: rewrite ``<name>.md`` in ``out_dir`` from the ``<name>.json`` there."""
+    report = portable(json.loads((out_dir / f"{name}.json").read_text()))
+    _atomic_write_text(out_dir / f"{name}.md", render(report))
+    print(f"wrote {out_dir / f'{name}.md'} from {out_dir / f'{name}.json'}")
+    return 0
+
+
 # ---------------------------------------------------------------------------
 # Numbers and markdown
 # ---------------------------------------------------------------------------

@@ -21,7 +21,6 @@ warmed once before the timed runs.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -51,7 +50,7 @@ from _bundle_adjustment.config import (  # noqa: E402  (needs the path above)
 from _bundle_adjustment.report import _secs, _targets, plot_convergence, render_markdown, to_json  # noqa: E402
 from _bundle_adjustment.runner import build_problem, environment, run_child, run_problem, run_startup  # noqa: E402
 from _bundle_adjustment.solvers import _peak_mib, child_main  # noqa: E402
-from _common import _atomic_write_text, datasets_dir, portable  # noqa: E402
+from _common import datasets_dir, render_only, write_report  # noqa: E402
 
 
 def _names(text: str, known: list[str], what: str, aliases: dict | None = None) -> list[str]:
@@ -95,17 +94,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def render_only(out_dir: Path) -> int:
-    report = portable(json.loads((out_dir / "bundle_adjustment.json").read_text()))
-    _atomic_write_text(out_dir / "bundle_adjustment.md", render_markdown(report))
-    print(f"wrote {out_dir / 'bundle_adjustment.md'} from {out_dir / 'bundle_adjustment.json'}")
-    return 0
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     if args.render_only:
-        return render_only(args.out)
+        return render_only(args.out, "bundle_adjustment", render_markdown)
     if not args.no_startup or any(name in BAL_PROBLEMS for name in args.problem_list):
         datasets_dir("bal")  # exits now, with a message, rather than after the other problems
     out_dir: Path = args.out
@@ -151,10 +143,7 @@ def main(argv=None) -> int:
     by_name = {e["name"]: e for e in entries}
     report["targets"] = _targets(by_name, report.get("startup"))
 
-    report = portable(report)
-    md = render_markdown(report)
-    _atomic_write_text(out_dir / "bundle_adjustment.json", to_json(report))
-    _atomic_write_text(out_dir / "bundle_adjustment.md", md)
+    report, md = write_report(out_dir, "bundle_adjustment", report, render_markdown, to_json)
     written = [out_dir / "bundle_adjustment.md", out_dir / "bundle_adjustment.json"]
     plot_name = next((n for n in (PLOT_PROBLEM, "ladybug-shrink") if n in by_name), None)
     if plot_name is not None:

@@ -43,13 +43,12 @@ for _name, _value in THREAD_ENV.items():  # before numpy / numba / cv2 create th
     os.environ.setdefault(_name, _value)
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 
 import cv2  # noqa: E402
 import numba  # noqa: E402
-from _common import _atomic_write_text, _git, _version, base_environment, dump_json, fmt, portable  # noqa: E402
+from _common import _git, _version, base_environment, fmt, render_only, write_report  # noqa: E402
 from _two_view.cells import auc_difference, run_cell, targets, time_ratios, warm_up  # noqa: E402
 from _two_view.config import (  # noqa: E402
     AUC_THRESHOLDS,
@@ -151,17 +150,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def render_only(out_dir: Path) -> int:
-    report = portable(json.loads((out_dir / "two_view.json").read_text()))
-    _atomic_write_text(out_dir / "two_view.md", render_markdown(report))
-    print(f"wrote {out_dir / 'two_view.md'} from {out_dir / 'two_view.json'}")
-    return 0
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     if args.render_only:
-        return render_only(args.out)
+        return render_only(args.out, "two_view", render_markdown)
     cv2.setNumThreads(THREADS)
     numba.set_num_threads(min(THREADS, numba.config.NUMBA_NUM_THREADS))
     out_dir: Path = args.out
@@ -239,10 +231,7 @@ def main(argv=None) -> int:
     report["notes"] = notes
     report["config"]["total_seconds"] = time.perf_counter() - t_start
 
-    report = portable(report)
-    md = render_markdown(report)
-    _atomic_write_text(out_dir / "two_view.json", dump_json(report))
-    _atomic_write_text(out_dir / "two_view.md", md)
+    report, md = write_report(out_dir, "two_view", report, render_markdown)
     written = [out_dir / "two_view.md", out_dir / "two_view.json"]
     if any(c["task"] == "two_view" for c in cells):
         plot_auc(cells, out_dir / "two_view_auc.png")
