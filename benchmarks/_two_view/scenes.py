@@ -1,8 +1,10 @@
 """Seeded synthetic scenes (two-view and absolute pose) and the errors of an estimate against their ground truth.
 
-The benchmark's own scene model, not ``raybundle.synthetic_two_view``'s: camera 2 looks at a random point ahead of
-camera 1 (rolled by up to ±MAX_ROLL_DEG), every point lies inside both images (IMAGE_MARGIN_PX), and a fraction of
-the correspondences are replaced by outliers; the absolute-pose scenes have no counterpart in the library.
+The benchmark's own scene model, not the library's seeded two-view generator (which the tests use): here camera 2
+looks at a random point ahead of camera 1 (rolled by up to ±MAX_ROLL_DEG), every point lies inside both images
+(IMAGE_MARGIN_PX), and a fraction of the correspondences are replaced by outliers; the library draws a rotation
+about a random axis, keeps points that camera 2 merely sees in front of it, and has no outliers and no
+absolute-pose scenes. Switching would change every number of the committed report.
 """
 
 from __future__ import annotations
