@@ -1,14 +1,18 @@
-"""Tests for raybundle.io.nerf: transforms.json frames, the OpenGL camera convention, intrinsics, lego poses."""
+"""Tests for raybundle.io.nerf: transforms.json frames, the OpenGL camera convention, intrinsics, lego poses,
+and the reader (round trip, the real lego file in tests/data, errors with their line)."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from raybundle.camera.models import get_camera_model
+from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
-from raybundle.io.nerf import camera_to_nerf, write_transforms_json
+from raybundle.io.nerf import camera_to_nerf, read_transforms_json, write_transforms_json
 from raybundle.sfm.reconstruction import Reconstruction
 from raybundle.synthetic import make_problem
 from raybundle.types import Camera
@@ -105,3 +109,109 @@ def test_simple_radial_maps_to_opencv():
     d = camera_to_nerf(Camera("SIMPLE_RADIAL", [500.0, 10.0, 20.0, 0.03], 40, 30))
     assert d == {"fl_x": 500.0, "fl_y": 500.0, "cx": 10.5, "cy": 20.5, "w": 40, "h": 30, "camera_model": "OPENCV",
                  "k1": 0.03, "k2": 0.0, "p1": 0.0, "p2": 0.0}
+
+
+# ------------------------------------------------------------------------------------------------ reading
+
+LEGO = Path(__file__).resolve().parents[1] / "data" / "nerf_synthetic_lego_train" / "transforms_train.json"
+
+
+@pytest.mark.parametrize("model, shared", [("OPENCV", True), ("PINHOLE", False), ("SIMPLE_RADIAL", True)])
+def test_writer_reader_round_trip(tmp_path, model, shared):
+    rec = _rec(model, shared)
+    write_transforms_json(rec, tmp_path / "transforms.json", image_folder="images")
+    frames = read_transforms_json(tmp_path / "transforms.json")
+    ids = rec.registered_image_ids()
+    assert list(frames) == [rec.images[i].name for i in ids]
+    for i in ids:
+        img = rec.images[i]
+        frame = frames[img.name]
+        camera, pose = frame  # a (Camera, Rigid3) tuple
+        assert camera is frame.camera and pose is frame.cam_from_world
+        np.testing.assert_allclose(pose.rotation, img.cam_from_world.rotation, atol=1e-12)
+        np.testing.assert_allclose(pose.translation, img.cam_from_world.translation, atol=1e-9)
+        ours = rec.camera(img.camera_id)
+        spec = lambda c: get_camera_model(c.model).expand @ c.params  # noqa: E731
+        np.testing.assert_allclose(spec(camera), spec(ours), atol=1e-12)
+        assert (camera.width, camera.height) == (ours.width, ours.height)
+
+
+def test_reads_the_lego_frames():
+    frames = read_transforms_json(LEGO, image_size=(800, 800))
+    assert len(frames) == 80 and list(frames)[:3] == ["r_0.png", "r_1.png", "r_2.png"]
+    cam = frames["r_0.png"].camera
+    assert cam.model == "SIMPLE_PINHOLE" and (cam.width, cam.height) == (800, 800)
+    np.testing.assert_allclose(cam.params, [400 / np.tan(0.6911112070083618 / 2), 399.5, 399.5])
+    src = json.loads(LEGO.read_text())["frames"][0]
+    np.testing.assert_allclose(frames["r_0.png"].cam_from_world.inverse().translation,
+                               np.array(src["transform_matrix"])[:3, 3], atol=1e-12)
+
+
+def test_lego_cameras_look_at_the_origin():
+    """Known geometry: every lego camera sits about 4 units from the origin, and its +z axis (raybundle's optical
+    axis) passes through the origin, which projects to the image centre."""
+    for frame in read_transforms_json(LEGO, image_size=(800, 800)).values():
+        pose = frame.cam_from_world
+        R = pose.rotation
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.norm(pose.inverse().translation) == pytest.approx(4.03, abs=0.01)
+        origin = pose.apply(np.zeros(3))
+        assert origin[2] > 3.9  # in front, along +z
+        np.testing.assert_allclose(origin[:2], 0.0, atol=1e-5)
+        # world "up" (+z in Blender) points up in the image: raybundle's y (down) has a negative component.
+        assert R[1] @ [0.0, 0.0, 1.0] < 0
+
+
+def test_image_size_from_the_image_header(tmp_path):
+    from PIL import Image
+
+    doc = {"camera_angle_x": 0.5, "frames": [{"file_path": "./train/r_0", "transform_matrix": np.eye(4).tolist()}]}
+    (tmp_path / "t.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"t\.json:1: .*no w/h given"):
+        read_transforms_json(tmp_path / "t.json")
+    (tmp_path / "train").mkdir()
+    Image.new("RGBA", (64, 48)).save(tmp_path / "train" / "r_0.png")
+    cam = read_transforms_json(tmp_path / "t.json")["r_0.png"].camera
+    assert (cam.width, cam.height) == (64, 48) and cam.params[1:].tolist() == [31.5, 23.5]
+
+
+def _doc_with(tmp_path, **frame_changes) -> Path:
+    frame = {"file_path": "a.png", "transform_matrix": np.eye(4).tolist(), **frame_changes}
+    doc = {"fl_x": 100.0, "w": 64, "h": 48, "frames": [{"file_path": "b.png", "transform_matrix": np.eye(4).tolist()},
+                                                        frame]}
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"transform_matrix": [[1, 0], [0, 1]]}, "4 × 4"),
+    ({"transform_matrix": (2 * np.eye(4)).tolist()}, "last row"),
+    ({"transform_matrix": np.diag([1.0, 1.0, 2.0, 1.0]).tolist()}, "not a rotation"),
+    ({"transform_matrix": np.diag([1.0, 1.0, -1.0, 1.0]).tolist()}, "reflection"),
+    ({"file_path": "b.png"}, "appears twice"),
+    ({"camera_model": "OPENCV_FISHEYE"}, "not supported"),
+    ({"k3": 0.1}, "no k3"),
+    ({"fl_x": -1}, "fl_x must be a positive"),
+])
+def test_malformed_frames_name_the_line(tmp_path, changes, match):
+    path = _doc_with(tmp_path, **changes)
+    starts = [i for i, line in enumerate(path.read_text().splitlines(), 1) if '"file_path"' in line]
+    start = starts[1] - 1  # the line of the second frame's "{"
+    with pytest.raises(InputError, match=rf"t\.json:{start}: frames\[1\] .*{match}"):
+        read_transforms_json(path)
+
+
+def test_bad_documents(tmp_path):
+    path = tmp_path / "t.json"
+    path.write_text('{"frames": [\n  {"file_path": "a"},\n  oops\n]}')
+    with pytest.raises(InputError, match=r"t\.json:3: not valid JSON"):
+        read_transforms_json(path)
+    path.write_text('{"camera_angle_x": 1}')
+    with pytest.raises(InputError, match="'frames' list"):
+        read_transforms_json(path)
+    path.write_text('{"frames": [\n{"transform_matrix": []}]}')
+    with pytest.raises(InputError, match=r"t\.json:2: frames\[0\] has no file_path"):
+        read_transforms_json(path)
+    with pytest.raises(MissingInputError):
+        read_transforms_json(tmp_path / "missing.json")
