@@ -1,6 +1,8 @@
-"""Errors raised for bad input files, shared by every reader in ``raybundle.io``.
+"""The package's own exceptions, all ValueError subclasses.
 
-The command line maps ``InputError`` to exit code 2.
+``InputError`` (and ``MissingInputError``): a bad input file, shared by every reader in ``raybundle.io``; the
+command line maps it to exit code 2. ``DegenerateConfigurationError``: data that do not determine a model, raised
+by the geometry solvers (``raybundle.geometry``), calibration and registration.
 """
 
 from __future__ import annotations
@@ -39,3 +41,11 @@ class MissingInputError(InputError, FileNotFoundError):
 
     def __str__(self) -> str:  # OSError would otherwise format "[Errno 2] ..."
         return ValueError.__str__(self)
+
+
+class DegenerateConfigurationError(ValueError):
+    """The correspondences do not determine the model.
+
+    Raised for coincident or collinear points, a planar scene or cameras with a common centre (pure rotation): the
+    design matrix is rank-deficient and a whole family of models fits the data.
+    """

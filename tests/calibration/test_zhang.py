@@ -7,12 +7,12 @@ import pytest
 
 from raybundle.calibration.chessboard import board_points
 from raybundle.calibration.zhang import (
-    DegenerateConfigurationError,
     ZhangOptions,
     _radial_distortion,
     zhang_calibration,
 )
 from raybundle.camera.projection import img_from_cam
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import angle_between
 from raybundle.types import Camera

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.autocalibration import (
     FOCAL_METHODS,
     AutocalibrationOptions,
-    DegenerateConfigurationError,
     FocalLengths,
     focal_from_fundamental,
     focal_length_sturm,

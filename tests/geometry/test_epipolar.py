@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.epipolar import (
-    DegenerateConfigurationError,
     epipolar_lines,
     epipoles,
     fundamental_7point,

@@ -7,7 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from raybundle.geometry.epipolar import DegenerateConfigurationError, fundamental_8point, sampson_error
+from raybundle.errors import DegenerateConfigurationError
+from raybundle.geometry.epipolar import fundamental_8point, sampson_error
 from raybundle.geometry.essential import (
     CheiralityResult,
     decompose_essential,

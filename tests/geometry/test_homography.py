@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import epipolar
 from raybundle.geometry.homography import (
-    DegenerateConfigurationError,
     HomographyOptions,
     apply_homography,
     homography_dlt,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _kernels
-from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.essential import EssentialBatch, essential_5point, essential_5point_batch
 from raybundle.geometry.pnp import P3PBatch, Pose, p3p, p3p_batch
 from raybundle.geometry.rotation import rotvec_to_matrix, skew

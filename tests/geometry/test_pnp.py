@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from raybundle.camera import img_from_cam, unproject
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.pnp import (
     Pose,
     PoseRefinement,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.registration.evaluate import PoseAlignmentOptions, PoseComparison, align_and_compare_poses, pose_auc

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from raybundle._validation import as_array
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.homography import HomographyOptions, homography_dlt, isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
 
-__all__ = ["DegenerateConfigurationError", "ZhangOptions", "ZhangResult", "check_views", "zhang_calibration"]
+__all__ = ["ZhangOptions", "ZhangResult", "check_views", "zhang_calibration"]
 
 
 @dataclass

@@ -243,8 +243,7 @@ def _say_transform(say, T) -> None:
 
 
 def run_align(args) -> int:
-    from raybundle.errors import InputError
-    from raybundle.geometry.epipolar import DegenerateConfigurationError
+    from raybundle.errors import DegenerateConfigurationError, InputError
 
     for flag, path in (("-o", args.output), ("--report", args.report)):
         if path and (problem := prepare_output(flag, path)):

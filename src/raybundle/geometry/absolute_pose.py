@@ -24,8 +24,8 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import unproject
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _pose_kernels
-from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import Pose, PoseRefinement, PoseRefinementOptions, p3p, pnp_dlt, refine_pose
 from raybundle.geometry.rigid import Rigid3
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator

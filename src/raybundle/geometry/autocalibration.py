@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle._validation import as_array
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rotation import skew
 
 # Smallest (f / scale)² that Sturm's method accepts.
@@ -34,7 +34,6 @@ _MIN_W = 1e-4
 __all__ = [
     "FOCAL_METHODS",
     "AutocalibrationOptions",
-    "DegenerateConfigurationError",
     "FocalLengths",
     "focal_from_fundamental",
     "focal_length_sturm",

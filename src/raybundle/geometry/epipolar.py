@@ -24,10 +24,10 @@ from __future__ import annotations
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _kernels
 
 __all__ = [
-    "DegenerateConfigurationError",
     "epipolar_lines",
     "epipoles",
     "fundamental_7point",
@@ -44,14 +44,6 @@ _RANK_TOL = 1e-10
 _COLLINEAR_TOL = 1e-9
 # Points whose mean distance from their centroid is below this fraction of their magnitude (at least 1) coincide.
 _COINCIDENT_TOL = 1e-12
-
-
-class DegenerateConfigurationError(ValueError):
-    """The correspondences do not determine the model.
-
-    Raised for coincident or collinear points, a planar scene or cameras with a common centre (pure rotation): the
-    design matrix is rank-deficient and a whole family of models fits the data.
-    """
 
 
 def _check_pair(name1: str, x1, name2: str, x2, min_points: int, exact: int | None = None):

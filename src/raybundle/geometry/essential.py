@@ -27,9 +27,9 @@ from typing import NamedTuple
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _kernels
 from raybundle.geometry.epipolar import (
-    DegenerateConfigurationError,
     _check_pair,
     _eight_point,
     _sampson,

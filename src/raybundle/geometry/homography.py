@@ -15,11 +15,10 @@ from itertools import combinations
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _homography_kernels
-from raybundle.geometry.epipolar import DegenerateConfigurationError
 
 __all__ = [
-    "DegenerateConfigurationError",
     "HomographyOptions",
     "apply_homography",
     "homography_dlt",

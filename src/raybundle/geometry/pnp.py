@@ -28,8 +28,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _kernels, _pose_kernels
-from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import skew

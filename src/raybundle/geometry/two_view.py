@@ -36,9 +36,9 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
 from raybundle.geometry.epipolar import (
-    DegenerateConfigurationError,
     _fundamental_7point_checked,
     _fundamental_7point_samples,
     _sampson,

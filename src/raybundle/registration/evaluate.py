@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import angle_between
 from raybundle.registration.umeyama import SimilarityOptions, SimilarityResult, estimate_similarity, umeyama

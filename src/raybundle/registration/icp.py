@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from raybundle._validation import as_array
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.registration.umeyama import umeyama

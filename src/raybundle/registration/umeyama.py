@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle._validation import as_array
-from raybundle.geometry.epipolar import DegenerateConfigurationError
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Sim3
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
 
