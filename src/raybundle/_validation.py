@@ -1,4 +1,5 @@
-"""Shared argument checks: one helper for array shapes, so every public function reports bad input alike."""
+"""Shared argument checks: one helper for array shapes and one for each kind of scalar, so every public function
+reports bad input alike."""
 
 from __future__ import annotations
 
@@ -26,3 +27,13 @@ def check_indices(name: str, idx: np.ndarray, upper: int) -> None:
     if idx.size and (idx.min() < 0 or idx.max() >= upper):
         bad = int(np.flatnonzero((idx < 0) | (idx >= upper))[0])
         raise ValueError(f"{name}[{bad}] = {int(idx[bad])} is out of range [0, {upper})")
+
+
+def is_int(value) -> bool:
+    """Whether ``value`` is a Python or numpy integer; bools are not, though Python counts them as ints."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def is_real(value) -> bool:
+    """Whether ``value`` is a Python or numpy integer or float (not a bool, not complex); it may be inf or NaN."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)

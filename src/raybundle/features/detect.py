@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle._validation import is_int as _is_int
+from raybundle._validation import is_real as _is_real
 
 __all__ = ["FeatureOptions", "Keypoints", "detect_features", "normalize_descriptors"]
 
@@ -184,11 +186,3 @@ def _upright(keypoints) -> list:
             best[key] = kp
     return [cv2.KeyPoint(kp.pt[0], kp.pt[1], kp.size, 0.0, kp.response, kp.octave, kp.class_id)
             for kp in best.values()]
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle._validation import is_int as _is_int
+from raybundle._validation import is_real as _is_real
 
 __all__ = ["MatchOptions", "match_descriptors"]
 
@@ -120,11 +122,3 @@ def match_descriptors(d1, d2, options: MatchOptions | None = None) -> np.ndarray
         _, first = np.unique(best[i], return_index=True)  # the first of tied rows: i is ascending
         i = np.sort(i[first])
     return np.column_stack([i, best[i]]).astype(np.int64)
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import unproject
 from raybundle.errors import DegenerateConfigurationError
@@ -267,7 +267,7 @@ class AbsolutePoseOptions:
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
         self.ransac_options().check()
-        if not (isinstance(self.min_inliers, int | np.integer) and not isinstance(self.min_inliers, bool)):
+        if not is_int(self.min_inliers):
             raise ValueError(f"min_inliers must be an integer, got {self.min_inliers!r}")
         if self.min_inliers < _MIN_CORRESPONDENCES:
             raise ValueError(f"min_inliers must be >= {_MIN_CORRESPONDENCES}, got {self.min_inliers}")

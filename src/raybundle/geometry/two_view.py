@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int, is_real
 from raybundle.camera import get_camera_model, unproject
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
@@ -137,16 +137,16 @@ class TwoViewOptions:
         """Raise ValueError for a value out of range or of the wrong kind."""
         for name in ("max_error_px", "max_homography_error_px", "max_depth_baselines"):
             value = getattr(self, name)
-            if not (_is_real(value) and math.isfinite(value) and value > 0):
+            if not (is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        if not (_is_int(self.min_inliers) and self.min_inliers >= 1):
+        if not (is_int(self.min_inliers) and self.min_inliers >= 1):
             raise ValueError(f"min_inliers must be an integer >= 1, got {self.min_inliers!r}")
         for name in ("min_E_F_inlier_ratio", "max_H_inlier_ratio"):
             value = getattr(self, name)
-            if not (_is_real(value) and 0.0 <= value <= 1.0):
+            if not (is_real(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         angle = self.min_triangulation_angle_deg
-        if not (_is_real(angle) and 0.0 <= angle < 180.0):
+        if not (is_real(angle) and 0.0 <= angle < 180.0):
             raise ValueError(f"min_triangulation_angle_deg must lie in [0, 180), got {angle!r}")
         # confidence, max_iterations, local_optimization and seed are RANSAC's; let it judge them.
         self.ransac_options(self.max_error_px).check()
@@ -156,11 +156,11 @@ class TwoViewOptions:
         return RansacOptions(
             max_error=max_error,
             confidence=self.confidence,
-            min_iterations=min(10, self.max_iterations) if _is_int(self.max_iterations) else 10,
+            min_iterations=min(10, self.max_iterations) if is_int(self.max_iterations) else 10,
             max_iterations=self.max_iterations,
             local_optimization=self.local_optimization,
             # A model below min_inliers is rejected anyway, which bounds the samples a hopeless pair costs.
-            min_inliers=self.min_inliers if _is_int(self.min_inliers) and self.min_inliers >= 0 else 0,
+            min_inliers=self.min_inliers if is_int(self.min_inliers) and self.min_inliers >= 0 else 0,
             seed=self.seed,
         )
 
@@ -332,7 +332,7 @@ class EssentialEstimator:
 
     def __init__(self, y1, y2, focal: float) -> None:
         self.y1, self.y2 = _check_correspondences(y1, y2, ("y1", "y2"))
-        if not (_is_real(focal) and math.isfinite(focal) and focal > 0):
+        if not (is_real(focal) and math.isfinite(focal) and focal > 0):
             raise ValueError(f"focal must be positive and finite, got {focal!r}")
         self.focal = float(focal)
 
@@ -525,7 +525,7 @@ def recover_pose(E, x1, x2, camera1: Camera, camera2: Camera, inlier_mask=None,
     """
     E = as_array("E", E, (3, 3))
     x1, x2 = _check_correspondences(x1, x2)
-    if not (_is_real(max_depth_baselines) and max_depth_baselines > 0):
+    if not (is_real(max_depth_baselines) and max_depth_baselines > 0):
         raise ValueError(f"max_depth_baselines must be positive, got {max_depth_baselines!r}")
     mask = np.ones(len(x1), dtype=bool) if inlier_mask is None else as_array(
         "inlier_mask", inlier_mask, (len(x1),), dtype=bool)
@@ -746,11 +746,3 @@ def _plane_parallax_deg(y1: np.ndarray, y2: np.ndarray, H: np.ndarray, camera1: 
 def _pinhole_matrix(camera: Camera) -> np.ndarray:
     fx, fy, cx, cy = (get_camera_model(camera.model).expand @ camera.params)[:4]
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import rotvec_to_matrix
@@ -129,7 +129,7 @@ class ICPOptions:
             raise ValueError(f"with_scale must be a bool, got {self.with_scale!r}")
         for name, low in (("max_iterations", 1), ("normal_neighbors", 3)):
             value = getattr(self, name)
-            if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= low):
+            if not (is_int(value) and value >= low):
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         d = self.max_correspondence_distance
         if not (isinstance(d, int | float | np.number) and d > 0):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Sim3
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
@@ -124,7 +124,7 @@ class SimilarityOptions:
         if not isinstance(self.with_scale, bool | np.bool_):
             raise ValueError(f"with_scale must be a bool, got {self.with_scale!r}")
         k = self.min_inliers
-        if not (isinstance(k, int | np.integer) and not isinstance(k, bool) and k >= _MIN_POINTS):
+        if not (is_int(k) and k >= _MIN_POINTS):
             raise ValueError(f"min_inliers must be an integer >= {_MIN_POINTS}, got {k!r}")
 
 

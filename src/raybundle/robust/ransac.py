@@ -23,7 +23,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int, is_real
 from raybundle.robust import _batch
 
 Model = Any
@@ -138,13 +138,13 @@ class RansacOptions:
 
     def check(self) -> None:
         """Raise ValueError for a value out of range or of the wrong kind."""
-        if not (_is_real(self.max_error) and math.isfinite(self.max_error) and self.max_error > 0):
+        if not (is_real(self.max_error) and math.isfinite(self.max_error) and self.max_error > 0):
             raise ValueError(f"max_error must be positive and finite, got {self.max_error!r}")
-        if not (_is_real(self.confidence) and 0.0 < self.confidence < 1.0):
+        if not (is_real(self.confidence) and 0.0 < self.confidence < 1.0):
             raise ValueError(f"confidence must lie in (0, 1), got {self.confidence!r}")
         for name, low in (("min_iterations", 0), ("max_iterations", 1), ("lo_iterations", 0), ("min_inliers", 0)):
             value = getattr(self, name)
-            if not (_is_int(value) and value >= low):
+            if not (is_int(value) and value >= low):
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         if self.min_iterations > self.max_iterations:
             raise ValueError(
@@ -154,7 +154,7 @@ class RansacOptions:
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         seed = self.seed
-        if not (seed is None or isinstance(seed, np.random.Generator) or (_is_int(seed) and seed >= 0)):
+        if not (seed is None or isinstance(seed, np.random.Generator) or (is_int(seed) and seed >= 0)):
             raise ValueError(f"seed must be None, a non-negative integer or a numpy Generator, got {seed!r}")
 
 
@@ -196,11 +196,11 @@ def required_iterations(
 
     N = ⌈log(1 − p) / log(1 − wˢ)⌉ for inlier ratio w, clamped to [min_iterations, max_iterations].
     """
-    if not (_is_real(inlier_ratio) and 0.0 <= inlier_ratio <= 1.0):
+    if not (is_real(inlier_ratio) and 0.0 <= inlier_ratio <= 1.0):
         raise ValueError(f"inlier_ratio must lie in [0, 1], got {inlier_ratio!r}")
-    if not (_is_int(sample_size) and sample_size >= 1):
+    if not (is_int(sample_size) and sample_size >= 1):
         raise ValueError(f"sample_size must be a positive integer, got {sample_size!r}")
-    if not (_is_real(confidence) and 0.0 < confidence < 1.0):
+    if not (is_real(confidence) and 0.0 < confidence < 1.0):
         raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     p_good = float(inlier_ratio) ** int(sample_size)
     if p_good >= 1.0:
@@ -224,13 +224,13 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
     if not isinstance(options, RansacOptions):
         raise TypeError(f"options must be a RansacOptions, got {type(options).__name__}")
     options.check()
-    if not (_is_int(num_data) and num_data >= 0):
+    if not (is_int(num_data) and num_data >= 0):
         raise ValueError(f"num_data must be a non-negative integer, got {num_data!r}")
     for method in ("estimate", "residuals"):
         if not callable(getattr(estimator, method, None)):
             raise TypeError(f"estimator {type(estimator).__name__} has no {method}() method")
     s = getattr(estimator, "min_sample_size", None)
-    if not (_is_int(s) and s >= 1):
+    if not (is_int(s) and s >= 1):
         raise ValueError(f"estimator.min_sample_size must be a positive integer, got {s!r}")
     num_data, s = int(num_data), int(s)
 
@@ -379,11 +379,3 @@ def _failure(num_data: int, iterations: int, message: str) -> RansacResult:
         success=False,
         message=message,
     )
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)
