@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raybundle.geometry import _homography_kernels, _kernels
+from raybundle.geometry import _homography_kernels, _point_set_kernels, _sampson_kernels
 from raybundle.geometry.epipolar import fundamental_7point, sampson_error
 from raybundle.geometry.essential import essential_5point
 from raybundle.geometry.homography import homography_transfer_error
@@ -124,7 +124,7 @@ def test_sampson_batch_kernel_against_the_formula():
     M = rng.normal(size=(4, 3, 3))
     M[3] = 0.0
     out = np.empty((4, 50))
-    _kernels.sampson_sq_batch(M, x1, x2, 2.5, out)
+    _sampson_kernels.sampson_sq_batch(M, x1, x2, 2.5, out)
     h1, h2 = np.column_stack([x1, np.ones(50)]), np.column_stack([x2, np.ones(50)])
     for m in range(3):
         l2, l1 = h1 @ M[m].T, h2 @ M[m]
@@ -157,4 +157,4 @@ def test_collinear_kernel_against_svd(points, expected):
     """σ2/σ1 ≤ 1e-9 of the centred points, checked against numpy's SVD."""
     s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     assert (s[1] <= 1e-9 * s[0]) == expected
-    assert bool(_kernels.collinear(points, 1e-9)) == expected
+    assert bool(_point_set_kernels.collinear(points, 1e-9)) == expected

@@ -1,5 +1,6 @@
-"""Tests for raybundle.geometry._kernels: the numba 5-point and P3P solvers behind ``essential_5point`` and ``p3p``,
-their batched entry points, and the small dense linear algebra they share."""
+"""Tests for the numba 5-point and P3P solvers behind ``essential_5point`` and ``p3p`` (raybundle.geometry's
+``_fivepoint_kernels`` and ``_p3p_kernels``), their batched entry points, and the small dense linear algebra they
+share (``_linalg_kernels``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _kernels
+from raybundle.geometry import _linalg_kernels, _p3p_kernels
 from raybundle.geometry.essential import EssentialBatch, essential_5point, essential_5point_batch
 from raybundle.geometry.pnp import P3PBatch, Pose, p3p, p3p_batch
 from raybundle.geometry.rotation import rotvec_to_matrix, skew
@@ -217,7 +218,7 @@ def test_right_singular_vectors_match_numpy(rows):
     rng = np.random.default_rng(rows)
     for _ in range(20):
         A = rng.normal(size=(rows, 9)) * 10.0 ** rng.uniform(-2, 2, size=9)
-        s, V = _kernels.right_singular_vectors(A)
+        s, V = _linalg_kernels.right_singular_vectors(A)
         _, s_ref, Vt_ref = np.linalg.svd(A)
         np.testing.assert_allclose(s[: len(s_ref)], s_ref, atol=1e-13 * s_ref[0])
         np.testing.assert_allclose(s[len(s_ref) :], 0.0)
@@ -233,9 +234,9 @@ def test_nearest_rotation_matches_svd_formula():
         M = rng.normal(size=(3, 3))
         U, _, Vt = np.linalg.svd(M)
         expected = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-        np.testing.assert_allclose(_kernels.nearest_rotation(M), expected, atol=1e-12)
+        np.testing.assert_allclose(_linalg_kernels.nearest_rotation(M), expected, atol=1e-12)
     R = random_rotation(rng)
-    np.testing.assert_allclose(_kernels.nearest_rotation(3.0 * R), R, atol=1e-14)
+    np.testing.assert_allclose(_linalg_kernels.nearest_rotation(3.0 * R), R, atol=1e-14)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 6, 10])
@@ -244,12 +245,12 @@ def test_hessenberg_eigenvalues_match_numpy(n):
     for _ in range(50):
         A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-2, 2, size=(n, 1))
         H = A.copy()
-        _kernels.hessenberg_in_place(H)
+        _linalg_kernels.hessenberg_in_place(H)
         assert np.all(np.tril(H, -2) == 0.0)
         np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(H)), np.sort_complex(np.linalg.eigvals(A)),
                                    atol=1e-12 * np.abs(A).max())
         wr, wi = np.empty(n), np.empty(n)
-        assert _kernels.hessenberg_eigenvalues(H, wr, wi)
+        assert _linalg_kernels.hessenberg_eigenvalues(H, wr, wi)
         expected = np.linalg.eigvals(A)
         np.testing.assert_allclose(np.sort_complex(wr + 1j * wi), np.sort_complex(expected),
                                    atol=1e-12 * np.abs(expected).max())
@@ -263,7 +264,7 @@ def test_null_vector_is_an_eigenvector():
         A = rng.normal(size=(10, 10))
         for lam in np.linalg.eigvals(A):
             if lam.imag == 0.0:
-                _kernels.null_vector(A, lam.real, v)
+                _linalg_kernels.null_vector(A, lam.real, v)
                 assert np.linalg.norm(v) == pytest.approx(1.0)
                 assert np.linalg.norm(A @ v - lam.real * v) < 1e-12 * np.linalg.norm(A)
                 checked += 1
@@ -278,7 +279,7 @@ def test_null_vector_is_an_eigenvector():
 def test_polynomial_real_roots_match_numpy(coeffs):
     c = np.array(coeffs)
     out = np.empty(3)
-    got = np.sort(out[: _kernels.polynomial_real_roots(c, out)])
+    got = np.sort(out[: _linalg_kernels.polynomial_real_roots(c, out)])
     ref = np.roots(c) if np.any(c) else np.zeros(0, complex)
     ref = np.sort(ref[np.abs(ref.imag) <= 1e-6 * np.maximum(1.0, np.abs(ref))].real)
     np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-12)
@@ -290,12 +291,12 @@ def test_symmetric_eig3_and_small_solve():
     for _ in range(100):
         D = rng.normal(size=(3, 3))
         D = D + D.T
-        _kernels._symmetric_eig3(D, w, E)
+        _p3p_kernels._symmetric_eig3(D, w, E)
         np.testing.assert_allclose(np.sort(w), np.linalg.eigvalsh(D), atol=1e-13 * np.abs(D).max())
         np.testing.assert_allclose(D @ E, E * w, atol=1e-13 * np.abs(D).max())
         np.testing.assert_allclose(E.T @ E, np.eye(3), atol=1e-14)
         A, B = rng.normal(size=(4, 4)), rng.normal(size=(4, 2))
         X = B.copy()
-        assert _kernels.solve_in_place(A.copy(), X)
+        assert _linalg_kernels.solve_in_place(A.copy(), X)
         np.testing.assert_allclose(X, np.linalg.solve(A, B), rtol=1e-9, atol=1e-12)
-    assert not _kernels.solve_in_place(np.zeros((3, 3)), np.ones((3, 1)))
+    assert not _linalg_kernels.solve_in_place(np.zeros((3, 3)), np.ones((3, 1)))

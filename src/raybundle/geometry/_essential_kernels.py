@@ -12,8 +12,9 @@ import math
 import numba as nb
 import numpy as np
 
-from raybundle.geometry._kernels import sampson_signed, solve_in_place
+from raybundle.geometry._linalg_kernels import solve_in_place
 from raybundle.geometry._pose_kernels import _rotate_left
+from raybundle.geometry._sampson_kernels import sampson_signed
 
 _STEP = 1e-7  # forward-difference step in the tangent parameters (radians, and units of ‖t‖ = 1)
 

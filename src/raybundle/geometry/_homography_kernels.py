@@ -10,7 +10,8 @@ The ``_batch`` variants run the same kernels over many RANSAC samples or models 
 import numba as nb
 import numpy as np
 
-from raybundle.geometry._kernels import gather_rows, solve_in_place
+from raybundle.geometry._linalg_kernels import solve_in_place
+from raybundle.geometry._point_set_kernels import gather_rows
 
 
 @nb.njit(cache=True)

@@ -13,7 +13,8 @@ import numba as nb
 import numpy as np
 
 from raybundle.camera._kernels import project_general, project_uv
-from raybundle.geometry._kernels import p3p, solve_in_place
+from raybundle.geometry._linalg_kernels import solve_in_place
+from raybundle.geometry._p3p_kernels import p3p
 
 # refine_pose_lm status codes, in the order ``refine_pose`` reports them.
 MAX_ITERATIONS = 0

@@ -25,7 +25,7 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _kernels
+from raybundle.geometry import _sampson_kernels, _sevenpoint_kernels
 
 __all__ = [
     "epipolar_lines",
@@ -148,8 +148,8 @@ def _signed_sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray
     """Signed Sampson distance of validated points (N, 2) under M (F or E); a numba kernel, as RANSAC scores
     thousands of models."""
     out = np.empty(x1.shape[0])
-    _kernels.sampson_signed(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
-                            np.ascontiguousarray(x2), out)
+    _sampson_kernels.sampson_signed(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
+                                    np.ascontiguousarray(x2), out)
     return out
 
 
@@ -161,8 +161,8 @@ def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
 def _sampson_batch(M: np.ndarray, x1: np.ndarray, x2: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """scale × ``_sampson`` of validated points (N, 2) under each of M (K, 3, 3): (K, N)."""
     out = np.empty((len(M), x1.shape[0]))
-    _kernels.sampson_sq_batch(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
-                              np.ascontiguousarray(x2), float(scale), out)
+    _sampson_kernels.sampson_sq_batch(np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(x1),
+                                      np.ascontiguousarray(x2), float(scale), out)
     return out
 
 
@@ -210,13 +210,13 @@ def fundamental_7point(x1, x2) -> list[np.ndarray]:
     """
     x1, x2 = _check_pair("x1", x1, "x2", x2, 7, exact=7)
     status, models = _fundamental_7point_checked(x1, x2)
-    if status == _kernels.F7_COINCIDENT:
+    if status == _sevenpoint_kernels.F7_COINCIDENT:
         raise DegenerateConfigurationError("x1 or x2: all points coincide, so no normalising scale exists")
-    if status == _kernels.F7_COLLINEAR:
+    if status == _sevenpoint_kernels.F7_COLLINEAR:
         raise DegenerateConfigurationError("x1 or x2: all points are collinear")
-    if status == _kernels.F7_RANK_DEFICIENT:
+    if status == _sevenpoint_kernels.F7_RANK_DEFICIENT:
         raise DegenerateConfigurationError("the 7×9 design matrix has rank < 7")
-    if status == _kernels.F7_ALL_SINGULAR:
+    if status == _sevenpoint_kernels.F7_ALL_SINGULAR:
         raise DegenerateConfigurationError("every matrix of the 7-point pencil is singular")
     return models
 
@@ -224,8 +224,8 @@ def fundamental_7point(x1, x2) -> list[np.ndarray]:
 def _fundamental_7point_checked(x1: np.ndarray, x2: np.ndarray) -> tuple[int, list[np.ndarray]]:
     """The 7-point kernel on validated (7, 2) points: (status, F matrices); RANSAC calls it without the checks."""
     out = np.empty((3, 3, 3))
-    status, count = _kernels.fundamental_7point(np.ascontiguousarray(x1), np.ascontiguousarray(x2), _RANK_TOL,
-                                                _COLLINEAR_TOL, _COINCIDENT_TOL, out)
+    status, count = _sevenpoint_kernels.fundamental_7point(np.ascontiguousarray(x1), np.ascontiguousarray(x2),
+                                                           _RANK_TOL, _COLLINEAR_TOL, _COINCIDENT_TOL, out)
     return status, [out[k].copy() for k in range(count)]
 
 
@@ -234,9 +234,9 @@ def _fundamental_7point_samples(x1: np.ndarray, x2: np.ndarray, samples: np.ndar
     owner (M,)), as ``_fundamental_7point_checked`` gives them sample by sample; degenerate samples give none."""
     out = np.empty((len(samples), 3, 3, 3))
     counts = np.zeros(len(samples), dtype=np.int64)
-    _kernels.fundamental_7point_batch(np.ascontiguousarray(x1), np.ascontiguousarray(x2),
-                                      np.ascontiguousarray(samples, dtype=np.intp), _RANK_TOL, _COLLINEAR_TOL,
-                                      _COINCIDENT_TOL, out, counts)
+    _sevenpoint_kernels.fundamental_7point_batch(np.ascontiguousarray(x1), np.ascontiguousarray(x2),
+                                                 np.ascontiguousarray(samples, dtype=np.intp), _RANK_TOL,
+                                                 _COLLINEAR_TOL, _COINCIDENT_TOL, out, counts)
     return _stack_solutions(out, counts)
 
 

@@ -10,7 +10,7 @@ pose cam2_from_cam1 (x2 = R·x1 + t), y2ᵀ·E·y1 = 0 with E = [t]×·R (Hartle
   sought in the 4-dimensional null space of the epipolar constraints; det E = 0 and 2·E·Eᵀ·E − tr(E·Eᵀ)·E = 0
   (D. Nistér, "An efficient solution to the five-point relative pose problem", IEEE TPAMI 26(6), 2004) give 10
   cubics in 3 unknowns, solved by Gauss–Jordan elimination and the eigenvectors of a 10×10 action matrix.
-  ``essential_5point_batch`` solves many samples in one call; both run as numba kernels (``_kernels``).
+  ``essential_5point_batch`` solves many samples in one call; both run as numba kernels (``_fivepoint_kernels``).
 - ``essential_8point``: the normalised 8-point algorithm (H&Z Alg. 11.1) on normalised coordinates, projected.
 - ``decompose_essential``: the four poses (R, ±t), (R', ±t) of E = U·diag(1, 1, 0)·Vᵀ (H&Z §9.6.2, Result 9.19).
 - ``select_pose_by_cheirality``: the candidate that puts most points in front of both cameras (H&Z §9.6.3), from
@@ -28,7 +28,7 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _kernels
+from raybundle.geometry import _fivepoint_kernels
 from raybundle.geometry.epipolar import (
     _check_pair,
     _eight_point,
@@ -180,11 +180,11 @@ def essential_5point(y1, y2) -> list[np.ndarray]:
 def _essential_5point_checked(y1: np.ndarray, y2: np.ndarray) -> list[np.ndarray]:
     """``essential_5point`` on validated input (RANSAC's inner loop skips the checks)."""
     out = np.empty((_MAX_5POINT_SOLUTIONS, 3, 3))
-    status, ratio, count = _kernels.essential_5point(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL,
-                                                     *_5POINT_TABLES, out)
-    if status == _kernels.RANK_DEFICIENT:
+    status, ratio, count = _fivepoint_kernels.essential_5point(np.ascontiguousarray(y1), np.ascontiguousarray(y2),
+                                                               _RANK_TOL, *_5POINT_TABLES, out)
+    if status == _fivepoint_kernels.RANK_DEFICIENT:
         raise DegenerateConfigurationError(f"the design matrix of y1, y2 has rank < 5 (σ5/σ1 = {ratio:.2e})")
-    if status == _kernels.SINGULAR_TEMPLATE:
+    if status == _fivepoint_kernels.SINGULAR_TEMPLATE:
         raise DegenerateConfigurationError("the 5-point elimination template is singular")
     return list(out[:count])
 
@@ -196,9 +196,9 @@ def _essential_5point_samples(y1: np.ndarray, y2: np.ndarray, samples: np.ndarra
     on one line in either image (σ2/σ1 ≤ collinear_tol), give none."""
     out = np.empty((len(samples), _MAX_5POINT_SOLUTIONS, 3, 3))
     counts = np.zeros(len(samples), dtype=np.int64)
-    _kernels.essential_5point_samples(np.ascontiguousarray(y1), np.ascontiguousarray(y2),
-                                      np.ascontiguousarray(samples, dtype=np.intp), float(collinear_tol), _RANK_TOL,
-                                      *_5POINT_TABLES, out, counts)
+    _fivepoint_kernels.essential_5point_samples(np.ascontiguousarray(y1), np.ascontiguousarray(y2),
+                                                np.ascontiguousarray(samples, dtype=np.intp), float(collinear_tol),
+                                                _RANK_TOL, *_5POINT_TABLES, out, counts)
     return _stack_solutions(out, counts)
 
 
@@ -215,8 +215,8 @@ def essential_5point_batch(y1, y2) -> EssentialBatch:
         raise ValueError(f"y1 and y2 need at least 5 points per sample, got {y1.shape[1]}")
     out = np.empty((len(y1), _MAX_5POINT_SOLUTIONS, 3, 3))
     counts = np.zeros(len(y1), dtype=np.int64)
-    _kernels.essential_5point_batch(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL, *_5POINT_TABLES,
-                                    out, counts)
+    _fivepoint_kernels.essential_5point_batch(np.ascontiguousarray(y1), np.ascontiguousarray(y2), _RANK_TOL,
+                                              *_5POINT_TABLES, out, counts)
     return EssentialBatch(out, counts)
 
 

@@ -10,7 +10,7 @@
   of the cubic det(D1 + γ·D2) = 0) factors into two planes through the origin; intersecting each plane with D2
   gives up to four depth vectors, which are scaled by the distance constraints, polished by Gauss–Newton, and
   turned into poses by aligning the camera-frame and world-frame triangles. ``p3p_batch`` solves many samples in
-  one call; both run as numba kernels (``_kernels``).
+  one call; both run as numba kernels (``_p3p_kernels``).
 - ``refine_pose``: Levenberg–Marquardt on the reprojection error (Nielsen's damping schedule; Madsen, Nielsen &
   Tingleff 2004, §3.2) with the analytic Jacobians of ``raybundle.camera.img_from_cam``, the left-multiplicative
   rotation update R ← exp([δθ]×)·R, t ← t + δt of the bundle adjuster, optionally also the focal length.
@@ -29,7 +29,7 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _kernels, _pose_kernels
+from raybundle.geometry import _linalg_kernels, _p3p_kernels, _pose_kernels
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import skew
@@ -86,7 +86,7 @@ class P3PBatch(NamedTuple):
 
 def _nearest_rotation(M: np.ndarray) -> np.ndarray:
     """The rotation (det +1) nearest to M (3, 3) in the Frobenius norm."""
-    return _kernels.nearest_rotation(np.ascontiguousarray(M, dtype=np.float64))
+    return _linalg_kernels.nearest_rotation(np.ascontiguousarray(M, dtype=np.float64))
 
 
 @dataclass
@@ -160,12 +160,12 @@ def p3p(points3d, bearings) -> list[Pose]:
     y = as_array("bearings", bearings, (3, 3))
     R = np.empty((_MAX_P3P_SOLUTIONS, 3, 3))
     t = np.empty((_MAX_P3P_SOLUTIONS, 3))
-    status, index, count = _kernels.p3p(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t)
-    if status == _kernels.ZERO_BEARING:
+    status, index, count = _p3p_kernels.p3p(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t)
+    if status == _p3p_kernels.ZERO_BEARING:
         raise ValueError(f"bearings[{index}] has zero length")
-    if status == _kernels.COLLINEAR:
+    if status == _p3p_kernels.COLLINEAR:
         raise DegenerateConfigurationError("the three world points are collinear or coincide")
-    if status == _kernels.PARALLEL:
+    if status == _p3p_kernels.PARALLEL:
         raise DegenerateConfigurationError("two bearings are parallel")
     return [Pose(R[k], t[k]) for k in range(count)]
 
@@ -185,7 +185,7 @@ def p3p_batch(points3d, bearings) -> P3PBatch:
     R = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3, 3))
     t = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3))
     counts = np.zeros(len(X), dtype=np.int64)
-    _kernels.p3p_batch(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t, counts)
+    _p3p_kernels.p3p_batch(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t, counts)
     return P3PBatch(R, t, counts)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from raybundle._validation import as_array, is_int, is_real
 from raybundle.camera import get_camera_model, unproject
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
+from raybundle.geometry import _essential_kernels, _homography_kernels, _point_set_kernels
 from raybundle.geometry.epipolar import (
     _fundamental_7point_checked,
     _fundamental_7point_samples,
@@ -459,7 +459,7 @@ def _collinear(x: np.ndarray) -> bool:
     """Whether points (K, 2) lie on one line (or coincide): σ2 / σ1 of the centred points below _COLLINEAR_TOL."""
     # A kernel (closed-form 2 × 2 scatter eigenvalues), shared with the batch path: an SVD per RANSAC sample cost
     # more than the 5-point solver.
-    return bool(_kernels.collinear(np.ascontiguousarray(x), _COLLINEAR_TOL))
+    return bool(_point_set_kernels.collinear(np.ascontiguousarray(x), _COLLINEAR_TOL))
 
 
 # ---------------------------------------------------------------------------------------------------------------
