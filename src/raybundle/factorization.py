@@ -25,6 +25,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from raybundle._validation import as_array
+from raybundle.geometry.rotation import nearest_rotation
 
 logger = logging.getLogger(__name__)
 
@@ -164,9 +165,7 @@ def _metric_upgrade(m_hat: np.ndarray, s_hat: np.ndarray, options: Factorization
     q = np.linalg.cholesky(ell)
     m, s = m_hat @ q, np.linalg.solve(q, s_hat)  # s (3, P)
     # Gauge: the rotation that best maps frame 0's axes onto x and y (polar factor, so noise keeps it orthogonal).
-    a = np.vstack([m[0], m[f], np.cross(m[0], m[f])])
-    u, _, vt = np.linalg.svd(a)
-    r = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    r = nearest_rotation(np.vstack([m[0], m[f], np.cross(m[0], m[f])]))
     return m @ r.T, (r @ s).T, fallback
 
 

@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy.linalg import polar
 from scipy.spatial.transform import Rotation
 
 from raybundle.geometry.rotation import (
@@ -13,6 +14,7 @@ from raybundle.geometry.rotation import (
     compose_rotvecs,
     matrix_to_quaternion,
     matrix_to_rotvec,
+    nearest_rotation,
     quaternion_to_matrix,
     quaternion_to_rotvec,
     rotvec_to_matrix,
@@ -160,6 +162,45 @@ def test_hamilton_convention_quarter_turn_about_z():
     np.testing.assert_allclose(R, [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], atol=1e-15)
     np.testing.assert_allclose(R @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(rotvec_to_quaternion([0.0, 0.0, np.pi / 2]), [h, 0.0, 0.0, h], atol=1e-15)
+
+
+# ---------------------------------------------------------------- nearest rotation
+
+
+def test_nearest_rotation_matches_scipy_kabsch_and_polar(rng):
+    M = rng.normal(size=(N, 3, 3))  # about half with det < 0, where the reflection fix matters
+    R = nearest_rotation(M)
+    assert R.shape == (N, 3, 3)
+    assert nearest_rotation(M[0]).shape == (3, 3)
+    np.testing.assert_allclose(nearest_rotation(M[0]), R[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-14)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-14)
+    det = np.linalg.det(M)
+    assert 0 < np.count_nonzero(det < 0) < N
+    for k in range(N):
+        # scipy's Kabsch maximises tr(Cᵀ·Σ a_i·b_iᵀ); a = Mᵀ (rows = columns of M) and b = I make that sum M.
+        kabsch = Rotation.align_vectors(M[k].T, np.eye(3))[0].as_matrix()
+        np.testing.assert_allclose(R[k], kabsch, rtol=0, atol=1e-8)
+        if det[k] > 0:  # then the orthogonal polar factor is itself a rotation
+            np.testing.assert_allclose(R[k], polar(M[k])[0], rtol=0, atol=1e-12)
+
+
+def test_nearest_rotation_of_rotations_and_rank_two(rng):
+    Q = Rotation.from_rotvec(random_rotvecs(rng, 20)).as_matrix()
+    np.testing.assert_allclose(nearest_rotation(Q), Q, rtol=0, atol=1e-14)
+    # A rotation times a symmetric positive (semi-)definite matrix of rank ≥ 2 projects back onto that rotation.
+    np.testing.assert_allclose(nearest_rotation(Q @ np.diag([3.0, 0.5, 1e-9])), Q, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(nearest_rotation(Q @ np.diag([3.0, 0.5, 0.0])), Q, rtol=0, atol=1e-13)
+
+
+def test_nearest_rotation_bad_input():
+    for bad in (np.eye(2), np.zeros((3, 4)), np.zeros(9), np.zeros((2, 3, 3, 3))):
+        with pytest.raises(ValueError, match="shape"):
+            nearest_rotation(bad)
+    M = np.eye(3)
+    M[1, 2] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        nearest_rotation(M)
 
 
 # ---------------------------------------------------------------- round trips

@@ -22,6 +22,7 @@ from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.homography import HomographyOptions, homography_dlt, isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.rotation import nearest_rotation
 
 __all__ = ["ZhangOptions", "ZhangResult", "check_views", "zhang_calibration"]
 
@@ -115,10 +116,7 @@ def _pose_from_homography(K_inv: np.ndarray, H: np.ndarray) -> Rigid3:
     if A[2, 2] < 0:  # the board must lie in front of the camera (t_z > 0)
         lam = -lam
     r1, r2, t = lam * A[:, 0], lam * A[:, 1], lam * A[:, 2]
-    Q = np.column_stack([r1, r2, np.cross(r1, r2)])
-    U, _, Vt = np.linalg.svd(Q)
-    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    return Rigid3(R, t)
+    return Rigid3(nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)])), t)
 
 
 def _radial_distortion(K: np.ndarray, poses: list[Rigid3], board: np.ndarray, views: list[np.ndarray]):

@@ -29,10 +29,10 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _linalg_kernels, _p3p_kernels, _pose_kernels
+from raybundle.geometry import _p3p_kernels, _pose_kernels
 from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import skew
+from raybundle.geometry.rotation import nearest_rotation, skew
 from raybundle.geometry.triangulation import PointRefinementOptions
 from raybundle.types import Camera
 
@@ -82,11 +82,6 @@ class P3PBatch(NamedTuple):
     R: np.ndarray
     t: np.ndarray
     counts: np.ndarray
-
-
-def _nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation (det +1) nearest to M (3, 3) in the Frobenius norm."""
-    return _linalg_kernels.nearest_rotation(np.ascontiguousarray(M, dtype=np.float64))
 
 
 @dataclass
@@ -140,7 +135,7 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     Xw = np.column_stack([X, np.ones(n)])
     if np.sum(Xw @ P[2]) < 0.0:
         P = -P
-    R = _nearest_rotation(P[:, :3])
+    R = nearest_rotation(P[:, :3])
     # Given R, t solves [x]×·t = −[x]×·R·X in least squares.
     S = skew(np.column_stack([x, np.ones(n)]))  # (N, 3, 3)
     rhs = -np.einsum("nij,nj->ni", S, X @ R.T)

@@ -22,6 +22,7 @@ __all__ = [
     "compose_rotvecs",
     "matrix_to_quaternion",
     "matrix_to_rotvec",
+    "nearest_rotation",
     "quaternion_to_matrix",
     "quaternion_to_rotvec",
     "rotvec_to_matrix",
@@ -143,6 +144,22 @@ def matrix_to_rotvec(R) -> np.ndarray:
         sign = np.where(np.einsum("ij,ij->i", axis, s_vec[wide]) < 0.0, -1.0, 1.0)
         out[wide] = (sign * theta[wide])[:, None] * axis
     return _unbatch(out, single)
+
+
+def nearest_rotation(M) -> np.ndarray:
+    """The rotation nearest to M in the Frobenius norm: M (3, 3) or (N, 3, 3) -> R (3, 3) or (N, 3, 3).
+
+    R = U·diag(1, 1, d)·Vᵀ of the SVD M = U·S·Vᵀ with d = sign det(U·Vᵀ): the orthogonal polar factor of M, or,
+    when that is a reflection, the rotation that flips the axis of the smallest singular value (Umeyama 1991,
+    eq. 39). Maximises tr(Rᵀ·M) over SO(3), so it also solves orthogonal Procrustes (Kabsch): M = Σ b_i·a_iᵀ gives
+    the R minimising Σ‖b_i − R·a_i‖². Unique when rank M ≥ 2 and, for det M < 0, σ2 > σ3; otherwise one of the
+    nearest rotations is returned. Raises ValueError for other shapes or non-finite values.
+    """
+    Mb, single = _batched("M", M, (3, 3))
+    U, _, Vt = np.linalg.svd(Mb)
+    d = np.where(np.linalg.det(U @ Vt) < 0.0, -1.0, 1.0)
+    U[:, :, 2] *= d[:, None]
+    return _unbatch(U @ Vt, single)
 
 
 def quaternion_to_matrix(q) -> np.ndarray:

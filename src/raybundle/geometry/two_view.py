@@ -55,6 +55,7 @@ from raybundle.geometry.essential import (
 )
 from raybundle.geometry.homography import homography_dlt
 from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.rotation import nearest_rotation
 from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
 from raybundle.types import Camera
@@ -721,10 +722,7 @@ def _bearings(y: np.ndarray) -> np.ndarray:
 
 def _rotation_from_bearings(y1: np.ndarray, y2: np.ndarray) -> np.ndarray:
     """The rotation R (3, 3) minimising Σ‖b2 − R·b1‖² over unit bearings (orthogonal Procrustes / Kabsch)."""
-    b1, b2 = _bearings(y1), _bearings(y2)
-    U, _, Vt = np.linalg.svd(b2.T @ b1)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
+    return nearest_rotation(_bearings(y2).T @ _bearings(y1))
 
 
 def _plane_parallax_deg(y1: np.ndarray, y2: np.ndarray, H: np.ndarray, camera1: Camera, camera2: Camera) -> float:

@@ -18,6 +18,7 @@ import numpy as np
 from raybundle._validation import as_array, is_int
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.rigid import Sim3
+from raybundle.geometry.rotation import nearest_rotation
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
 
 __all__ = ["SimilarityEstimator", "SimilarityOptions", "SimilarityResult", "estimate_similarity", "umeyama"]
@@ -45,14 +46,12 @@ def umeyama(src, dst, with_scale: bool = True) -> Sim3:
     mx, my = x.mean(axis=0), y.mean(axis=0)
     xc, yc = x - mx, y - my
     cov = yc.T @ xc / n  # Σ_xy of Umeyama's eq. 38
-    U, d, Vt = np.linalg.svd(cov)
+    d = np.linalg.svd(cov, compute_uv=False)
     if not d[0] > 0.0 or d[1] <= _RANK_TOL * d[0]:
         raise DegenerateConfigurationError("the points are collinear or coincident: the rotation is not determined")
-    S = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0.0:
-        S[2] = -1.0  # the best orthogonal matrix is a reflection: flip the weakest axis (eq. 39)
-    R = (U * S) @ Vt
-    scale = float(d @ S) / float(np.mean(np.einsum("ij,ij->i", xc, xc))) if with_scale else 1.0
+    R = nearest_rotation(cov)  # U·S·Vᵀ with S = diag(1, 1, ±1), the reflection fix of eq. 39
+    # tr(D·S) of eq. 42 is tr(Rᵀ·Σ_xy).
+    scale = float(np.sum(R * cov)) / float(np.mean(np.einsum("ij,ij->i", xc, xc))) if with_scale else 1.0
     return Sim3(scale, R, my - scale * (R @ mx))
 
 
