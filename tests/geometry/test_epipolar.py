@@ -12,10 +12,10 @@ from raybundle.geometry.epipolar import (
     epipoles,
     fundamental_7point,
     fundamental_8point,
-    normalize_points,
     sampson_error,
     symmetric_epipolar_distance,
 )
+from raybundle.geometry.point_sets import normalize_points
 from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480

@@ -20,7 +20,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry.homography import HomographyOptions, homography_dlt, isotropic_normalization
+from raybundle.geometry.homography import HomographyOptions, homography_dlt
+from raybundle.geometry.point_sets import normalize_points
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import nearest_rotation
 
@@ -145,7 +146,7 @@ def zhang_calibration(corners, board, options: ZhangOptions | None = None) -> Zh
     opts = ZhangOptions() if options is None else options
     opts.check()
     views, b = check_views(corners, board, opts.min_views)
-    T = isotropic_normalization(np.concatenate(views))
+    T = normalize_points(np.concatenate(views), name="corners")[1]
     Hs = np.stack([homography_dlt(b[:, :2], x, opts.homography) for x in views])
     rows = []
     for H in Hs:

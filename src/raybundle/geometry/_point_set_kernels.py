@@ -2,8 +2,8 @@
 (centroid 0, mean distance √2; H&Z §4.4.4) and gathering a sample's rows.
 
 ``collinear`` and ``hartley`` decide from the closed-form eigenvalues of the 2 × 2 scatter matrix: an SVD per
-RANSAC sample cost more than the 5-point solver. Their numpy counterparts for validated, non-RANSAC input are
-``raybundle.geometry.point_sets.collinear`` (which calls this kernel) and ``normalize_points``.
+RANSAC sample cost more than the 5-point solver. Their numpy counterparts, for input validated once, are
+``raybundle.geometry.point_sets.collinear`` and ``normalize_points``.
 """
 
 import math

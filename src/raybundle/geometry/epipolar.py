@@ -4,7 +4,6 @@ For homogeneous pixels x1 = (u1, v1, 1) and x2 = (u2, v2, 1) of one scene point,
 epipolar line of x1 in image 2 and Fᵀ·x2 that of x2 in image 1 (Hartley & Zisserman, *Multiple View Geometry*,
 2nd ed., ch. 9 and Table 9.1).
 
-- ``normalize_points``: isotropic normalisation, centroid at 0 and mean distance √2 (H&Z §4.4.4).
 - ``fundamental_8point``: the normalised 8-point algorithm, rank 2 enforced by zeroing the smallest singular
   value (H&Z Alg. 11.1).
 - ``fundamental_7point``: the minimal 7-point algorithm, the real roots α of det(α·F1 + (1 − α)·F2) = 0 over the
@@ -13,10 +12,10 @@ epipolar line of x1 in image 2 and Fᵀ·x2 that of x2 in image 1 (Hartley & Zis
   (reprojection) error in both images (H&Z §11.4.3, eq. 11.9); ``symmetric_epipolar_distance``: the sum of squared
   point-to-epipolar-line distances in both images (H&Z eq. 11.10). Both are in px².
 
-The Gold Standard (maximum-likelihood) refinement, H&Z Alg. 11.2, is not done here. Every F returned has
-‖F‖_F = 1, with its sign chosen so that its largest-magnitude entry is positive. Correspondences whose design
-matrix has rank below 8 (points collinear in an image, a planar scene, cameras sharing a centre) do not determine F
-and raise ``DegenerateConfigurationError``.
+The points are normalised by ``point_sets.normalize_points`` (H&Z §4.4.4). The Gold Standard (maximum-likelihood)
+refinement, H&Z Alg. 11.2, is not done here. Every F returned has ‖F‖_F = 1, with its sign chosen so that its
+largest-magnitude entry is positive. Correspondences whose design matrix has rank below 8 (points collinear in an
+image, a planar scene, cameras sharing a centre) do not determine F and raise ``DegenerateConfigurationError``.
 """
 
 from __future__ import annotations
@@ -26,24 +25,19 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _sampson_kernels, _sevenpoint_kernels
+from raybundle.geometry.point_sets import _COINCIDENT_TOL, _COLLINEAR_TOL, collinear, normalize_points
 
 __all__ = [
     "epipolar_lines",
     "epipoles",
     "fundamental_7point",
     "fundamental_8point",
-    "normalize_points",
     "sampson_error",
     "symmetric_epipolar_distance",
 ]
 
 # A singular value σ_k of a (normalised) design matrix below this fraction of σ_1 counts as zero.
 _RANK_TOL = 1e-10
-# Normalised points whose spread across their principal direction is below this fraction of the spread along it
-# are collinear.
-_COLLINEAR_TOL = 1e-9
-# Points whose mean distance from their centroid is below this fraction of their magnitude (at least 1) coincide.
-_COINCIDENT_TOL = 1e-12
 
 
 def _check_pair(name1: str, x1, name2: str, x2, min_points: int, exact: int | None = None):
@@ -62,25 +56,6 @@ def _check_pair(name1: str, x1, name2: str, x2, min_points: int, exact: int | No
 def _homogeneous(x: np.ndarray) -> np.ndarray:
     """(N, 2) -> (N, 3) with a last coordinate of 1."""
     return np.hstack([x, np.ones((len(x), 1))])
-
-
-def _normalize(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Hartley normalisation of validated points x (N ≥ 1, 2); raises DegenerateConfigurationError if they coincide."""
-    centroid = x.mean(axis=0)
-    centred = x - centroid
-    mean_dist = float(np.mean(np.hypot(centred[:, 0], centred[:, 1])))
-    if not mean_dist > _COINCIDENT_TOL * max(1.0, float(np.max(np.abs(x)))):
-        raise DegenerateConfigurationError(f"{name}: all points coincide, so no normalising scale exists")
-    s = np.sqrt(2.0) / mean_dist
-    T = np.array([[s, 0.0, -s * centroid[0]], [0.0, s, -s * centroid[1]], [0.0, 0.0, 1.0]])
-    return centred * s, T
-
-
-def _check_not_collinear(xn: np.ndarray, name: str) -> None:
-    """Raise DegenerateConfigurationError if normalised (centred) points lie on one line."""
-    sv = np.linalg.svd(xn, compute_uv=False)
-    if sv[1] <= _COLLINEAR_TOL * sv[0]:
-        raise DegenerateConfigurationError(f"{name}: all points are collinear (σ2/σ1 = {sv[1] / sv[0]:.2e})")
 
 
 def _design(x1h: np.ndarray, x2h: np.ndarray) -> np.ndarray:
@@ -107,10 +82,11 @@ def _unit(M: np.ndarray) -> np.ndarray:
 
 def _normalized_pair(x1: np.ndarray, x2: np.ndarray, names: tuple[str, str]):
     """Normalise both point sets, reject collinear ones; returns (x1n, x2n, T1, T2) with homogeneous x1n, x2n."""
-    n1, T1 = _normalize(x1, names[0])
-    n2, T2 = _normalize(x2, names[1])
-    _check_not_collinear(n1, names[0])
-    _check_not_collinear(n2, names[1])
+    n1, T1 = normalize_points(x1, name=names[0])
+    n2, T2 = normalize_points(x2, name=names[1])
+    for name, n in zip(names, (n1, n2), strict=True):
+        if collinear(n, _COLLINEAR_TOL):
+            raise DegenerateConfigurationError(f"{name}: all points are collinear")
     return _homogeneous(n1), _homogeneous(n2), T1, T2
 
 
@@ -173,19 +149,6 @@ def _stack_solutions(out: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, n
     models, owner = out[mask], np.nonzero(mask)[0]
     finite = np.isfinite(models).all(axis=(1, 2))
     return models[finite], owner[finite]
-
-
-def normalize_points(x) -> tuple[np.ndarray, np.ndarray]:
-    """Hartley normalisation: x (N, 2) -> (x_normalized (N, 2), T (3, 3)).
-
-    T = [[s, 0, −s·cx], [0, s, −s·cy], [0, 0, 1]] moves the centroid c to the origin and scales the mean distance
-    from it to √2; x_normalized = (T·[x, 1]ᵀ)ᵀ[:, :2]. Raises ValueError for N = 0 or non-finite values and
-    DegenerateConfigurationError when all points coincide.
-    """
-    x = as_array("x", x, (None, 2))
-    if len(x) == 0:
-        raise ValueError("x must hold at least one point")
-    return _normalize(x, "x")
 
 
 def fundamental_8point(x1, x2) -> np.ndarray:

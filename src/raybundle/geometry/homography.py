@@ -17,6 +17,7 @@ import numpy as np
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _homography_kernels
+from raybundle.geometry.point_sets import collinear, normalize_points
 
 __all__ = [
     "HomographyOptions",
@@ -36,8 +37,8 @@ _MIN_CONDITION = 1e-12
 class HomographyOptions:
     """How ``homography_dlt`` recognises degenerate input.
 
-    degeneracy_tolerance: in the normalised coordinates (mean distance √2), three points of a minimal
-        (4-point) sample are collinear when their triangle's area is below this; the linear system has no
+    degeneracy_tolerance: three points of a minimal (4-point) sample are collinear when σ2/σ1 of the three
+        (``point_sets.collinear``) is at most this; the linear system has no
         unique solution when its second-smallest singular value is below this fraction of the largest; and
         the estimate is singular when its σ_min / σ_max is below this (1e-8).
     """
@@ -51,35 +52,19 @@ class HomographyOptions:
 
 
 def isotropic_normalization(points) -> np.ndarray:
-    """The similarity T (k+1, k+1) moving points (N, k) to centroid 0 and mean distance √k (H&Z §4.4.4).
+    """The similarity T (k+1, k+1) moving points (N, k) to centroid 0 and mean distance √k (H&Z §4.4.4): the T of
+    ``point_sets.normalize_points(points, k)``, for callers that need only T.
 
     Raises DegenerateConfigurationError when all points coincide, ValueError for bad input.
     """
-    x = as_array("points", points, (None, None))
-    n, k = x.shape
-    if n == 0:
-        raise ValueError("points must not be empty")
-    centroid = x.mean(axis=0)
-    mean_dist = float(np.mean(np.linalg.norm(x - centroid, axis=1)))
-    if not mean_dist > 1e-300:
-        raise DegenerateConfigurationError("all points coincide")
-    s = np.sqrt(k) / mean_dist
-    T = np.eye(k + 1)
-    T[:k, :k] *= s
-    T[:k, k] = -s * centroid
-    return T
-
-
-def _transform(T: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return x @ T[:-1, :-1].T + T[:-1, -1]
+    k = np.shape(points)[-1] if np.ndim(points) == 2 else 2
+    return normalize_points(points, k, "points")[1]
 
 
 def _check_minimal_collinear(name: str, x: np.ndarray, tol: float) -> None:
-    """Raise DegenerateConfigurationError if three of four normalised points are (nearly) collinear."""
+    """Raise DegenerateConfigurationError if three of four points are (nearly) collinear."""
     for i, j, k in combinations(range(len(x)), 3):
-        a, b = x[j] - x[i], x[k] - x[i]
-        area = 0.5 * abs(a[0] * b[1] - a[1] * b[0])
-        if area < tol:
+        if collinear(x[[i, j, k]], tol):
             raise DegenerateConfigurationError(
                 f"{name}[{i}], {name}[{j}] and {name}[{k}] are collinear; "
                 "a homography needs 4 points with no 3 collinear"
@@ -111,8 +96,8 @@ def homography_dlt(x1, x2, options: HomographyOptions | None = None) -> np.ndarr
     if n < 4:
         raise ValueError(f"homography_dlt needs at least 4 correspondences, got {n}")
     tol = opts.degeneracy_tolerance
-    T1, T2 = isotropic_normalization(a), isotropic_normalization(b)
-    p, q = _transform(T1, a), _transform(T2, b)
+    p, T1 = normalize_points(a, name="x1")
+    q, T2 = normalize_points(b, name="x2")
     if n == 4:
         _check_minimal_collinear("x1", p, tol)
         _check_minimal_collinear("x2", q, tol)

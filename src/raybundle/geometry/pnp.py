@@ -30,7 +30,7 @@ from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _p3p_kernels, _pose_kernels
-from raybundle.geometry.homography import isotropic_normalization
+from raybundle.geometry.point_sets import normalize_points
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import nearest_rotation, skew
 from raybundle.geometry.triangulation import PointRefinementOptions
@@ -115,10 +115,9 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     n = X.shape[0]
     if n < 6:
         raise ValueError(f"pnp_dlt needs at least 6 correspondences, got {n}")
-    U = isotropic_normalization(X)
-    T = isotropic_normalization(x)
-    Xh = np.column_stack([X @ U[:3, :3].T + U[:3, 3], np.ones(n)])
-    xn = x @ T[:2, :2].T + T[:2, 2]
+    Xn, U = normalize_points(X, 3, "points3d")
+    xn, T = normalize_points(x, 2, "points2d")
+    Xh = np.column_stack([Xn, np.ones(n)])
     # Two rows of x × P·X = 0 per point (H&Z eq. 7.2).
     A = np.zeros((2 * n, 12))
     A[0::2, 4:8] = -Xh

@@ -37,7 +37,7 @@ import numpy as np
 from raybundle._validation import as_array, is_int, is_real
 from raybundle.camera import get_camera_model, unproject
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _essential_kernels, _homography_kernels, _point_set_kernels
+from raybundle.geometry import _essential_kernels, _homography_kernels
 from raybundle.geometry.epipolar import (
     _fundamental_7point_checked,
     _fundamental_7point_samples,
@@ -54,6 +54,7 @@ from raybundle.geometry.essential import (
     triangulate_two_view,
 )
 from raybundle.geometry.homography import homography_dlt
+from raybundle.geometry.point_sets import _COLLINEAR_TOL, collinear, normalize_points
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import nearest_rotation
 from raybundle.geometry.triangulation import triangulation_angle
@@ -84,8 +85,6 @@ _SAMPLE_ERRORS = (DegenerateConfigurationError, np.linalg.LinAlgError)
 # Levenberg–Marquardt iterations and relative cost decrease that stop the refinement of E.
 _REFINE_MAX_ITERATIONS = 10
 _REFINE_FUNCTION_TOLERANCE = 1e-10
-# Points whose spread across their principal direction is below this fraction of the spread along it are collinear.
-_COLLINEAR_TOL = 1e-9
 # Twice the area of a triangle of normalised points (mean distance √2) below which its points are collinear.
 _COLLINEAR_AREA = 1e-8
 
@@ -342,7 +341,7 @@ class EssentialEstimator:
         squares for K > 5 (only the latter for K < 8). Points all on one line in either image give []."""
         idx = np.asarray(data_indices, dtype=np.intp)
         a, b = self.y1[idx], self.y2[idx]
-        if len(idx) < 5 or _collinear(a) or _collinear(b):
+        if len(idx) < 5 or collinear(a, _COLLINEAR_TOL) or collinear(b, _COLLINEAR_TOL):
             return []
         models: list[np.ndarray] = []
         if len(idx) >= 8:
@@ -402,8 +401,11 @@ class HomographyEstimator:
 
     def __init__(self, x1, x2) -> None:
         self.x1, self.x2 = _check_correspondences(x1, x2)
-        self._T1, self._n1 = _normalising_similarity(self.x1)
-        self._T2, self._n2 = _normalising_similarity(self.x2)
+        try:
+            self._n1, self._T1 = normalize_points(self.x1, name="x1")
+            self._n2, self._T2 = normalize_points(self.x2, name="x2")
+        except ValueError:  # no data, or one image's points coincide: every minimal sample is degenerate anyway
+            self._n1, self._T1, self._n2, self._T2 = self.x1.copy(), np.eye(3), self.x2.copy(), np.eye(3)
         self._T2_inv = np.linalg.inv(self._T2)
 
     def estimate(self, data_indices) -> list[np.ndarray]:
@@ -443,24 +445,6 @@ class HomographyEstimator:
         _homography_kernels.transfer_errors_batch(np.ascontiguousarray(H, dtype=np.float64), self.x1, self.x2, True,
                                                   out)
         return out
-
-
-def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hartley normalisation of all points (N, 2): (T (3, 3), normalised points (N, 2)); identity when N < 2."""
-    if len(x) < 2:
-        return np.eye(3), x.copy()
-    c = x.mean(axis=0)
-    d = float(np.mean(np.linalg.norm(x - c, axis=1)))
-    s = math.sqrt(2.0) / d if d > 0 else 1.0
-    T = np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
-    return T, (x - c) * s
-
-
-def _collinear(x: np.ndarray) -> bool:
-    """Whether points (K, 2) lie on one line (or coincide): σ2 / σ1 of the centred points below _COLLINEAR_TOL."""
-    # A kernel (closed-form 2 × 2 scatter eigenvalues), shared with the batch path: an SVD per RANSAC sample cost
-    # more than the 5-point solver.
-    return bool(_point_set_kernels.collinear(np.ascontiguousarray(x), _COLLINEAR_TOL))
 
 
 # ---------------------------------------------------------------------------------------------------------------
