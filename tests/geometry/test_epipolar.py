@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry.epipolar import (
-    DegenerateConfigurationError,
     epipolar_lines,
     epipoles,
     fundamental_7point,
     fundamental_8point,
-    normalize_points,
     sampson_error,
     symmetric_epipolar_distance,
 )
+from raybundle.geometry.point_sets import normalize_points
 from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480

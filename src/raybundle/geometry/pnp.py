@@ -10,7 +10,7 @@
   of the cubic det(D1 + γ·D2) = 0) factors into two planes through the origin; intersecting each plane with D2
   gives up to four depth vectors, which are scaled by the distance constraints, polished by Gauss–Newton, and
   turned into poses by aligning the camera-frame and world-frame triangles. ``p3p_batch`` solves many samples in
-  one call; both run as numba kernels (``_kernels``).
+  one call; both run as numba kernels (``_p3p_kernels``).
 - ``refine_pose``: Levenberg–Marquardt on the reprojection error (Nielsen's damping schedule; Madsen, Nielsen &
   Tingleff 2004, §3.2) with the analytic Jacobians of ``raybundle.camera.img_from_cam``, the left-multiplicative
   rotation update R ← exp([δθ]×)·R, t ← t + δt of the bundle adjuster, optionally also the focal length.
@@ -28,11 +28,11 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera.models import get_camera_model
-from raybundle.geometry import _kernels, _pose_kernels
-from raybundle.geometry.epipolar import DegenerateConfigurationError
-from raybundle.geometry.homography import isotropic_normalization
+from raybundle.errors import DegenerateConfigurationError
+from raybundle.geometry import _p3p_kernels, _pose_kernels
+from raybundle.geometry.point_sets import normalize_points
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import skew
+from raybundle.geometry.rotation import nearest_rotation, skew
 from raybundle.geometry.triangulation import PointRefinementOptions
 from raybundle.types import Camera
 
@@ -84,11 +84,6 @@ class P3PBatch(NamedTuple):
     counts: np.ndarray
 
 
-def _nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation (det +1) nearest to M (3, 3) in the Frobenius norm."""
-    return _kernels.nearest_rotation(np.ascontiguousarray(M, dtype=np.float64))
-
-
 @dataclass
 class ResectionOptions:
     """How ``pnp_dlt`` recognises degenerate input.
@@ -120,10 +115,9 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     n = X.shape[0]
     if n < 6:
         raise ValueError(f"pnp_dlt needs at least 6 correspondences, got {n}")
-    U = isotropic_normalization(X)
-    T = isotropic_normalization(x)
-    Xh = np.column_stack([X @ U[:3, :3].T + U[:3, 3], np.ones(n)])
-    xn = x @ T[:2, :2].T + T[:2, 2]
+    Xn, U = normalize_points(X, 3, "points3d")
+    xn, T = normalize_points(x, 2, "points2d")
+    Xh = np.column_stack([Xn, np.ones(n)])
     # Two rows of x × P·X = 0 per point (H&Z eq. 7.2).
     A = np.zeros((2 * n, 12))
     A[0::2, 4:8] = -Xh
@@ -140,7 +134,7 @@ def pnp_dlt(points3d, points2d, options: ResectionOptions | None = None) -> Pose
     Xw = np.column_stack([X, np.ones(n)])
     if np.sum(Xw @ P[2]) < 0.0:
         P = -P
-    R = _nearest_rotation(P[:, :3])
+    R = nearest_rotation(P[:, :3])
     # Given R, t solves [x]×·t = −[x]×·R·X in least squares.
     S = skew(np.column_stack([x, np.ones(n)]))  # (N, 3, 3)
     rhs = -np.einsum("nij,nj->ni", S, X @ R.T)
@@ -160,12 +154,12 @@ def p3p(points3d, bearings) -> list[Pose]:
     y = as_array("bearings", bearings, (3, 3))
     R = np.empty((_MAX_P3P_SOLUTIONS, 3, 3))
     t = np.empty((_MAX_P3P_SOLUTIONS, 3))
-    status, index, count = _kernels.p3p(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t)
-    if status == _kernels.ZERO_BEARING:
+    status, index, count = _p3p_kernels.p3p(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t)
+    if status == _p3p_kernels.ZERO_BEARING:
         raise ValueError(f"bearings[{index}] has zero length")
-    if status == _kernels.COLLINEAR:
+    if status == _p3p_kernels.COLLINEAR:
         raise DegenerateConfigurationError("the three world points are collinear or coincide")
-    if status == _kernels.PARALLEL:
+    if status == _p3p_kernels.PARALLEL:
         raise DegenerateConfigurationError("two bearings are parallel")
     return [Pose(R[k], t[k]) for k in range(count)]
 
@@ -185,7 +179,7 @@ def p3p_batch(points3d, bearings) -> P3PBatch:
     R = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3, 3))
     t = np.empty((len(X), _MAX_P3P_SOLUTIONS, 3))
     counts = np.zeros(len(X), dtype=np.int64)
-    _kernels.p3p_batch(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t, counts)
+    _p3p_kernels.p3p_batch(np.ascontiguousarray(X), np.ascontiguousarray(y), R, t, counts)
     return P3PBatch(R, t, counts)
 
 

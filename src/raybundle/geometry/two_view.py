@@ -34,11 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle._validation import as_array
+from raybundle._validation import as_array, is_int, is_real
 from raybundle.camera import get_camera_model, unproject
-from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
+from raybundle.errors import DegenerateConfigurationError
+from raybundle.geometry import _essential_kernels, _homography_kernels
 from raybundle.geometry.epipolar import (
-    DegenerateConfigurationError,
     _fundamental_7point_checked,
     _fundamental_7point_samples,
     _sampson,
@@ -54,7 +54,9 @@ from raybundle.geometry.essential import (
     triangulate_two_view,
 )
 from raybundle.geometry.homography import homography_dlt
+from raybundle.geometry.point_sets import _COLLINEAR_TOL, collinear, normalize_points
 from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.rotation import nearest_rotation
 from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
 from raybundle.types import Camera
@@ -83,8 +85,6 @@ _SAMPLE_ERRORS = (DegenerateConfigurationError, np.linalg.LinAlgError)
 # Levenberg–Marquardt iterations and relative cost decrease that stop the refinement of E.
 _REFINE_MAX_ITERATIONS = 10
 _REFINE_FUNCTION_TOLERANCE = 1e-10
-# Points whose spread across their principal direction is below this fraction of the spread along it are collinear.
-_COLLINEAR_TOL = 1e-9
 # Twice the area of a triangle of normalised points (mean distance √2) below which its points are collinear.
 _COLLINEAR_AREA = 1e-8
 
@@ -137,16 +137,16 @@ class TwoViewOptions:
         """Raise ValueError for a value out of range or of the wrong kind."""
         for name in ("max_error_px", "max_homography_error_px", "max_depth_baselines"):
             value = getattr(self, name)
-            if not (_is_real(value) and math.isfinite(value) and value > 0):
+            if not (is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        if not (_is_int(self.min_inliers) and self.min_inliers >= 1):
+        if not (is_int(self.min_inliers) and self.min_inliers >= 1):
             raise ValueError(f"min_inliers must be an integer >= 1, got {self.min_inliers!r}")
         for name in ("min_E_F_inlier_ratio", "max_H_inlier_ratio"):
             value = getattr(self, name)
-            if not (_is_real(value) and 0.0 <= value <= 1.0):
+            if not (is_real(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         angle = self.min_triangulation_angle_deg
-        if not (_is_real(angle) and 0.0 <= angle < 180.0):
+        if not (is_real(angle) and 0.0 <= angle < 180.0):
             raise ValueError(f"min_triangulation_angle_deg must lie in [0, 180), got {angle!r}")
         # confidence, max_iterations, local_optimization and seed are RANSAC's; let it judge them.
         self.ransac_options(self.max_error_px).check()
@@ -156,11 +156,11 @@ class TwoViewOptions:
         return RansacOptions(
             max_error=max_error,
             confidence=self.confidence,
-            min_iterations=min(10, self.max_iterations) if _is_int(self.max_iterations) else 10,
+            min_iterations=min(10, self.max_iterations) if is_int(self.max_iterations) else 10,
             max_iterations=self.max_iterations,
             local_optimization=self.local_optimization,
             # A model below min_inliers is rejected anyway, which bounds the samples a hopeless pair costs.
-            min_inliers=self.min_inliers if _is_int(self.min_inliers) and self.min_inliers >= 0 else 0,
+            min_inliers=self.min_inliers if is_int(self.min_inliers) and self.min_inliers >= 0 else 0,
             seed=self.seed,
         )
 
@@ -332,7 +332,7 @@ class EssentialEstimator:
 
     def __init__(self, y1, y2, focal: float) -> None:
         self.y1, self.y2 = _check_correspondences(y1, y2, ("y1", "y2"))
-        if not (_is_real(focal) and math.isfinite(focal) and focal > 0):
+        if not (is_real(focal) and math.isfinite(focal) and focal > 0):
             raise ValueError(f"focal must be positive and finite, got {focal!r}")
         self.focal = float(focal)
 
@@ -341,7 +341,7 @@ class EssentialEstimator:
         squares for K > 5 (only the latter for K < 8). Points all on one line in either image give []."""
         idx = np.asarray(data_indices, dtype=np.intp)
         a, b = self.y1[idx], self.y2[idx]
-        if len(idx) < 5 or _collinear(a) or _collinear(b):
+        if len(idx) < 5 or collinear(a, _COLLINEAR_TOL) or collinear(b, _COLLINEAR_TOL):
             return []
         models: list[np.ndarray] = []
         if len(idx) >= 8:
@@ -401,8 +401,11 @@ class HomographyEstimator:
 
     def __init__(self, x1, x2) -> None:
         self.x1, self.x2 = _check_correspondences(x1, x2)
-        self._T1, self._n1 = _normalising_similarity(self.x1)
-        self._T2, self._n2 = _normalising_similarity(self.x2)
+        try:
+            self._n1, self._T1 = normalize_points(self.x1, name="x1")
+            self._n2, self._T2 = normalize_points(self.x2, name="x2")
+        except ValueError:  # no data, or one image's points coincide: every minimal sample is degenerate anyway
+            self._n1, self._T1, self._n2, self._T2 = self.x1.copy(), np.eye(3), self.x2.copy(), np.eye(3)
         self._T2_inv = np.linalg.inv(self._T2)
 
     def estimate(self, data_indices) -> list[np.ndarray]:
@@ -442,24 +445,6 @@ class HomographyEstimator:
         _homography_kernels.transfer_errors_batch(np.ascontiguousarray(H, dtype=np.float64), self.x1, self.x2, True,
                                                   out)
         return out
-
-
-def _normalising_similarity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hartley normalisation of all points (N, 2): (T (3, 3), normalised points (N, 2)); identity when N < 2."""
-    if len(x) < 2:
-        return np.eye(3), x.copy()
-    c = x.mean(axis=0)
-    d = float(np.mean(np.linalg.norm(x - c, axis=1)))
-    s = math.sqrt(2.0) / d if d > 0 else 1.0
-    T = np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
-    return T, (x - c) * s
-
-
-def _collinear(x: np.ndarray) -> bool:
-    """Whether points (K, 2) lie on one line (or coincide): σ2 / σ1 of the centred points below _COLLINEAR_TOL."""
-    # A kernel (closed-form 2 × 2 scatter eigenvalues), shared with the batch path: an SVD per RANSAC sample cost
-    # more than the 5-point solver.
-    return bool(_kernels.collinear(np.ascontiguousarray(x), _COLLINEAR_TOL))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -525,7 +510,7 @@ def recover_pose(E, x1, x2, camera1: Camera, camera2: Camera, inlier_mask=None,
     """
     E = as_array("E", E, (3, 3))
     x1, x2 = _check_correspondences(x1, x2)
-    if not (_is_real(max_depth_baselines) and max_depth_baselines > 0):
+    if not (is_real(max_depth_baselines) and max_depth_baselines > 0):
         raise ValueError(f"max_depth_baselines must be positive, got {max_depth_baselines!r}")
     mask = np.ones(len(x1), dtype=bool) if inlier_mask is None else as_array(
         "inlier_mask", inlier_mask, (len(x1),), dtype=bool)
@@ -721,10 +706,7 @@ def _bearings(y: np.ndarray) -> np.ndarray:
 
 def _rotation_from_bearings(y1: np.ndarray, y2: np.ndarray) -> np.ndarray:
     """The rotation R (3, 3) minimising Σ‖b2 − R·b1‖² over unit bearings (orthogonal Procrustes / Kabsch)."""
-    b1, b2 = _bearings(y1), _bearings(y2)
-    U, _, Vt = np.linalg.svd(b2.T @ b1)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
+    return nearest_rotation(_bearings(y2).T @ _bearings(y1))
 
 
 def _plane_parallax_deg(y1: np.ndarray, y2: np.ndarray, H: np.ndarray, camera1: Camera, camera2: Camera) -> float:
@@ -746,11 +728,3 @@ def _plane_parallax_deg(y1: np.ndarray, y2: np.ndarray, H: np.ndarray, camera1: 
 def _pinhole_matrix(camera: Camera) -> np.ndarray:
     fx, fy, cx, cy = (get_camera_model(camera.model).expand @ camera.params)[:4]
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)
