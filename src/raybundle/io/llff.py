@@ -20,7 +20,7 @@ import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
-from raybundle.io._rotation import nearest_rotation
+from raybundle.io._rotation import rotation_from_file
 from raybundle.types import Camera
 
 __all__ = ["LlffPose", "read_llff_poses"]
@@ -73,7 +73,7 @@ def read_llff_poses(path: str | os.PathLike, image_names: Sequence[str], downsca
         pose = row[:15].reshape(3, 5)
         down, right, back = pose[:, 0], pose[:, 1], pose[:, 2]
         try:
-            R = nearest_rotation(np.column_stack([right, down, -back]))  # world_from_cam, x right, y down, z fwd
+            R = rotation_from_file(np.column_stack([right, down, -back]))  # world_from_cam, x right, y down, z fwd
         except ValueError as exc:
             raise InputError(path, f"{where}the rotation is {exc}") from None
         h, w, f = pose[:, 4] / downscale

@@ -28,7 +28,7 @@ import numpy as np
 from raybundle.camera.models import GENERAL_PARAMS, get_camera_model
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
-from raybundle.io._rotation import nearest_rotation
+from raybundle.io._rotation import rotation_from_file
 from raybundle.io.atomic import atomic_write
 from raybundle.io.images import IMAGE_EXTENSIONS
 from raybundle.sfm.reconstruction import Reconstruction
@@ -269,7 +269,7 @@ def read_transforms_json(path: str | os.PathLike, image_size: tuple[int, int] | 
         if M.shape == (4, 4) and np.max(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0])) > 1e-6:
             raise InputError(path, f"{where}transform_matrix's last row must be 0 0 0 1, got {M[3].tolist()}", line)
         try:
-            R_world_from_cam = nearest_rotation(M[:3, :3] @ _GL_FROM_CV[:3, :3])
+            R_world_from_cam = rotation_from_file(M[:3, :3] @ _GL_FROM_CV[:3, :3])
         except ValueError as exc:
             raise InputError(path, f"{where}transform_matrix's rotation is {exc}", line) from None
         center = M[:3, 3]

@@ -24,7 +24,7 @@ import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
-from raybundle.io._rotation import nearest_rotation
+from raybundle.io._rotation import rotation_from_file
 from raybundle.io._text import read_lines
 from raybundle.types import Camera
 
@@ -99,7 +99,7 @@ def read_strecha_camera(path: str | os.PathLike) -> StrechaCamera:
         raise InputError(path, f"radial term k3 = {radial[2]:g}: no raybundle camera model has a third radial term",
                          line[3])
     try:
-        R = nearest_rotation(np.array(values[4:7]))
+        R = rotation_from_file(np.array(values[4:7]))
     except ValueError as exc:
         raise InputError(path, f"R (lines {line[4]}-{line[6]}) is {exc}", line[4]) from None
     C = values[7]
