@@ -195,7 +195,7 @@ def synthetic_bal_arrays(opts: dict, workdir: Path) -> tuple:
     import _peers
 
     import raybundle
-    from raybundle.synthetic import make_problem
+    from raybundle.synthetic.bundle import make_problem
 
     scene = make_problem(**opts)
     raw = workdir / "synthetic-raw.txt"

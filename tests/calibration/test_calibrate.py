@@ -18,11 +18,11 @@ from raybundle.calibration import (
     calibrate_camera,
     detect_chessboard,
 )
+from raybundle.camera.camera import Camera
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import angle_between
 from raybundle.io.images import list_images, read_image
-from raybundle.types import Camera
 
 BOARD = board_points((9, 6), 0.025)
 TRUE = Camera("OPENCV", [700.0, 690.0, 325.0, 235.0, -0.25, 0.08, 0.001, -0.0015], 640, 480)

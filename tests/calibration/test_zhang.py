@@ -12,10 +12,10 @@ from raybundle.calibration.zhang import (
     _radial_distortion,
     zhang_calibration,
 )
+from raybundle.camera.camera import Camera
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import angle_between
-from raybundle.types import Camera
 
 BOARD = board_points((9, 6), 0.025)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import (
     CAMERA_MODELS,
     GENERAL_PARAMS,
@@ -12,7 +13,6 @@ from raybundle.camera.models import (
     camera_model_from_colmap_id,
     get_camera_model,
 )
-from raybundle.types import Camera
 
 # COLMAP's src/colmap/sensor/models.h: model name -> (model id, parameter names in order).
 COLMAP = {

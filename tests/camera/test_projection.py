@@ -18,7 +18,7 @@ from raybundle.camera import (
     project_general,
     unproject,
 )
-from raybundle.types import Camera
+from raybundle.camera.camera import Camera
 
 MODELS = sorted(CAMERA_MODELS)
 COLMAP_MODELS = [m for m in MODELS if CAMERA_MODELS[m].colmap_id >= 0]

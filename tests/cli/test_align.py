@@ -176,11 +176,11 @@ def test_icp_with_no_pairs_fails(clouds):
 def test_colmap_model_against_reference_poses(tmp_path):
     """A COLMAP model folder as MODEL: its cameras are aligned to a reference moved by a known Sim(3)."""
     from raybundle.io.colmap import write_model
-    from raybundle.sfm.reconstruction import Reconstruction
-    from raybundle.synthetic import make_problem
+    from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
+    from raybundle.synthetic.bundle import make_problem
 
     scene = make_problem(num_cameras=6, num_points=200, camera_model="SIMPLE_RADIAL", seed=2)
-    rec = Reconstruction.from_bundle_problem(scene.ground_truth)
+    rec = reconstruction_from_bundle_problem(scene.ground_truth)
     write_model(rec, tmp_path / "model")
     move = Sim3.from_rotvec([0.2, -0.1, 0.3], [1.0, 2.0, -0.5], 2.5)  # reference_from_model
     model_from_ref = move.inverse()

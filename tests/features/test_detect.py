@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from raybundle.features.detect import FeatureOptions, Keypoints, detect_features, normalize_descriptors
+from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors
 from raybundle.io.images import read_image
+from raybundle.scene.keypoints import Keypoints
 
 OPTIONS = FeatureOptions(max_num_features=2000)
 

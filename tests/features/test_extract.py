@@ -89,7 +89,7 @@ def test_cache_hit_then_recompute_after_change(images, tmp_path, count_detection
 def test_unchanged_images_are_not_hashed_again(images, tmp_path, monkeypatch):
     work = tmp_path / "work"
     extract_features(images, OPTIONS, work)
-    from raybundle.io import workspace
+    from raybundle.features import cache as workspace
 
     monkeypatch.setattr(workspace, "file_sha1", lambda p: pytest.fail(f"{p} hashed although unchanged"))
     assert extract_features(images, OPTIONS, work).num_from_cache == 2

@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from raybundle.features.detect import FeatureOptions, Keypoints
+from raybundle.camera.camera import Camera
+from raybundle.features.detect import FeatureOptions
 from raybundle.features.extract import extract_features
 from raybundle.features.match import MatchOptions, match_descriptors
 from raybundle.features.pairs import exhaustive_pairs
@@ -22,7 +23,7 @@ from raybundle.features.verify import (
 )
 from raybundle.geometry.rotation import angle_between
 from raybundle.geometry.two_view import TwoViewConfiguration, TwoViewOptions
-from raybundle.types import Camera
+from raybundle.scene.keypoints import Keypoints
 
 OPTIONS = FeatureOptions(max_num_features=2000)
 # H's RANSAC runs to max_iterations on non-planar pairs; fewer keep the multi-pair tests fast.

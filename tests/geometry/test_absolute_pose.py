@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from raybundle.camera import img_from_cam, unproject
+from raybundle.camera.camera import Camera
 from raybundle.geometry.absolute_pose import (
     AbsolutePoseEstimator,
     AbsolutePoseOptions,
@@ -34,7 +35,6 @@ from raybundle.geometry.pnp import Pose, PoseRefinement
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import angle_between, rotvec_to_matrix
 from raybundle.robust.ransac import ESTIMATORS, RansacResult
-from raybundle.types import Camera
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = (WIDTH - 1) / 2, (HEIGHT - 1) / 2

@@ -16,7 +16,7 @@ from raybundle.geometry.epipolar import (
     sampson_error,
     symmetric_epipolar_distance,
 )
-from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
+from raybundle.synthetic.two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480
 K = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])

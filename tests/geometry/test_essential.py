@@ -19,7 +19,7 @@ from raybundle.geometry.essential import (
     triangulate_two_view,
 )
 from raybundle.geometry.rotation import angle_between, skew
-from raybundle.synthetic_two_view import TwoViewScene, make_two_view_scene
+from raybundle.synthetic.two_view import TwoViewScene, make_two_view_scene
 
 WIDTH, HEIGHT = 640, 480
 K = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])

@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from raybundle.camera import img_from_cam, unproject
+from raybundle.camera.camera import Camera
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import (
     Pose,
@@ -19,7 +20,6 @@ from raybundle.geometry.pnp import (
 )
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import angle_between, matrix_to_rotvec, rotvec_to_matrix
-from raybundle.types import Camera
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = (WIDTH - 1) / 2, (HEIGHT - 1) / 2

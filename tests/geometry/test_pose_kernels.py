@@ -2,11 +2,11 @@
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry import _pose_kernels
 from raybundle.geometry.rotation import rotvec_to_matrix
-from raybundle.types import Camera
 
 
 def test_pose_squared_errors_match_numpy_projection_with_distortion():

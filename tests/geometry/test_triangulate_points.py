@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from raybundle.camera import img_from_cam
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.geometry.triangulation import (
@@ -14,7 +15,6 @@ from raybundle.geometry.triangulation import (
     TriangulationResult,
     triangulate_points,
 )
-from raybundle.types import Camera
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = (WIDTH - 1) / 2, (HEIGHT - 1) / 2

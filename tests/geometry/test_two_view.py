@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from raybundle.camera import unproject
+from raybundle.camera.camera import Camera
 from raybundle.geometry.epipolar import sampson_error
 from raybundle.geometry.essential import essential_sampson_error
 from raybundle.geometry.homography import homography_dlt, homography_transfer_error
@@ -39,7 +40,6 @@ from raybundle.geometry.two_view import (
     recover_pose,
 )
 from raybundle.robust.ransac import ESTIMATORS, RansacResult
-from raybundle.types import Camera
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = 319.5, 239.5

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import raybundle.io.bal as bal
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.io.bal import read_bal, write_bal
-from raybundle.optim.problem import BundleProblem
-from raybundle.types import Camera, Observations
+from raybundle.scene.bundle_problem import BundleProblem, Observations
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "bal"
 LADYBUG = DATA / "ladybug-problem-49-7776-pre.txt"

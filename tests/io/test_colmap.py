@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io.colmap import detect_model_format, read_model, write_model
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.synthetic import make_problem
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import Reconstruction
+from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
+from raybundle.synthetic.bundle import make_problem
 
 pycolmap = pytest.importorskip("pycolmap")
 
@@ -26,7 +27,7 @@ def _synthetic(model: str = "OPENCV", seed: int = 1) -> Reconstruction:
             cam.params[6:8] = [1e-4 * (k + 1), -2e-4]
             cam.params[1] *= 1.01
     rng = np.random.default_rng(seed)
-    rec = Reconstruction.from_bundle_problem(problem, colors=rng.integers(0, 256, (problem.num_points, 3)))
+    rec = reconstruction_from_bundle_problem(problem, colors=rng.integers(0, 256, (problem.num_points, 3)))
     # A keypoint without a 3D point in every image, and an unregistered image.
     for img in rec.images.values():
         img.keypoints = np.vstack([img.keypoints, [[12.25, 7.75]]])
@@ -367,7 +368,7 @@ def test_many_points_is_fast(tmp_path):
     import time
 
     scene = make_problem(num_cameras=30, num_points=20000, camera_model="SIMPLE_RADIAL", seed=2)  # ~100k obs
-    rec = Reconstruction.from_bundle_problem(scene.ground_truth)
+    rec = reconstruction_from_bundle_problem(scene.ground_truth)
     for binary in (True, False):
         t0 = time.perf_counter()
         write_model(rec, tmp_path / str(binary), binary=binary)

@@ -7,16 +7,17 @@ import json
 import numpy as np
 import pytest
 
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io.nerf import camera_to_nerf, write_transforms_json
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.synthetic import make_problem
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import Reconstruction
+from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 def _rec(model: str = "OPENCV", shared: bool = True) -> Reconstruction:
     scene = make_problem(num_cameras=5, num_points=60, camera_model=model, shared_intrinsics=shared, seed=4)
-    rec = Reconstruction.from_bundle_problem(scene.ground_truth)
+    rec = reconstruction_from_bundle_problem(scene.ground_truth)
     rec.add_image("unregistered.png", 1, np.zeros((0, 2)))
     return rec
 

@@ -7,11 +7,10 @@ import struct
 import numpy as np
 import pytest
 
-from raybundle.camera.frustum import camera_frustum_wireframe
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
-from raybundle.io.ply import PointCloud, read_ply, write_ply
-from raybundle.types import Camera
+from raybundle.io.ply import PointCloud, camera_frustum_wireframe, read_ply, write_ply
 
 
 def _cloud(n=50, seed=0):

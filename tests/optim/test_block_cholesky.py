@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.optim.linear.cholesky import ORDERINGS, BlockCholesky, BlockCholeskyOptions, _kernels
 from raybundle.optim.linear.dense_schur import DenseSchur
@@ -12,9 +13,8 @@ from raybundle.optim.linear.schur import assemble
 from raybundle.optim.linear.sparse_schur import SparseSchur
 from raybundle.optim.minimizer import Linearized
 from raybundle.optim.options import SolverOptions
-from raybundle.optim.problem import BundleConfig
 from raybundle.robust.loss import Loss
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 def random_pattern(num_blocks, density, rng, sizes=(1, 3, 6, 9)):

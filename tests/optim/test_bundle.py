@@ -11,7 +11,7 @@ from raybundle import BundleConfig, SolverOptions, Termination, bundle_adjust
 from raybundle.camera import CAMERA_MODELS
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.robust.loss import Loss
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 LINEAR_SOLVERS = ["dense_schur", "sparse_schur", "iterative_schur"]
 SIGMA = 1.0

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.config import BundleConfig, Gauge
 from raybundle.optim.covariance import CovarianceOptions, ParameterCovariance, parameter_covariance
 from raybundle.optim.evaluate import BundleEvaluator
-from raybundle.optim.problem import BundleConfig, Gauge
 from raybundle.robust.loss import Loss
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 def _dense_reference(problem, config, dense_jacobian):

@@ -9,7 +9,7 @@ from raybundle import BundleConfig
 from raybundle.camera import CAMERA_MODELS
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.robust.loss import LOSSES, Loss
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 EPS = 1e-6
 

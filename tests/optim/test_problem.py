@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from raybundle import BundleConfig, BundleProblem, Camera, Gauge, Observations, SolverOptions, bundle_adjust
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import pytest
 
 from raybundle import BundleConfig, Loss, SolverOptions, bundle_adjust
 from raybundle.optim.evaluate import BundleEvaluator
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 def inlier_rms(problem, inliers) -> float:

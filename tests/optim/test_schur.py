@@ -12,7 +12,7 @@ from raybundle.optim.linear.iterative_schur import conjugate_gradients
 from raybundle.optim.linear.schur import assemble
 from raybundle.optim.minimizer import Linearized, Timer, compute_step
 from raybundle.robust.loss import Loss
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 CONFIGS = {
     "free": BundleConfig(),

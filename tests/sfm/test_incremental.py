@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
 from raybundle.registration.evaluate import align_and_compare_poses
 from raybundle.sfm.incremental import incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
-from raybundle.synthetic import make_problem
-from raybundle.types import Camera
+from raybundle.synthetic.bundle import make_problem
 
 
 def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0):

@@ -4,13 +4,13 @@ import warnings
 
 import pytest
 
+from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
 from raybundle.sfm.plot import plot_reconstruction
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.synthetic import make_problem
+from raybundle.synthetic.bundle import make_problem
 
 
 def test_writes_a_png_of_cameras_and_points(tmp_path):
-    rec = Reconstruction.from_bundle_problem(make_problem(num_cameras=5, num_points=200, seed=1).ground_truth)
+    rec = reconstruction_from_bundle_problem(make_problem(num_cameras=5, num_points=200, seed=1).ground_truth)
     path = tmp_path / "model.png"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -21,6 +21,6 @@ def test_writes_a_png_of_cameras_and_points(tmp_path):
 
 
 def test_unwritable_folder_raises(tmp_path):
-    rec = Reconstruction.from_bundle_problem(make_problem(num_cameras=3, num_points=50, seed=2).ground_truth)
+    rec = reconstruction_from_bundle_problem(make_problem(num_cameras=3, num_points=50, seed=2).ground_truth)
     with pytest.raises(OSError):
         plot_reconstruction(rec, tmp_path / "missing" / "model.png")

@@ -17,16 +17,17 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from raybundle.calibration.zhang import ZhangOptions, check_views, zhang_calibration
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_rotvec
 from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.covariance import CovarianceOptions, parameter_covariance
 from raybundle.optim.options import SolverOptions
-from raybundle.optim.problem import BundleConfig, BundleProblem
 from raybundle.optim.summary import BundleSummary, Termination
-from raybundle.types import Camera, Observations
+from raybundle.scene.bundle_problem import BundleProblem, Observations
 
 __all__ = ["CalibrationOptions", "CalibrationResult", "calibrate_camera"]
 

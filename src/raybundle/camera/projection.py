@@ -12,8 +12,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera import _kernels
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
-from raybundle.types import Camera
 
 
 @dataclass

@@ -111,9 +111,8 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
     """sparse/N/ for every model (COLMAP binary and text), then points.ply and reconstruction.png of the best."""
     import numpy as np
 
-    from raybundle.camera.frustum import camera_frustum_wireframe
     from raybundle.io.colmap import write_model
-    from raybundle.io.ply import write_ply
+    from raybundle.io.ply import camera_frustum_wireframe, write_ply
     from raybundle.sfm.plot import plot_reconstruction
 
     written = []

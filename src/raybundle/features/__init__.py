@@ -1,7 +1,9 @@
-"""Features: SIFT detection (detect), extraction over image sets with a cache (extract), descriptor matching (match),
-image-pair selection (pairs) and geometric verification into a match graph (verify)."""
+"""Features: SIFT detection (detect), extraction over image sets (extract) with a per-image cache (cache), descriptor
+matching (match), image-pair selection (pairs) and geometric verification into a match graph (verify). The
+keypoints themselves are ``raybundle.scene.Keypoints``."""
 
-from raybundle.features.detect import FeatureOptions, Keypoints, detect_features
+from raybundle.features.cache import CachedFeatures, FeatureCache, Fingerprint, file_sha1
+from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors
 from raybundle.features.extract import FeatureSet, ImageFeatures, extract_features
 from raybundle.features.match import MatchOptions, match_descriptors
 from raybundle.features.pairs import PAIR_GENERATORS, exhaustive_pairs, sequential_pairs
@@ -16,10 +18,12 @@ from raybundle.features.verify import (
 
 __all__ = [
     "PAIR_GENERATORS",
+    "CachedFeatures",
+    "FeatureCache",
     "FeatureOptions",
     "FeatureSet",
+    "Fingerprint",
     "ImageFeatures",
-    "Keypoints",
     "MatchGraph",
     "MatchGraphStatistics",
     "MatchImagesOptions",
@@ -28,8 +32,10 @@ __all__ = [
     "detect_features",
     "exhaustive_pairs",
     "extract_features",
+    "file_sha1",
     "match_descriptors",
     "match_images",
+    "normalize_descriptors",
     "sequential_pairs",
     "verify_pairs",
 ]

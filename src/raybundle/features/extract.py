@@ -1,7 +1,7 @@
 """Feature extraction over an image set: SIFT per image in a process pool, with a per-image cache in a workspace.
 
 Each image is decoded by ``raybundle.io.images.read_image``, described by ``detect_features`` and stored by
-``raybundle.io.workspace.FeatureCache``; its size and EXIF focal-length prior (``exif_focal_length_px``) are kept
+``raybundle.features.cache.FeatureCache``; its size and EXIF focal-length prior (``exif_focal_length_px``) are kept
 beside the keypoints. An image that cannot be read is reported by name and skipped; the others go on.
 """
 
@@ -15,12 +15,13 @@ from dataclasses import dataclass, field
 
 import cv2
 
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.features._parallel import check_num_workers, process_pool
-from raybundle.features.detect import FeatureOptions, Keypoints, detect_features
+from raybundle.features.cache import CachedFeatures, FeatureCache, Fingerprint
+from raybundle.features.detect import FeatureOptions, detect_features
 from raybundle.io.images import exif_focal_length_px, read_image
-from raybundle.io.workspace import CachedFeatures, FeatureCache, Fingerprint
-from raybundle.types import Camera
+from raybundle.scene.keypoints import Keypoints
 
 __all__ = ["FeatureSet", "ImageFeatures", "extract_features"]
 
@@ -108,7 +109,7 @@ def extract_features(
     """SIFT features of every image: image_paths (I,) -> ``FeatureSet``.
 
     options: ``FeatureOptions`` (default: the defaults). workspace: a folder whose ``features/`` subfolder caches
-    each image's features (see ``raybundle.io.workspace``); None computes everything and stores nothing.
+    each image's features (see ``raybundle.features.cache``); None computes everything and stores nothing.
     num_workers: processes (1: in this process; the pool uses the "spawn" start method, since OpenCV's thread pool
     does not survive a fork). progress: called as ``progress(done, total)`` after each image.
     An image that is missing or cannot be decoded is logged, recorded in ``failed`` with its message and skipped.

@@ -19,8 +19,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from raybundle._validation import as_array, check_indices
+from raybundle.camera.camera import Camera
 from raybundle.features._parallel import check_num_workers, process_pool
-from raybundle.features.detect import Keypoints
 from raybundle.features.extract import FeatureSet
 from raybundle.features.match import MatchOptions, match_descriptors
 from raybundle.geometry.rigid import Rigid3
@@ -30,7 +30,7 @@ from raybundle.geometry.two_view import (
     TwoViewOptions,
     estimate_two_view_geometry,
 )
-from raybundle.types import Camera
+from raybundle.scene.keypoints import Keypoints
 
 __all__ = [
     "MatchGraph",

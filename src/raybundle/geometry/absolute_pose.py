@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import unproject
 from raybundle.geometry import _pose_kernels
@@ -29,7 +30,6 @@ from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.pnp import Pose, PoseRefinement, PoseRefinementOptions, p3p, pnp_dlt, refine_pose
 from raybundle.geometry.rigid import Rigid3
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
-from raybundle.types import Camera
 
 __all__ = [
     "AbsolutePoseEstimator",

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.geometry import _kernels, _pose_kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
@@ -34,7 +35,6 @@ from raybundle.geometry.homography import isotropic_normalization
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import skew
 from raybundle.geometry.triangulation import PointRefinementOptions
-from raybundle.types import Camera
 
 __all__ = [
     "P3PBatch",

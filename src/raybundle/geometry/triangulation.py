@@ -434,10 +434,10 @@ def triangulate_points(
     Raises TypeError for a pose that is not a Rigid3 or a camera that is not a Camera, and ValueError for fewer
     than two views, mismatched lengths, bad shapes, infinite or partly-NaN observations, or bad options.
     """
+    from raybundle.camera.camera import Camera
     from raybundle.camera.models import get_camera_model
     from raybundle.camera.projection import img_from_cam, unproject
     from raybundle.geometry.rigid import Rigid3
-    from raybundle.types import Camera
 
     poses, cams = list(cams_from_world), list(cameras)
     for i, pose in enumerate(poses):

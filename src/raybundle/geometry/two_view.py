@@ -36,6 +36,7 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.camera import get_camera_model, unproject
+from raybundle.camera.camera import Camera
 from raybundle.geometry import _essential_kernels, _homography_kernels, _kernels
 from raybundle.geometry.epipolar import (
     DegenerateConfigurationError,
@@ -57,7 +58,6 @@ from raybundle.geometry.homography import homography_dlt
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
-from raybundle.types import Camera
 
 __all__ = [
     "EssentialEstimator",

@@ -20,11 +20,11 @@ from itertools import chain
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
 from raybundle.io.atomic import atomic_write
-from raybundle.optim.problem import BundleProblem
-from raybundle.types import Camera, Observations
+from raybundle.scene.bundle_problem import BundleProblem, Observations
 
 __all__ = ["read_bal", "write_bal"]
 

@@ -26,14 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import CAMERA_MODELS, CameraModel
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_quaternion, quaternion_to_matrix
 from raybundle.io._text import is_float
 from raybundle.io.atomic import atomic_write
-from raybundle.sfm.reconstruction import Image, Point3D, Reconstruction
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import Image, Point3D, Reconstruction
 
 __all__ = ["COLMAP_MODEL_NAMES", "detect_model_format", "read_model", "write_model"]
 

@@ -18,10 +18,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import GENERAL_PARAMS, get_camera_model
 from raybundle.io.atomic import atomic_write
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import Reconstruction
 
 __all__ = ["NERF_CAMERA_MODELS", "camera_to_nerf", "write_transforms_json"]
 

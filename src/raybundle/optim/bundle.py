@@ -8,15 +8,16 @@ import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.optim.levenberg_marquardt import levenberg_marquardt
 from raybundle.optim.line_search import gauss_newton_line_search
 from raybundle.optim.linear import LINEAR_SOLVERS, choose_linear_solver
 from raybundle.optim.minimizer import Timer
 from raybundle.optim.options import SolverOptions
-from raybundle.optim.problem import BundleConfig, BundleProblem
 from raybundle.optim.summary import BundleSummary, Termination
 from raybundle.robust.loss import Loss
+from raybundle.scene.bundle_problem import BundleProblem
 
 log = logging.getLogger(__name__)
 

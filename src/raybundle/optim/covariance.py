@@ -17,10 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.optim.linear.schur import assemble
-from raybundle.optim.problem import BundleConfig, BundleProblem
 from raybundle.robust.loss import Loss
+from raybundle.scene.bundle_problem import BundleProblem
 
 __all__ = ["CovarianceOptions", "ParameterCovariance", "parameter_covariance"]
 

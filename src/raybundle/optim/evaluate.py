@@ -14,9 +14,10 @@ import numpy as np
 from raybundle.camera.models import get_camera_model
 from raybundle.geometry.rotation import compose_rotvecs, rotvec_to_matrix
 from raybundle.optim import _kernels
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.linear.schur import SchurStructure
-from raybundle.optim.problem import BundleConfig, BundleProblem
 from raybundle.robust.loss import Loss
+from raybundle.scene.bundle_problem import BundleProblem
 
 
 @dataclass

@@ -10,10 +10,11 @@ import numpy as np
 
 from raybundle.camera.models import get_camera_model
 from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.config import BundleConfig, Gauge
 from raybundle.optim.options import SolverOptions
-from raybundle.optim.problem import BundleConfig, Gauge
 from raybundle.optim.summary import BundleSummary
 from raybundle.robust.loss import Loss
+from raybundle.sfm.bundle_problem import to_bundle_problem, update_from_bundle_problem
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperState
 
@@ -50,7 +51,7 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
         image_ids = None
     if not point_ids:
         return None
-    problem, index = rec.to_bundle_problem(image_ids, point_ids)
+    problem, index = to_bundle_problem(rec, image_ids, point_ids)
     variable_ids = None if variable_images is None else {v + 1 for v in variable_images}
     constant = set() if variable_ids is None else {r for r, i in enumerate(index.image_ids.tolist())
                                                    if i not in variable_ids}
@@ -66,7 +67,7 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
         summary = bundle_adjust(problem, config, solver)
     finally:
         numba.set_num_threads(previous)
-    rec.update_from_bundle_problem(problem, index)
+    update_from_bundle_problem(rec, problem, index)
     return summary
 
 

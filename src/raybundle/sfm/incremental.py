@@ -17,18 +17,19 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration
+from raybundle.scene.reconstruction import Reconstruction
+from raybundle.scene.tracks import Tracks
 from raybundle.sfm.adjust import adjust, neighbours
 from raybundle.sfm.filter import filter_points
 from raybundle.sfm.initialize import choose_initial_pair
 from raybundle.sfm.options import MapperOptions
-from raybundle.sfm.reconstruction import Reconstruction
 from raybundle.sfm.register import next_images, register_image
 from raybundle.sfm.state import MapperImage, MapperState
-from raybundle.sfm.tracks import Tracks, build_tracks
+from raybundle.sfm.tracks import build_tracks
 from raybundle.sfm.triangulate import complete_tracks, triangulate_tracks
-from raybundle.types import Camera
 
 log = logging.getLogger(__name__)
 

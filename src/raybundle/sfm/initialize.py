@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration, TwoViewOptions, estimate_essential, recover_pose
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
-from raybundle.types import Camera
 
 # Pair configurations that can never seed a model: no parallax, or a plane with an ambiguous pose.
 _UNUSABLE = {TwoViewConfiguration.PANORAMIC, TwoViewConfiguration.DEGENERATE, TwoViewConfiguration.PLANAR}

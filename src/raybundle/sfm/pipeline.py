@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
-from raybundle.types import Camera
 
 log = logging.getLogger(__name__)
 
@@ -313,7 +313,7 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     cameras, camera_ids = _cameras(sizes, [None] * n, options, calibration)
     seconds["features"] = time.perf_counter() - start
 
-    from raybundle.features.detect import Keypoints
+    from raybundle.scene.keypoints import Keypoints
 
     start = time.perf_counter()
     # Verification needs positions only; the files carry no descriptors.

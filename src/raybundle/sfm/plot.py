@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from raybundle.sfm.reconstruction import Reconstruction
+from raybundle.scene.reconstruction import Reconstruction
 
 
 def _robust_extent(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

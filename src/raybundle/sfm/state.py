@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.sfm.tracks import Tracks
-from raybundle.types import Camera
+from raybundle.camera.camera import Camera
+from raybundle.scene.reconstruction import Reconstruction
+from raybundle.scene.tracks import Tracks
 
 
 @dataclass

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import CAMERA_MODELS, get_camera_model
 from raybundle.camera.projection import project_general
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
-from raybundle.optim.problem import BundleProblem
-from raybundle.types import Camera, Observations
+from raybundle.scene.bundle_problem import BundleProblem, Observations
 
 __all__ = ["LAYOUTS", "SyntheticOptions", "SyntheticScene", "make_problem"]
 

@@ -8,8 +8,9 @@ consistent by the methods of ``Reconstruction``; edit them only through those me
 Poses are ``cam_from_world`` (x_cam = R·x_world + t), pixels put the centre of the top-left pixel at
 (0, 0) (COLMAP files use 0.5; ``raybundle.io.colmap`` converts).
 
-Whole-model computations (reprojection errors, the conversion to a ``BundleProblem``) gather every
-observation into flat arrays first and then work on arrays, so they cost O(observations).
+Whole-model computations (reprojection errors; the conversion to a ``BundleProblem`` in
+``raybundle.sfm.bundle_problem``) gather every observation into flat arrays first and then work on arrays, so they
+cost O(observations).
 """
 
 from __future__ import annotations
@@ -23,19 +24,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import project_general
 from raybundle.geometry.rigid import Rigid3, Sim3
-from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
-from raybundle.optim.problem import BundleProblem
-from raybundle.types import Camera, Observations
 
-__all__ = ["BundleIndex", "Image", "ObservationTable", "Point3D", "Reconstruction"]
+__all__ = ["DEFAULT_COLOR", "UNKNOWN_ERROR", "BundleIndex", "Image", "ObservationTable", "Point3D", "Reconstruction"]
 
 # COLMAP's value for "error not computed".
 UNKNOWN_ERROR = -1.0
 # Colour of points added without one (COLMAP leaves them black as well).
-_DEFAULT_COLOR = (0, 0, 0)
+DEFAULT_COLOR = (0, 0, 0)
 
 
 def _check_id(kind: str, value) -> int:
@@ -107,7 +106,7 @@ class Point3D:
     """
 
     xyz: np.ndarray
-    color: np.ndarray = field(default_factory=lambda: np.array(_DEFAULT_COLOR, dtype=np.uint8))
+    color: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_COLOR, dtype=np.uint8))
     error: float = UNKNOWN_ERROR
     track_image_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     track_keypoints: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -169,7 +168,7 @@ class ObservationTable:
 
 @dataclass
 class BundleIndex:
-    """How the rows of a ``BundleProblem`` made by ``Reconstruction.to_bundle_problem`` map back.
+    """How the rows of a ``BundleProblem`` made by ``raybundle.sfm.bundle_problem.to_bundle_problem`` map back.
 
     image_ids (I,): problem image i is reconstruction image ``image_ids[i]``; camera_ids (C,) and
     point_ids (P,) likewise; keypoint_indices (M,): the keypoint behind each problem observation.
@@ -268,7 +267,7 @@ class Reconstruction:
     def add_camera(self, camera: Camera, camera_id: int | None = None) -> int:
         """Add an intrinsic camera; returns its id (the next free one unless ``camera_id`` is given)."""
         if not isinstance(camera, Camera):
-            raise TypeError(f"camera must be a raybundle.types.Camera, got {type(camera).__name__}")
+            raise TypeError(f"camera must be a raybundle.camera.Camera, got {type(camera).__name__}")
         cid = self._next_camera_id if camera_id is None else _check_id("camera", camera_id)
         if cid in self.cameras:
             raise ValueError(f"camera {cid} already exists")
@@ -317,7 +316,7 @@ class Reconstruction:
             seen.add((img.image_id, k))
         point = Point3D(
             xyz,
-            _DEFAULT_COLOR if color is None else color,
+            DEFAULT_COLOR if color is None else color,
             error,
             np.array([img.image_id for img, _ in pairs], dtype=np.int64),
             np.array([k for _, k in pairs], dtype=np.int64),
@@ -512,146 +511,6 @@ class Reconstruction:
         mean = np.where(count > 0, total / np.maximum(count, 1), UNKNOWN_ERROR)
         for p, e in zip(pids, mean.tolist(), strict=True):
             self.points[p].error = e
-
-    # ------------------------------------------------------------------------------ bundle adjustment
-    def to_bundle_problem(self, image_ids: Iterable[int] | None = None,
-                          point_ids: Iterable[int] | None = None) -> tuple[BundleProblem, BundleIndex]:
-        """A ``BundleProblem`` over registered ``image_ids`` (default all) and ``point_ids`` (default all).
-
-        Only observations in the chosen images are kept; points with none of those are left out (see
-        ``BundleIndex.point_ids``). Cameras are copies, so solving the problem leaves this model unchanged
-        until ``update_from_bundle_problem``. ValueError for an unregistered image, KeyError for unknown ids.
-        """
-        if image_ids is None:
-            iids = np.asarray(self.registered_image_ids(), dtype=np.int64)
-        else:
-            iids = np.asarray([_check_id("image", i) for i in image_ids], dtype=np.int64)
-            for i in iids.tolist():
-                if not self.image(i).registered:
-                    raise ValueError(f"image {i} ({self.images[i].name!r}) is not registered")
-            if len(np.unique(iids)) != len(iids):
-                raise ValueError("image_ids has duplicates")
-        if point_ids is not None:
-            point_ids = list(point_ids)
-            if len(set(point_ids)) != len(point_ids):
-                raise ValueError("point_ids has duplicates")
-        obs = self.observations(point_ids)
-        keep = np.isin(obs.image_ids, iids)
-        obs_pid, obs_iid = obs.point_ids[keep], obs.image_ids[keep]
-        obs_kp, xy = obs.keypoint_indices[keep], obs.xy[keep]
-
-        pids, obs_prow = np.unique(obs_pid, return_inverse=True)
-        img_order = np.argsort(iids, kind="stable")
-        obs_irow = img_order[np.searchsorted(iids[img_order], obs_iid)]
-        imgs = [self.images[i] for i in iids.tolist()]
-        cids, img_crow = np.unique(np.asarray([im.camera_id for im in imgs], dtype=np.int64), return_inverse=True)
-        cameras = [_copy.deepcopy(self.cameras[c]) for c in cids.tolist()]
-        if imgs:
-            rot = matrix_to_rotvec(np.stack([im.cam_from_world.rotation for im in imgs]))
-            poses = np.column_stack([rot, np.stack([im.cam_from_world.translation for im in imgs])])
-        else:
-            poses = np.zeros((0, 6))
-        points = np.stack([self.points[p].xyz for p in pids.tolist()]) if len(pids) else np.zeros((0, 3))
-        problem = BundleProblem(
-            cameras=cameras,
-            image_camera=img_crow.astype(np.int64).reshape(-1),
-            cam_from_world=poses,
-            points=points,
-            observations=Observations(obs_irow.astype(np.int64), obs_prow.astype(np.int64).reshape(-1), xy.copy()),
-        )
-        return problem, BundleIndex(iids, cids.astype(np.int64), pids.astype(np.int64), obs_kp.copy())
-
-    @classmethod
-    def from_bundle_problem(cls, problem: BundleProblem, image_names: list[str] | None = None,
-                            colors=None) -> Reconstruction:
-        """A reconstruction holding ``problem``: one keypoint per observation, every image registered.
-
-        Cameras, images and points get ids 1, 2, ... in problem order; image k's keypoints are its
-        observations in problem order. image_names (I,) default "image_00001.png", ...; colors (P, 3) uint8
-        or None. Points without observations are left out.
-        """
-        problem.validate()
-        n_img = problem.num_images
-        names = [f"image_{i + 1:05d}.png" for i in range(n_img)] if image_names is None else list(image_names)
-        if len(names) != n_img:
-            raise ValueError(f"image_names has {len(names)} names for {n_img} images")
-        if colors is not None:
-            colors = np.asarray(colors)
-            if colors.shape != (problem.num_points, 3):
-                raise ValueError(f"colors must have shape ({problem.num_points}, 3), got {colors.shape}")
-        rec = cls()
-        for cam in problem.cameras:
-            rec.add_camera(_copy.deepcopy(cam))
-        obs = problem.observations
-        order = np.argsort(obs.image, kind="stable")
-        counts = np.bincount(obs.image, minlength=n_img)
-        starts = np.concatenate([[0], np.cumsum(counts)])
-        kp_of_obs = np.empty(len(obs), dtype=np.int64)
-        kp_of_obs[order] = np.arange(len(obs)) - starts[obs.image[order]]
-        R = rotvec_to_matrix(problem.cam_from_world[:, :3]) if n_img else np.zeros((0, 3, 3))
-        for i in range(n_img):
-            rows = order[starts[i]:starts[i + 1]]
-            rec.add_image(names[i], int(problem.image_camera[i]) + 1, obs.xy[rows],
-                          cam_from_world=Rigid3(R[i], problem.cam_from_world[i, 3:]))
-        # Each keypoint is used once, so the point3d_ids can be set in bulk instead of per observation.
-        p_order = np.argsort(obs.point, kind="stable")
-        p_counts = np.bincount(obs.point, minlength=problem.num_points)
-        p_starts = np.concatenate([[0], np.cumsum(p_counts)])
-        pid_of_point = np.full(problem.num_points, -1, dtype=np.int64)
-        if colors is None:
-            colors = np.broadcast_to(np.array(_DEFAULT_COLOR, np.uint8), (problem.num_points, 3))
-        elif np.any(colors < 0) or np.any(colors > 255) or not np.all(np.isfinite(colors)):
-            raise ValueError("colors must lie in [0, 255]")
-        else:
-            colors = np.rint(colors).astype(np.uint8)
-        for p in range(problem.num_points):
-            rows = p_order[p_starts[p]:p_starts[p + 1]]
-            if rows.size == 0:
-                continue
-            pid = rec._next_point_id
-            color = colors[p].copy()
-            rec.points[pid] = Point3D._trusted(problem.points[p].copy(), color, UNKNOWN_ERROR,
-                                               obs.image[rows] + 1, kp_of_obs[rows])
-            pid_of_point[p] = pid
-            rec._next_point_id = pid + 1
-        for i in range(n_img):
-            rows = order[starts[i]:starts[i + 1]]
-            rec.images[i + 1].point3d_ids[kp_of_obs[rows]] = pid_of_point[obs.point[rows]]
-        return rec
-
-    def update_from_bundle_problem(self, problem: BundleProblem, index: BundleIndex,
-                                   update_errors: bool = True) -> None:
-        """Write the cameras, poses and points of ``problem`` (made by ``to_bundle_problem``) back.
-
-        update_errors: recompute the ``error`` of the points in the problem. ValueError if the problem's
-        sizes do not match ``index``, KeyError if an id has since left the reconstruction.
-        """
-        sizes = {"images": (problem.num_images, len(index.image_ids)),
-                 "cameras": (problem.num_cameras, len(index.camera_ids)),
-                 "points": (problem.num_points, len(index.point_ids))}
-        for what, (got, want) in sizes.items():
-            if got != want:
-                raise ValueError(f"problem has {got} {what} but the index names {want}")
-        for c in index.camera_ids.tolist():
-            self.camera(c)
-        for i in index.image_ids.tolist():
-            self.image(i)
-        for p in index.point_ids.tolist():
-            self.point(p)
-        for c, cam in zip(index.camera_ids.tolist(), problem.cameras, strict=True):
-            old = self.cameras[c]
-            if cam.model != old.model:
-                raise ValueError(f"camera {c}: problem has model {cam.model}, reconstruction has {old.model}")
-            self.cameras[c] = Camera(old.model, cam.params, old.width, old.height)
-        pose = as_array("cam_from_world", problem.cam_from_world, (len(index.image_ids), 6))
-        R = rotvec_to_matrix(pose[:, :3]) if len(pose) else np.zeros((0, 3, 3))
-        for row, i in enumerate(index.image_ids.tolist()):
-            self.images[i].cam_from_world = Rigid3(R[row], pose[row, 3:])
-        pts = as_array("points", problem.points, (len(index.point_ids), 3))
-        for row, p in enumerate(index.point_ids.tolist()):
-            self.points[p].xyz = pts[row].copy()
-        if update_errors and len(index.point_ids):
-            self.update_point_errors(index.point_ids.tolist())
 
     # ---------------------------------------------------------------------------------------- whole model
     def transform(self, sim3: Sim3 | Rigid3) -> None:

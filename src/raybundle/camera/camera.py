@@ -1,10 +1,14 @@
-"""Core dataclasses that flow between raybundle's stages (see shared docs, "Data flow")."""
+"""The intrinsic camera: a model name from ``raybundle.camera.CAMERA_MODELS`` and its parameters."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from raybundle.camera.models import get_camera_model
+
+__all__ = ["Camera"]
 
 
 @dataclass
@@ -21,8 +25,6 @@ class Camera:
     height: int = 0
 
     def __post_init__(self) -> None:
-        from raybundle.camera.models import get_camera_model
-
         spec = get_camera_model(self.model)
         self.params = np.asarray(self.params, dtype=np.float64).copy()
         if self.params.shape != (spec.num_params,):
@@ -32,19 +34,3 @@ class Camera:
             )
         if not np.all(np.isfinite(self.params)):
             raise ValueError(f"camera parameters must be finite, got {self.params}")
-
-
-@dataclass
-class Observations:
-    """2D measurements of 3D points: observation k sees ``point[k]`` in ``image[k]`` at ``xy[k]``.
-
-    image (M,) int, point (M,) int, xy (M, 2) pixels, sigma (M,) pixel standard deviation or None for 1.
-    """
-
-    image: np.ndarray
-    point: np.ndarray
-    xy: np.ndarray
-    sigma: np.ndarray | None = field(default=None)
-
-    def __len__(self) -> int:
-        return int(self.image.shape[0])

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from raybundle.synthetic_two_view import make_two_view_scene
+from raybundle.synthetic.two_view import make_two_view_scene
 
 
 def test_noise_free_scene_satisfies_the_epipolar_constraint():

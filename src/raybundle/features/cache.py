@@ -1,4 +1,5 @@
-"""A workspace folder: per-image feature files reused while the image and the detector options stay the same.
+"""The feature cache: a workspace folder of per-image feature files, reused while the image and the detector options
+stay the same.
 
 Layout: ``<workspace>/features/<stem>-<key>.npz``, one file per image, where ``key`` digests the SHA-1 of the image
 file's bytes and ``FeatureOptions.cache_key()``, so that a changed image or changed options name a different file
@@ -19,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raybundle.features.detect import Keypoints
 from raybundle.io.atomic import atomic_write
+from raybundle.scene.keypoints import Keypoints
 
 __all__ = ["CachedFeatures", "FeatureCache", "Fingerprint", "file_sha1"]
 

@@ -1,4 +1,4 @@
-"""Tests for raybundle.io.workspace: the per-image feature cache (keys, fast check, atomic and corrupt files)."""
+"""Tests for raybundle.features.cache: the per-image feature cache (keys, fast check, atomic and corrupt files)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import os
 import numpy as np
 import pytest
 
-from raybundle.features.detect import FeatureOptions, Keypoints
-from raybundle.io import workspace as ws
-from raybundle.io.workspace import CachedFeatures, FeatureCache, Fingerprint, file_sha1
+from raybundle.features import cache as ws
+from raybundle.features.cache import CachedFeatures, FeatureCache, Fingerprint, file_sha1
+from raybundle.features.detect import FeatureOptions
+from raybundle.scene.keypoints import Keypoints
 
 
 def _features(n: int = 5, seed: int = 0) -> CachedFeatures:

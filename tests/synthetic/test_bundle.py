@@ -9,8 +9,8 @@ import pytest
 
 from raybundle.camera import CAMERA_MODELS, get_camera_model, img_from_cam
 from raybundle.geometry.rotation import angle_between, rotvec_to_matrix
-from raybundle.optim.problem import BundleProblem
-from raybundle.synthetic import LAYOUTS, SyntheticOptions, SyntheticScene, make_problem
+from raybundle.scene.bundle_problem import BundleProblem
+from raybundle.synthetic.bundle import LAYOUTS, SyntheticOptions, SyntheticScene, make_problem
 
 SMALL = {"num_cameras": 12, "num_points": 400}
 

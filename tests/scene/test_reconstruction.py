@@ -1,4 +1,5 @@
-"""Tests for raybundle.sfm.reconstruction: structure bookkeeping, reprojection errors, BundleProblem round trips."""
+"""Tests for raybundle.scene.reconstruction (structure bookkeeping, reprojection errors) and its BundleProblem round
+trips (raybundle.sfm.bundle_problem)."""
 
 from __future__ import annotations
 
@@ -6,14 +7,19 @@ import cv2
 import numpy as np
 import pytest
 
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import rotvec_to_matrix
 from raybundle.optim.bundle import bundle_adjust
+from raybundle.optim.config import BundleConfig
 from raybundle.optim.options import SolverOptions
-from raybundle.optim.problem import BundleConfig
-from raybundle.sfm.reconstruction import BundleIndex, Image, Point3D, Reconstruction
-from raybundle.synthetic import make_problem
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import BundleIndex, Image, Point3D, Reconstruction
+from raybundle.sfm.bundle_problem import (
+    reconstruction_from_bundle_problem,
+    to_bundle_problem,
+    update_from_bundle_problem,
+)
+from raybundle.synthetic.bundle import make_problem
 
 
 def _scene(**kw):
@@ -29,7 +35,7 @@ def scene():
 
 @pytest.fixture
 def rec(scene) -> Reconstruction:
-    return Reconstruction.from_bundle_problem(scene.ground_truth)
+    return reconstruction_from_bundle_problem(scene.ground_truth)
 
 
 def _tiny() -> Reconstruction:
@@ -230,7 +236,7 @@ def test_unregistered_images_are_skipped(rec):
 
 
 def test_to_bundle_problem_round_trip(scene, rec):
-    problem, index = rec.to_bundle_problem()
+    problem, index = to_bundle_problem(rec)
     gt = scene.ground_truth
     assert isinstance(index, BundleIndex)
     assert problem.num_images == gt.num_images and problem.num_points == gt.num_points
@@ -250,7 +256,7 @@ def test_to_bundle_problem_round_trip(scene, rec):
 
 
 def test_to_bundle_problem_subset_and_bad_ids(rec):
-    problem, index = rec.to_bundle_problem(image_ids=[2, 3, 4])
+    problem, index = to_bundle_problem(rec, image_ids=[2, 3, 4])
     assert index.image_ids.tolist() == [2, 3, 4]
     assert set(index.image_ids[problem.observations.image].tolist()) == {2, 3, 4}
     table = rec.observations()
@@ -258,31 +264,31 @@ def test_to_bundle_problem_subset_and_bad_ids(rec):
     assert problem.num_observations == int(in_subset.sum())
     assert set(index.point_ids.tolist()) == set(table.point_ids[in_subset].tolist())
     some = list(rec.points)[:10]
-    problem, index = rec.to_bundle_problem(point_ids=some)
+    problem, index = to_bundle_problem(rec, point_ids=some)
     assert set(index.point_ids.tolist()) == set(some)
     rec.images[5].cam_from_world = None
     with pytest.raises(ValueError, match=r"image 5 .* is not registered"):
-        rec.to_bundle_problem(image_ids=[4, 5])
+        to_bundle_problem(rec, image_ids=[4, 5])
     with pytest.raises(KeyError, match="image 77"):
-        rec.to_bundle_problem(image_ids=[77])
+        to_bundle_problem(rec, image_ids=[77])
     with pytest.raises(ValueError, match="duplicates"):
-        rec.to_bundle_problem(image_ids=[2, 2])
+        to_bundle_problem(rec, image_ids=[2, 2])
 
 
 def test_bundle_adjust_lowers_reprojection_error():
     scene = _scene(num_cameras=10, num_points=400, noise_px=0.5, seed=11)
-    rec = Reconstruction.from_bundle_problem(scene.problem)
+    rec = reconstruction_from_bundle_problem(scene.problem)
     before = rec.mean_reprojection_error
-    problem, index = rec.to_bundle_problem()
+    problem, index = to_bundle_problem(rec)
     summary = bundle_adjust(problem, BundleConfig(), SolverOptions(max_num_iterations=50))
     assert rec.mean_reprojection_error == pytest.approx(before)  # the problem holds copies
-    rec.update_from_bundle_problem(problem, index)
+    update_from_bundle_problem(rec, problem, index)
     after = rec.mean_reprojection_error
     assert before > 5.0 and after < 0.7, (before, after, summary.brief_report())
     assert after == pytest.approx(summary.final_rms_px * np.sqrt(np.pi / 4), rel=0.1)
     assert all(p.error > 0 for p in rec.points.values())
     with pytest.raises(ValueError, match="problem has 10 images but the index names 9"):
-        rec.update_from_bundle_problem(problem, BundleIndex(index.image_ids[:9], index.camera_ids,
+        update_from_bundle_problem(rec, problem, BundleIndex(index.image_ids[:9], index.camera_ids,
                                                             index.point_ids, index.keypoint_indices))
 
 
@@ -305,6 +311,6 @@ def test_summary_and_empty():
     rec = Reconstruction()
     assert rec.num_points == 0 and rec.mean_track_length == 0.0 and rec.mean_reprojection_error == 0.0
     assert rec.reprojection_errors().shape == (0,)
-    problem, index = rec.to_bundle_problem()
+    problem, index = to_bundle_problem(rec)
     assert problem.num_images == 0 and index.point_ids.shape == (0,)
     assert "0 points" in rec.summary()

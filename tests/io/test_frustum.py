@@ -1,4 +1,4 @@
-"""Tests for raybundle.camera.frustum: the pyramid's corners project back onto the image corners."""
+"""Tests for raybundle.io.ply.camera_frustum_wireframe: the pyramid's corners project back onto the image corners."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from raybundle.camera import img_from_cam
-from raybundle.camera.frustum import Wireframe, camera_frustum_wireframe
+from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
-from raybundle.types import Camera
+from raybundle.io.ply import Wireframe, camera_frustum_wireframe
 
 POSE = Rigid3.from_rotvec([0.1, -0.3, 0.2], [0.5, -1.0, 2.0])
 
