@@ -67,7 +67,10 @@ from _common import (  # noqa: E402  (needs the path above)
     save_figure,
 )
 
+from raybundle.geometry.rotation import random_rotation  # noqa: E402
 from raybundle.registration.evaluate import pose_auc  # noqa: E402  (the AUC every pose benchmark reports)
+from raybundle.synthetic import two_view as synthetic_two_view  # noqa: E402
+from raybundle.synthetic.two_view import look_at  # noqa: E402
 
 # ---------------------------------------------------------------------------
 # Configuration
@@ -201,21 +204,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _rot_z(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """Uniform on SO(3), from a uniform unit quaternion."""
-    w, x, y, z = _unit(rng.normal(size=4))
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def rotation_error_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
     """Angle of R_estᵀ·R_gt in degrees."""
     c = (np.trace(R_est.T @ R_gt) - 1.0) / 2.0
@@ -259,10 +247,6 @@ def _project(K: np.ndarray, X: np.ndarray) -> np.ndarray:
     return x[:, :2] / x[:, 2:3]
 
 
-def _inside(x: np.ndarray, margin: float) -> np.ndarray:
-    return ((x[:, 0] >= margin) & (x[:, 0] <= WIDTH - margin) & (x[:, 1] >= margin) & (x[:, 1] <= HEIGHT - margin))
-
-
 def _points_in_view(rng: np.random.Generator, K: np.ndarray, count: int) -> np.ndarray:
     """count points (camera frame) whose projection is uniform over the image (within the margin), depth 4–10."""
     m = IMAGE_MARGIN_PX
@@ -280,34 +264,17 @@ def _outliers(rng: np.random.Generator, n: int, ratio: float) -> np.ndarray:
 
 
 def make_two_view_scene(rng: np.random.Generator, n: int, ratio: float) -> dict:
-    """A relative pose cam2_from_cam1 (x2 = R·x1 + t, ‖t‖ = baseline) and n noisy correspondences with outliers."""
+    """A relative pose cam2_from_cam1 (x2 = R·x1 + t, ‖t‖ = baseline) and n noisy correspondences with outliers, drawn
+    by ``raybundle.synthetic.two_view`` with camera 2 aimed at a random point in front of camera 1."""
     K = intrinsics()
-    for _ in range(1000):
-        centre2 = BASELINE * _unit(rng.normal(size=3))
-        target = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-0.75, 0.75), rng.uniform(5.0, 9.0)])
-        z = _unit(target - centre2)
-        x = _unit(np.cross([0.0, 1.0, 0.0], z))
-        R = _rot_z(math.radians(rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG))) @ np.vstack([x, np.cross(z, x), z])
-        t = -R @ centre2
-        X, tries = [], 0
-        while sum(len(b) for b in X) < n and tries < 50:
-            tries += 1
-            cand = _points_in_view(rng, K, 2 * n)
-            X2 = cand @ R.T + t
-            ok = X2[:, 2] > 0.1
-            ok[ok] &= _inside(_project(K, X2[ok]), IMAGE_MARGIN_PX)
-            X.append(cand[ok])
-        X = np.concatenate(X)
-        if len(X) >= n:
-            break
-    else:  # pragma: no cover - the overlap is always large enough for these settings
-        raise RuntimeError("could not generate a two-view scene")
-    X = X[:n]
-    x1 = _project(K, X) + rng.normal(scale=NOISE_PX, size=(n, 2))
-    x2 = _project(K, X @ R.T + t) + rng.normal(scale=NOISE_PX, size=(n, 2))
-    out = _outliers(rng, n, ratio)
-    x2[out] = rng.uniform([0.0, 0.0], [WIDTH, HEIGHT], size=(int(out.sum()), 2))
-    return {"K": K, "x1": x1, "x2": x2, "R": R, "t": t, "inliers": ~out,
+    centre2 = BASELINE * _unit(rng.normal(size=3))
+    target = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-0.75, 0.75), rng.uniform(5.0, 9.0)])
+    R = look_at(centre2, target, math.radians(rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG)))
+    t = -R @ centre2
+    scene = synthetic_two_view.make_two_view_scene(
+        rng, n, K1=K, K2=K, noise=NOISE_PX, image_size=(WIDTH, HEIGHT), pose=(R, t), in_image2=True,
+        margin=IMAGE_MARGIN_PX, outlier_ratio=ratio)
+    return {"K": K, "x1": scene.x1, "x2": scene.x2, "R": R, "t": t, "inliers": scene.inlier,
             "rotation_deg": rotation_error_deg(R, np.eye(3))}
 
 
@@ -315,7 +282,7 @@ def make_pnp_scene(rng: np.random.Generator, n: int, ratio: float) -> dict:
     """cam_from_world (x_cam = R·x_world + t) and n 3D–2D correspondences (exact 3D, noisy 2D) with outliers."""
     K = intrinsics()
     X_cam = _points_in_view(rng, K, n)
-    R = _random_rotation(rng)
+    R = random_rotation(rng)
     centre = rng.uniform(-PNP_CENTRE_BOX, PNP_CENTRE_BOX, size=3)
     t = -R @ centre
     X_world = (X_cam - t) @ R  # Rᵀ·(x_cam − t)

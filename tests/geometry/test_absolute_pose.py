@@ -33,7 +33,7 @@ from raybundle.geometry.absolute_pose import (
 )
 from raybundle.geometry.pnp import Pose, PoseRefinement
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import angle_between, rotvec_to_matrix
+from raybundle.geometry.rotation import angle_between, random_rotation, rotvec_to_matrix
 from raybundle.robust.ransac import ESTIMATORS, RansacResult
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
@@ -44,11 +44,6 @@ K = np.array([[FOCAL, 0.0, CX], [0.0, FOCAL, CY], [0.0, 0.0, 1.0]])
 # (max rotation error in degrees, max camera-centre error in scene units) per noise level in px.
 BANDS = {0.0: (1e-8, 1e-8), 1.0: (0.15, 0.02), 2.0: (0.4, 0.05)}
 BANDS_NOISELESS_70 = (5e-3, 1e-3)
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    axis = rng.normal(size=3)
-    return rotvec_to_matrix(axis / np.linalg.norm(axis) * rng.uniform(0.0, np.pi))
 
 
 def make_scene(rng, num_points=None, noise_px=0.0, outlier_ratio=0.0, camera: Camera = PINHOLE) -> dict:

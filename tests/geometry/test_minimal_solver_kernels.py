@@ -10,29 +10,17 @@ from raybundle.geometry import _kernels
 from raybundle.geometry.epipolar import DegenerateConfigurationError
 from raybundle.geometry.essential import EssentialBatch, essential_5point, essential_5point_batch
 from raybundle.geometry.pnp import P3PBatch, Pose, p3p, p3p_batch
-from raybundle.geometry.rotation import rotvec_to_matrix, skew
+from raybundle.geometry.rotation import random_rotation
+from raybundle.synthetic.two_view import make_two_view_scene
 
 TRIALS = 200
 
 
-def random_rotation(rng: np.random.Generator, max_degrees: float = 180.0) -> np.ndarray:
-    axis = rng.normal(size=3)
-    return rotvec_to_matrix(np.radians(rng.uniform(0.0, max_degrees)) * axis / np.linalg.norm(axis))
-
-
 def two_view_sample(rng: np.random.Generator, n: int = 5):
-    """n exact correspondences y1, y2 (n, 2) of points at depth 4–10, the true E = [t]×·R (‖t‖ = 1)."""
-    R = random_rotation(rng, 30.0)
-    c2 = rng.normal(size=3)
-    t = -R @ (c2 / np.linalg.norm(c2))
-    points = np.zeros((0, 3))
-    while len(points) < n:
-        X = rng.uniform(4.0, 10.0, size=(4 * n, 1)) * np.column_stack([rng.uniform(-0.4, 0.4, (4 * n, 2)),
-                                                                        np.ones(4 * n)])
-        points = np.vstack([points, X[(X @ R.T + t)[:, 2] > 0.5]])
-    X1 = points[:n]
-    X2 = X1 @ R.T + t
-    return X1[:, :2] / X1[:, 2:], X2[:, :2] / X2[:, 2:], skew(t) @ R
+    """n exact correspondences y1, y2 (n, 2) of points at depth 4–10 (raybundle.synthetic.two_view, rotation ≤ 30°),
+    the true E = [t]×·R (‖t‖ = 1)."""
+    scene = make_two_view_scene(rng, n)
+    return scene.y1, scene.y2, scene.E
 
 
 def resection_sample(rng: np.random.Generator):

@@ -19,22 +19,10 @@ from raybundle.geometry.pnp import (
     refine_pose,
 )
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import angle_between, matrix_to_rotvec, rotvec_to_matrix
+from raybundle.geometry.rotation import angle_between, matrix_to_rotvec, random_rotation, rotvec_to_matrix
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = (WIDTH - 1) / 2, (HEIGHT - 1) / 2
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def make_scene(rng: np.random.Generator, num_points: int = 50, noise_px: float = 0.0, camera: Camera | None = None):

@@ -10,7 +10,6 @@ OpenCV's Leuven pair (SIFT matches computed here), compared with cv2.findEssenti
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from raybundle.geometry.epipolar import sampson_error
 from raybundle.geometry.essential import essential_sampson_error
 from raybundle.geometry.homography import homography_dlt, homography_transfer_error
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.rotation import angle_between, rotvec_to_matrix, skew
+from raybundle.geometry.rotation import angle_between, skew
 from raybundle.geometry.two_view import (
     EssentialEstimator,
     EssentialResult,
@@ -40,6 +39,7 @@ from raybundle.geometry.two_view import (
     recover_pose,
 )
 from raybundle.robust.ransac import ESTIMATORS, RansacResult
+from raybundle.synthetic.two_view import TwoViewScene, look_at, make_two_view_scene
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 800.0
 CX, CY = 319.5, 239.5
@@ -49,38 +49,12 @@ CAMERA = Camera("PINHOLE", [FOCAL, FOCAL, CX, CY], WIDTH, HEIGHT)
 NORMAL, OFFSET = np.array([0.3, -0.2, -1.0]), -7.0
 
 
-@dataclass
-class Scene:
-    """Two views: x2 = R·x1 + t (cam2_from_cam1), ‖t‖ = baseline; inlier (N,) marks the true correspondences."""
-
-    R: np.ndarray
-    t: np.ndarray
-    points: np.ndarray
-    x1: np.ndarray
-    x2: np.ndarray
-    inlier: np.ndarray
-
-    @property
-    def direction(self) -> np.ndarray:
-        return self.t / np.linalg.norm(self.t)
-
-
-def _look_at(centre: np.ndarray, target: np.ndarray, roll: float) -> np.ndarray:
-    """cam2_from_cam1 rotation of a camera at ``centre`` looking at ``target`` (y down), rolled by ``roll``."""
-    z = target - centre
-    z /= np.linalg.norm(z)
-    x = np.cross([0.0, 1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    return rotvec_to_matrix(np.array([0.0, 0.0, roll])) @ np.vstack([x, np.cross(z, x), z])
+Scene = TwoViewScene
 
 
 def _project(R: np.ndarray, t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = X @ R.T + t
     return p[:, :2] / p[:, 2:] * FOCAL + [CX, CY], p[:, 2]
-
-
-def _inside(uv: np.ndarray) -> np.ndarray:
-    return (uv[:, 0] >= 0) & (uv[:, 0] <= WIDTH - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= HEIGHT - 1)
 
 
 def make_scene(seed: int, n: int = 500, noise: float = 0.0, outlier_ratio: float = 0.0, baseline: float = 1.0,
@@ -91,29 +65,12 @@ def make_scene(seed: int, n: int = 500, noise: float = 0.0, outlier_ratio: float
         d = rng.normal(size=3)
         d[2] *= 0.3  # mostly sideways
         centre = baseline * d / np.linalg.norm(d)
-        R = _look_at(centre, np.array([0.0, 0.0, 7.0]) + rng.normal(scale=0.5, size=3),
-                     np.radians(rng.uniform(-20.0, 20.0)))
+        R = look_at(centre, np.array([0.0, 0.0, 7.0]) + rng.normal(scale=0.5, size=3),
+                    np.radians(rng.uniform(-20.0, 20.0)))
         if np.degrees(angle_between(np.eye(3), R)) <= 30.0:
             break
-    t = -R @ centre
-    chunks, count = [], 0
-    while count < n:
-        uv = rng.uniform([0.0, 0.0], [WIDTH - 1, HEIGHT - 1], size=(4 * n, 2))
-        rays = np.column_stack([(uv - [CX, CY]) / FOCAL, np.ones(len(uv))])
-        depth = OFFSET / (rays @ NORMAL) if planar else rng.uniform(4.0, 10.0, len(uv))
-        X = rays * depth[:, None]
-        uv2, z2 = _project(R, t, X)
-        X = X[(z2 > 0) & (depth > 0) & _inside(uv2)]
-        chunks.append(X)
-        count += len(X)
-    X = np.vstack(chunks)[:n]
-    x1 = _project(np.eye(3), np.zeros(3), X)[0] + rng.normal(scale=noise, size=(n, 2))
-    x2 = _project(R, t, X)[0] + rng.normal(scale=noise, size=(n, 2))
-    inlier = np.ones(n, dtype=bool)
-    bad = rng.choice(n, size=round(outlier_ratio * n), replace=False)
-    inlier[bad] = False
-    x2[bad] = rng.uniform([0.0, 0.0], [WIDTH - 1, HEIGHT - 1], size=(len(bad), 2))
-    return Scene(R, t, X, x1, x2, inlier)
+    return make_two_view_scene(rng, n, K1=K, K2=K, noise=noise, planar=planar, image_size=(WIDTH, HEIGHT),
+                               pose=(R, -R @ centre), in_image2=True, outlier_ratio=outlier_ratio)
 
 
 def rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:

@@ -24,6 +24,7 @@ __all__ = [
     "matrix_to_rotvec",
     "quaternion_to_matrix",
     "quaternion_to_rotvec",
+    "random_rotation",
     "rotvec_to_matrix",
     "rotvec_to_quaternion",
     "skew",
@@ -250,3 +251,15 @@ def angle_between(R1, R2):
     cos_t = np.clip(0.5 * (np.trace(M, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
     theta = np.arctan2(sin_t, cos_t)
     return float(theta[0]) if a_single and b_single else theta
+
+
+def random_rotation(rng: np.random.Generator, num: int | None = None) -> np.ndarray:
+    """Rotations drawn uniformly (Haar measure) from SO(3): (3, 3), or (num, 3, 3) when ``num`` is given.
+
+    The matrix of a normalised standard-normal quaternion (K. Shoemake, "Uniform random rotations", Graphics Gems
+    III, 1992): the Gaussian is isotropic in R⁴, so its direction is uniform on S³, which covers SO(3) twice and
+    evenly. Draws 4 (or num × 4) normals from ``rng``.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+    return quaternion_to_matrix(rng.normal(size=4 if num is None else (num, 4)))
