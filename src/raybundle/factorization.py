@@ -22,8 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from raybundle._threads import thread_limits
 from raybundle._validation import as_array
 
 logger = logging.getLogger(__name__)
@@ -274,7 +274,7 @@ def factorize_missing(w, mask, options: FactorizationOptions | None = None) -> F
     a = np.column_stack([u[:, :3] * sv[:3], t])  # (2F, 4) = [M | t]
     # Each sweep is a handful of small BLAS calls; on shared cores a BLAS thread pool waking for each of them costs
     # far more than the work (hotel, 30% missing: 0.03 s serial, 2.7 s with 2 threads under load), as in bundle.py.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with thread_limits(blas_threads=1):
         a, b, it, converged = _als(wz, wt, a, options)
     if not converged:
         logger.warning("factorize_missing: no convergence after %d sweeps", it)

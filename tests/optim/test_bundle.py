@@ -133,3 +133,14 @@ def test_nan_in_problem_is_rejected():
     problem.points[3, 1] = np.nan
     with pytest.raises(ValueError, match=r"points has a non-finite value at index \(3, 1\)"):
         bundle_adjust(problem)
+
+
+def test_bundle_adjust_leaves_numbas_thread_count_unchanged():
+    import numba
+
+    before = numba.get_num_threads()
+    problem = make_problem(num_cameras=4, num_points=40, noise_px=SIGMA, seed=5).problem
+    others = [n for n in range(1, numba.config.NUMBA_NUM_THREADS + 1) if n != before] or [before]
+    for threads in (others[0], None):
+        bundle_adjust(problem.copy(), options=SolverOptions(max_num_iterations=3, num_threads=threads))
+        assert numba.get_num_threads() == before

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from raybundle._threads import thread_limits
 from raybundle.calibration.zhang import ZhangOptions, check_views, zhang_calibration
 from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
@@ -142,17 +141,14 @@ def calibrate_camera(corners, board, image_size, options: CalibrationOptions | N
     problem = BundleProblem([Camera(MODEL, params, width, height)], np.zeros(n_views, dtype=np.int64), poses,
                             b.copy(), obs)
     config = BundleConfig(constant_points=set(range(n_pts)), constant_intrinsics={0: list(opts.fixed_params)})
-    threads = numba.get_num_threads()
-    try:  # bundle_adjust sets numba's thread count for the calling thread; put it back afterwards
+    # The covariance's eigendecomposition is of a ~100×100 matrix: a BLAS thread pool only adds wake-ups (seen: 28 ms
+    # instead of 1 ms on two busy cores), as bundle_adjust notes for its own solves. Its kernels run on the solver's
+    # numba threads.
+    with thread_limits(numba_threads=opts.solver.num_threads, blas_threads=1):
         summary = bundle_adjust(problem, config, opts.solver)
         if summary.termination is Termination.FAILURE or not np.isfinite(summary.final_cost):
             raise RuntimeError(f"calibration refinement failed: {summary.message}")
-        # The covariance's eigendecomposition is of a ~100×100 matrix: a BLAS thread pool only adds wake-ups
-        # (seen: 28 ms instead of 1 ms on two busy cores), as bundle_adjust notes for its own solves.
-        with threadpool_limits(limits=1, user_api="blas"):
-            cov = parameter_covariance(problem, config, opts.covariance)
-    finally:
-        numba.set_num_threads(threads)
+        cov = parameter_covariance(problem, config, opts.covariance)
     camera = problem.cameras[0]
     intr_cov = cov.intrinsics(0)
     std = dict(zip(PARAM_NAMES, (float(s) for s in np.sqrt(np.maximum(np.diag(intr_cov), 0.0))), strict=True))

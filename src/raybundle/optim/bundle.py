@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import logging
 
-import numba
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from raybundle._threads import thread_limits
 from raybundle.optim.config import BundleConfig
 from raybundle.optim.evaluate import BundleEvaluator
 from raybundle.optim.levenberg_marquardt import levenberg_marquardt
@@ -42,12 +41,16 @@ def bundle_adjust(problem: BundleProblem, config: BundleConfig | None = None,
 
     The problem's cameras, poses and points are overwritten with the refined values (unless the solve fails
     before its first step). See ``BundleConfig`` for what is held constant and how the gauge is treated.
+    ``options.num_threads`` holds for the call only: numba's thread count is the caller's again afterwards.
     """
     config = config or BundleConfig()
     options = options or SolverOptions()
     options.check()
-    if options.num_threads is not None:
-        numba.set_num_threads(min(options.num_threads, numba.config.NUMBA_NUM_THREADS))
+    with thread_limits(numba_threads=options.num_threads):
+        return _solve(problem, config, options)
+
+
+def _solve(problem: BundleProblem, config: BundleConfig, options: SolverOptions) -> BundleSummary:
     timer = Timer()
     evaluator = BundleEvaluator(problem, config, options.loss)
     solver_name = options.linear_solver_type
@@ -60,7 +63,7 @@ def bundle_adjust(problem: BundleProblem, config: BundleConfig | None = None,
     minimize = MINIMIZERS[options.minimizer]
     # numba's threads do the parallel work. A second pool of BLAS threads spinning on the same cores after each
     # small dense factorisation stalls both (seen here: 1.4 ms solves taking 20–600 ms), so BLAS runs serially.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with thread_limits(blas_threads=1):
         result = minimize(evaluator, state, options, solver, timer)
     if result.termination is not Termination.FAILURE or result.records:
         evaluator.write_back(result.state, problem)

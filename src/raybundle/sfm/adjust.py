@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from collections import Counter
 
-import numba
 import numpy as np
 
 from raybundle.camera.models import get_camera_model
@@ -62,11 +61,7 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     # a core (seen: 5 ms per kernel call instead of 50 µs), so small adjustments run on one thread.
     threads = None if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
     solver = SolverOptions(loss=Loss.parse(options.loss), max_num_iterations=max_iterations, num_threads=threads)
-    previous = numba.get_num_threads()
-    try:
-        summary = bundle_adjust(problem, config, solver)
-    finally:
-        numba.set_num_threads(previous)
+    summary = bundle_adjust(problem, config, solver)  # numba's thread count is ours again afterwards
     update_from_bundle_problem(rec, problem, index)
     return summary
 

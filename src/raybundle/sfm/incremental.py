@@ -14,9 +14,9 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from raybundle._threads import thread_limits
 from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration
@@ -75,15 +75,11 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
     """
     options = options or MapperOptions()
     options.check()
-    previous = numba.get_num_threads()
     # The per-image work (triangulation, unprojection, small adjustments) runs kernels on a few thousand points,
     # where numba's parallel start-up dominates; ``adjust`` raises the thread count for large adjustments.
-    numba.set_num_threads(1)
-    try:
+    with thread_limits(numba_threads=1):
         return _mapping(cameras, images, matches, configurations or {}, options, fixed_intrinsics, progress,
                         known_poses or {})
-    finally:
-        numba.set_num_threads(previous)
 
 
 def _mapping(cameras, images, matches, configurations, options: MapperOptions, fixed_intrinsics: bool,

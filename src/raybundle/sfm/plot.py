@@ -19,10 +19,9 @@ def _robust_extent(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str = "") -> None:
     """Write a PNG with a top view (x–z, the ground plane of a y-down camera) and an oblique 3D view."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A Figure with its own Agg canvas, not pyplot: no global backend switch and no figure left registered.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from raybundle.io.atomic import atomic_write
 
@@ -39,7 +38,8 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
     arrow = 0.08 * float(np.max(hi - lo))
     keep = np.all((X >= lo) & (X <= hi), axis=1) if len(X) else np.zeros(0, bool)
 
-    fig = plt.figure(figsize=(12, 5.5))
+    fig = Figure(figsize=(12, 5.5))
+    FigureCanvasAgg(fig)
     top = fig.add_subplot(1, 2, 1)
     top.scatter(X[keep, 0], X[keep, 2], s=1.5, c=colors[keep], linewidths=0)
     top.scatter(centers[:, 0], centers[:, 2], s=25, c="crimson", marker="^", label="cameras")
@@ -69,4 +69,3 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
     fig.tight_layout()
     with atomic_write(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
-    plt.close(fig)

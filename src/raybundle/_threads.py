@@ -1,0 +1,37 @@
+"""Thread limits for a block of code: numba's thread count and the BLAS thread pools, put back on exit.
+
+Library code that wants fewer (or more) threads for some work uses ``thread_limits`` instead of setting them
+outright, so that the caller's settings survive the call. numba's count is per calling thread
+(``numba.set_num_threads``), the BLAS limit is process-wide (threadpoolctl).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import numba
+from threadpoolctl import threadpool_limits
+
+__all__ = ["thread_limits"]
+
+
+@contextlib.contextmanager
+def thread_limits(numba_threads: int | None = None, blas_threads: int | None = None) -> Iterator[None]:
+    """Run the block with numba's thread count set to ``numba_threads`` (capped at ``NUMBA_NUM_THREADS``) and the
+    BLAS pools limited to ``blas_threads``; None leaves that setting alone. Both are restored on exit, also when the
+    block raises. ValueError for a count below 1.
+    """
+    for name, value in (("numba_threads", numba_threads), ("blas_threads", blas_threads)):
+        if value is not None and value < 1:
+            raise ValueError(f"{name} must be >= 1, got {value}")
+    previous = numba.get_num_threads()
+    with contextlib.ExitStack() as stack:
+        if blas_threads is not None:
+            stack.enter_context(threadpool_limits(limits=blas_threads, user_api="blas"))
+        try:
+            if numba_threads is not None:
+                numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
+            yield
+        finally:
+            numba.set_num_threads(previous)

@@ -1,0 +1,41 @@
+"""raybundle._threads.thread_limits: numba's thread count and the BLAS limit hold inside the block only."""
+
+from __future__ import annotations
+
+import numba
+import pytest
+from threadpoolctl import threadpool_info
+
+from raybundle._threads import thread_limits
+
+
+def _blas_threads() -> list[int]:
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_numba_threads_are_set_and_restored_also_on_error():
+    before = numba.get_num_threads()
+    with thread_limits(numba_threads=1):
+        assert numba.get_num_threads() == 1
+    assert numba.get_num_threads() == before
+    with pytest.raises(RuntimeError), thread_limits(numba_threads=1):
+        raise RuntimeError("inside")
+    assert numba.get_num_threads() == before
+    with thread_limits(numba_threads=10_000):  # capped at the pool's size
+        assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
+    with thread_limits():
+        assert numba.get_num_threads() == before
+
+
+def test_blas_limit_is_set_and_restored():
+    before = _blas_threads()
+    with thread_limits(blas_threads=1):
+        assert all(n == 1 for n in _blas_threads())
+    assert _blas_threads() == before
+
+
+def test_bad_counts_are_rejected():
+    with pytest.raises(ValueError, match="numba_threads must be >= 1"), thread_limits(numba_threads=0):
+        pass
+    with pytest.raises(ValueError, match="blas_threads must be >= 1"), thread_limits(blas_threads=0):
+        pass
