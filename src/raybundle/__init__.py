@@ -1,28 +1,58 @@
-"""raybundle: photogrammetry in Python — cameras and 3D structure from photographs."""
+"""raybundle: photogrammetry in Python — cameras and 3D structure from photographs.
 
-from raybundle.camera.camera import Camera
-from raybundle.io.bal import read_bal, write_bal
-from raybundle.optim.bundle import bundle_adjust
-from raybundle.optim.config import BundleConfig, Gauge
-from raybundle.optim.options import SolverOptions
-from raybundle.optim.summary import BundleSummary, IterationRecord, Termination
-from raybundle.robust.loss import Loss
-from raybundle.scene.bundle_problem import BundleProblem, Observations
+The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
+``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``). They load on first
+use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
+"""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "BundleConfig",
-    "BundleProblem",
-    "BundleSummary",
-    "Camera",
-    "Gauge",
-    "IterationRecord",
-    "Loss",
-    "Observations",
-    "SolverOptions",
-    "Termination",
-    "bundle_adjust",
-    "read_bal",
-    "write_bal",
-]
+# name -> the module that defines it.
+_EXPORTS = {
+    "BundleConfig": "raybundle.optim.config",
+    "BundleProblem": "raybundle.scene.bundle_problem",
+    "BundleSummary": "raybundle.optim.summary",
+    "Camera": "raybundle.camera.camera",
+    "Gauge": "raybundle.optim.config",
+    "IterationRecord": "raybundle.optim.summary",
+    "Loss": "raybundle.robust.loss",
+    "Observations": "raybundle.scene.bundle_problem",
+    "Reconstruction": "raybundle.scene.reconstruction",
+    "SfmOptions": "raybundle.sfm.pipeline",
+    "SolverOptions": "raybundle.optim.options",
+    "Termination": "raybundle.optim.summary",
+    "bundle_adjust": "raybundle.optim.bundle",
+    "calibrate_camera": "raybundle.calibration.calibrate",
+    "estimate_absolute_pose": "raybundle.geometry.absolute_pose",
+    "estimate_essential": "raybundle.geometry.two_view",
+    "estimate_fundamental": "raybundle.geometry.two_view",
+    "estimate_homography": "raybundle.geometry.two_view",
+    "estimate_similarity": "raybundle.registration.umeyama",
+    "icp": "raybundle.registration.icp",
+    "read_bal": "raybundle.io.bal",
+    "read_model": "raybundle.io.colmap",
+    "reconstruct_images": "raybundle.sfm.pipeline",
+    "triangulate_points": "raybundle.geometry.triangulation",
+    "umeyama": "raybundle.registration.umeyama",
+    "write_bal": "raybundle.io.bal",
+    "write_model": "raybundle.io.colmap",
+}
+
+__all__ = sorted(_EXPORTS, key=lambda name: (not name[0].isupper(), name))
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'raybundle' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

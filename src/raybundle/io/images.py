@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 
-import cv2
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
@@ -20,6 +19,8 @@ def read_image(path: str | os.PathLike, grayscale: bool = True) -> np.ndarray:
 
     Raises MissingInputError if the file does not exist and InputError if it cannot be decoded.
     """
+    import cv2  # here, so that importing raybundle.io does not load OpenCV
+
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MissingInputError(path)
