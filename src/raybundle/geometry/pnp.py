@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _p3p_kernels, _pose_kernels
@@ -34,7 +35,6 @@ from raybundle.geometry.point_sets import normalize_points
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import nearest_rotation, skew
 from raybundle.geometry.triangulation import PointRefinementOptions
-from raybundle.types import Camera
 
 __all__ = [
     "P3PBatch",

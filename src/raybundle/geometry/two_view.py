@@ -36,6 +36,7 @@ import numpy as np
 
 from raybundle._validation import as_array, is_int, is_real
 from raybundle.camera import get_camera_model, unproject
+from raybundle.camera.camera import Camera
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _essential_kernels, _homography_kernels
 from raybundle.geometry.epipolar import (
@@ -59,7 +60,6 @@ from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import nearest_rotation
 from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.robust.ransac import RansacOptions, RansacResult, ransac, register_estimator
-from raybundle.types import Camera
 
 __all__ = [
     "EssentialEstimator",

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io._rotation import rotation_from_file
-from raybundle.types import Camera
 
 __all__ = ["LlffPose", "read_llff_poses"]
 

@@ -25,14 +25,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.camera.models import GENERAL_PARAMS, get_camera_model
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io._rotation import rotation_from_file
 from raybundle.io.atomic import atomic_write
 from raybundle.io.images import IMAGE_EXTENSIONS
-from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.types import Camera
+from raybundle.scene.reconstruction import Reconstruction
 
 __all__ = ["NERF_CAMERA_MODELS", "NerfFrame", "camera_to_nerf", "read_transforms_json", "write_transforms_json"]
 

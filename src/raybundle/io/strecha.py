@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io._rotation import rotation_from_file
 from raybundle.io._text import read_lines
-from raybundle.types import Camera
 
 __all__ = ["CAMERA_SUFFIX", "StrechaCamera", "read_strecha_camera", "read_strecha_cameras"]
 
