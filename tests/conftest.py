@@ -1,4 +1,11 @@
-"""Shared fixtures: where the real datasets live (../shared/datasets beside the checkout, read-only)."""
+"""Shared fixtures: the small real data shipped in tests/data, and the optional full datasets of extended tests.
+
+Every default test reads its real data from ``tests/data`` (fixture ``test_data``; each folder has a SOURCE.md),
+or from the sample in ``data/`` (fixture ``repo_data``), so a fresh clone runs the whole default suite without
+skips. Tests that need data too large to ship are marked ``@pytest.mark.extended``; pyproject.toml deselects
+them by default. Run them with ``RAYBUNDLE_DATASETS=/path/to/datasets pytest -m extended``: the fixture
+``datasets`` is that folder, and it is never looked for anywhere else.
+"""
 
 from __future__ import annotations
 
@@ -7,16 +14,48 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
-DATASETS = Path(os.environ.get("RAYBUNDLE_DATASETS", REPO.parent / "shared" / "datasets"))
+TEST_DATA = Path(__file__).resolve().parent / "data"
+DATASETS_ENV = "RAYBUNDLE_DATASETS"
+
+# Property tests: reproducible (a fixed seed per test, no example database written into the checkout) and without
+# per-example deadlines (the first example of a test may include numba compilation).
+settings.register_profile("raybundle", derandomize=True, database=None, deadline=None)
+settings.load_profile("raybundle")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Only extended tests may use the optional ``datasets`` fixture: a default test must run on a fresh clone."""
+    bad = [item.nodeid for item in items if "datasets" in getattr(item, "fixturenames", ())
+           and item.get_closest_marker("extended") is None]
+    if bad:
+        raise pytest.UsageError(f"tests using the 'datasets' fixture must be marked @pytest.mark.extended: {bad}")
+
+
+@pytest.fixture(scope="session")
+def test_data() -> Path:
+    """tests/data: small real files shipped with the repository (see each folder's SOURCE.md)."""
+    return TEST_DATA
+
+
+@pytest.fixture(scope="session")
+def repo_data() -> Path:
+    """data/: the sample data of the README (Unity Hall images and calibration, ladybug-49 as .bz2)."""
+    return REPO / "data"
 
 
 @pytest.fixture(scope="session")
 def datasets() -> Path:
-    if not DATASETS.is_dir():
-        pytest.skip(f"real datasets not found at {DATASETS}")
-    return DATASETS
+    """The full datasets folder named by $RAYBUNDLE_DATASETS, for extended tests only."""
+    value = os.environ.get(DATASETS_ENV, "")
+    if not value:
+        pytest.skip(f"extended test: set {DATASETS_ENV} to the datasets folder")
+    path = Path(value)
+    if not path.is_dir():
+        pytest.fail(f"{DATASETS_ENV}={value} is not a folder")
+    return path
 
 
 def _dense_jacobian(ev, lin) -> np.ndarray:

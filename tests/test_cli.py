@@ -1,7 +1,7 @@
 """Tests for the ``raybundle ba`` command line: exit codes, the iteration table, reports, outputs, bad input.
 
 Most tests call ``raybundle.cli.main`` in-process; one runs the installed console script to check the real exit
-code. Data: the real BAL files in ../shared/datasets/bal (read-only); every output goes under tmp_path.
+code. Data: the real BAL files shipped in tests/data/bal (see its SOURCE.md); every output goes under tmp_path.
 """
 
 from __future__ import annotations
@@ -23,13 +23,9 @@ from raybundle import read_bal
 from raybundle.cli import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, main
 from raybundle.geometry.rotation import rotvec_to_matrix
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "bal"
+DATA = Path(__file__).resolve().parent / "data" / "bal"
 DUBROVNIK = DATA / "dubrovnik-3-7-pre.txt"  # 3 cameras, 7 points, 19 observations
 LADYBUG_SHRINK = DATA / "ladybug-problem-49-7776-pre-shrink-1800.txt"  # 49 cameras, 1800 points, 10863 obs
-
-pytestmark = pytest.mark.skipif(
-    not (DUBROVNIK.is_file() and LADYBUG_SHRINK.is_file()), reason="shared BAL datasets not available"
-)
 
 REPORT_KEYS = (
     "num_cameras", "num_points", "num_observations", "initial_cost", "final_cost", "initial_rms_px",

@@ -217,11 +217,8 @@ def test_factorize_missing_bad_input():
 
 
 @pytest.fixture(scope="module")
-def hotel_w(datasets):
-    path = datasets / "cmu_hotel_tracked_points" / "point_trajectory.mat"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
-    mat = scipy.io.loadmat(path)
+def hotel_w(test_data):
+    mat = scipy.io.loadmat(test_data / "cmu_hotel_tracked_points" / "point_trajectory.mat")
     return np.vstack([mat["Xs"], mat["Ys"]])
 
 

@@ -131,8 +131,8 @@ def _detect_all(paths):
 
 
 @pytest.fixture(scope="module")
-def stereo_left(datasets):
-    folder = datasets / "opencv_samples_chessboard_stereo"
+def stereo_left(test_data):
+    folder = test_data / "opencv_samples_chessboard_stereo"
     paths = sorted(str(p) for p in folder.glob("left*.jpg"))
     corners, used = _detect_all(paths)
     return corners, used, folder
@@ -196,6 +196,9 @@ def test_stereo_left_near_the_reference_calibration(stereo_left):
     assert np.all(rel < 0.02), rel
 
 
+# Extended (RAYBUNDLE_DATASETS=... pytest -m extended): the 16 calibration images are 3.6 MB, not shipped, and
+# fewer do not do: subsets of 5–8 of them land 2–8% from calibration.txt, so the 2% check needs all 16.
+@pytest.mark.extended
 def test_unityhall_against_its_calibration(unityhall):
     corners, used, folder = unityhall
     assert len(corners) == 16, used

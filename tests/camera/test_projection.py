@@ -200,7 +200,7 @@ def test_matches_colmap_formulas(name, rng):
 
 @pytest.mark.parametrize("name", COLMAP_MODELS)
 def test_matches_pycolmap(name, rng):
-    pycolmap = pytest.importorskip("pycolmap")
+    import pycolmap
     camera = random_camera(rng, name)
     points = random_points(rng, 100)
     ref = pycolmap.Camera(model=name, width=WIDTH, height=HEIGHT, params=camera.params)

@@ -26,8 +26,8 @@ def _run(argv):
 
 
 @pytest.fixture(scope="module")
-def inputs(datasets, tmp_path_factory):
-    folder = datasets / "opencv_samples_chessboard_stereo"
+def inputs(test_data, tmp_path_factory):
+    folder = test_data / "opencv_samples_chessboard_stereo"
     images = [str(folder / n) for n in NAMES]
     extra = tmp_path_factory.mktemp("calib_inputs")
     not_image = extra / "notes.jpg"

@@ -40,10 +40,8 @@ def read_ply(path) -> np.ndarray:
     return read(path).points
 
 
-def test_factorize_hotel_writes_outputs(datasets, tmp_path):
-    path = datasets / "cmu_hotel_tracked_points" / "point_trajectory.mat"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
+def test_factorize_hotel_writes_outputs(test_data, tmp_path):
+    path = test_data / "cmu_hotel_tracked_points" / "point_trajectory.mat"
     code, out, err = run("factorize", path, "-o", tmp_path / "out")
     assert code == EXIT_OK, err
     expected = factorize(read_tracks(path).w)

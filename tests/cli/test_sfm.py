@@ -40,7 +40,7 @@ def test_writes_the_model_the_ply_the_picture_and_the_report(unityhall_run):
 
 
 def test_pycolmap_reads_the_model_and_agrees(unityhall_run):
-    pycolmap = pytest.importorskip("pycolmap")
+    import pycolmap
     _, out = unityhall_run
     ours = json.loads((out / "report.json").read_text())["models"][0]
     rec = pycolmap.Reconstruction(str(out / "sparse" / "0"))
@@ -90,8 +90,8 @@ def test_corrupt_image_is_reported_and_skipped(tmp_path, capsys):
     assert report["models"][0]["registered_images"] == 3
 
 
-def test_matches_mode_uses_the_seed_files(tmp_path, datasets):
-    seed = datasets / "wpi_rbe549_p3data_unityhall"
+def test_matches_mode_uses_the_seed_files(tmp_path, test_data):
+    seed = test_data / "wpi_rbe549_p3data_unityhall"
     code = main(["sfm", str(SAMPLE), "-o", str(tmp_path), "--calibration", str(SAMPLE / "calibration.txt"),
                  "--matches", str(seed), "--no-plot", "--quiet"])
     assert code == EXIT_OK
@@ -99,11 +99,11 @@ def test_matches_mode_uses_the_seed_files(tmp_path, datasets):
     assert best["registered_images"] == 5 and best["points"] > 800
 
 
-def test_no_initial_pair_fails_cleanly_and_keeps_the_workspace(tmp_path, capsys, datasets):
+def test_no_initial_pair_fails_cleanly_and_keeps_the_workspace(tmp_path, capsys, test_data):
     images = tmp_path / "images"
     images.mkdir()
     shutil.copyfile(SAMPLE / "1.png", images / "a.png")
-    leuven = sorted((datasets / "opencv_samples_leuven_pair").glob("*.jpg"))[0]
+    leuven = sorted((test_data / "opencv_samples_leuven_pair").glob("*.jpg"))[0]
     shutil.copyfile(leuven, images / "b.jpg")
     code = main(["sfm", str(images), "-o", str(tmp_path / "out"), "--no-plot"])
     assert code == EXIT_FAILURE

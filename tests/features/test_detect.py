@@ -13,8 +13,8 @@ OPTIONS = FeatureOptions(max_num_features=2000)
 
 
 @pytest.fixture(scope="module")
-def image(datasets) -> np.ndarray:
-    return read_image(datasets / "wpi_rbe549_p3data_unityhall" / "images" / "1.png")
+def image(repo_data) -> np.ndarray:
+    return read_image(repo_data / "unityhall" / "1.png")
 
 
 def test_shapes_and_count_bound(image):

@@ -19,11 +19,11 @@ OPTIONS = FeatureOptions(max_num_features=1000)
 
 
 @pytest.fixture
-def images(datasets, tmp_path) -> list[str]:
+def images(repo_data, tmp_path) -> list[str]:
     """Copies of Unity Hall images 1 and 2 (the copies may be modified)."""
     out = []
     for name in ("1.png", "2.png"):
-        shutil.copy(datasets / "wpi_rbe549_p3data_unityhall" / "images" / name, tmp_path / name)
+        shutil.copy(repo_data / "unityhall" / name, tmp_path / name)
         out.append(str(tmp_path / name))
     return out
 

@@ -12,8 +12,8 @@ from raybundle.io.images import read_image
 
 
 @pytest.fixture(scope="module")
-def descriptors(datasets) -> tuple[np.ndarray, np.ndarray]:
-    folder = datasets / "wpi_rbe549_p3data_unityhall" / "images"
+def descriptors(repo_data) -> tuple[np.ndarray, np.ndarray]:
+    folder = repo_data / "unityhall"
     opts = FeatureOptions(max_num_features=2000)
     return tuple(detect_features(read_image(folder / f"{k}.png"), opts).descriptors for k in (1, 2))
 

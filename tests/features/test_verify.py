@@ -30,9 +30,9 @@ FAST = MatchImagesOptions(two_view=TwoViewOptions(max_iterations=1000))
 
 
 @pytest.fixture(scope="module")
-def unity(datasets):
-    folder = datasets / "wpi_rbe549_p3data_unityhall"
-    fs = extract_features([str(folder / "images" / f"{k}.png") for k in (1, 2, 3)], OPTIONS)
+def unity(repo_data):
+    folder = repo_data / "unityhall"
+    fs = extract_features([str(folder / f"{k}.png") for k in (1, 2, 3)], OPTIONS)
     K = np.loadtxt(folder / "calibration.txt")
     cam = Camera("PINHOLE", [K[0, 0], K[1, 1], K[0, 2], K[1, 2]], 800, 600)
     return fs, cam, K
@@ -65,8 +65,8 @@ def test_unity_hall_pair_1_2(unity):
     assert un.num_inliers >= 100
 
 
-def test_leuven_pair_is_calibrated(datasets):
-    folder = datasets / "opencv_samples_leuven_pair"
+def test_leuven_pair_is_calibrated(test_data):
+    folder = test_data / "opencv_samples_leuven_pair"
     lines = (folder / "essential_mat_data.txt").read_text().split("\n")
     K = np.array([[float(v) for v in line.split()] for line in lines[2:5]])
     graph = match_images(extract_features([str(folder / lines[0]), str(folder / lines[1])], OPTIONS),

@@ -148,7 +148,7 @@ def test_8point_does_not_mutate_inputs(rng):
 
 
 def test_8point_matches_opencv(rng):
-    cv2 = pytest.importorskip("cv2")
+    import cv2
     # OpenCV works in single precision internally, so it agrees to about 1e-5 and is no closer to the truth.
     for noise in (0.0, 0.5):
         scene = make_scene(rng, n=60, noise=noise)

@@ -269,7 +269,7 @@ def test_refine_pose_zero_iterations_keeps_start(rng):
 
 
 def test_matches_opencv_solvepnp(rng):
-    cv2 = pytest.importorskip("cv2")
+    import cv2
     s = make_scene(rng, 60, noise_px=1.0)
     Kmat = np.array([[FOCAL, 0.0, CX], [0.0, FOCAL, CY], [0.0, 0.0, 1.0]])
     ok, rvec, tvec = cv2.solvePnP(s["X"], s["uv"], Kmat, None, flags=cv2.SOLVEPNP_ITERATIVE)

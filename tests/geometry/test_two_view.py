@@ -551,12 +551,13 @@ def test_cameras_both_or_neither():
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def test_unity_hall_relative_pose(datasets):
-    cv2 = pytest.importorskip("cv2")
+def test_unity_hall_relative_pose(test_data, repo_data):
+    import cv2
+
     from raybundle.io.matching_txt import read_matching_txt
 
-    folder = datasets / "wpi_rbe549_p3data_unityhall"
-    Kmat = np.loadtxt(folder / "calibration.txt")
+    folder = test_data / "wpi_rbe549_p3data_unityhall"
+    Kmat = np.loadtxt(repo_data / "unityhall" / "calibration.txt")
     cam = Camera("PINHOLE", [Kmat[0, 0], Kmat[1, 1], Kmat[0, 2], Kmat[1, 2]], 800, 600)
     pair = read_matching_txt(folder / "matching1.txt")[(1, 2)]
     assert len(pair) == 672
@@ -575,9 +576,10 @@ def test_unity_hall_relative_pose(datasets):
     assert g.configuration is TwoViewConfiguration.CALIBRATED, g.message
 
 
-def test_leuven_sift_relative_pose(datasets):
-    cv2 = pytest.importorskip("cv2")
-    folder = datasets / "opencv_samples_leuven_pair"
+def test_leuven_sift_relative_pose(test_data):
+    import cv2
+
+    folder = test_data / "opencv_samples_leuven_pair"
     # essential_mat_data.txt: the two image names, then the 3×3 K row by row.
     lines = (folder / "essential_mat_data.txt").read_text().split("\n")
     assert lines[:2] == ["leuvenA.jpg", "leuvenB.jpg"]

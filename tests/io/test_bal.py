@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bz2
+import hashlib
 import pickle
 import time
 from pathlib import Path
@@ -17,10 +18,10 @@ from raybundle.io.bal import read_bal, write_bal
 from raybundle.optim.problem import BundleProblem
 from raybundle.types import Camera, Observations
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "bal"
-LADYBUG = DATA / "ladybug-problem-49-7776-pre.txt"
-DUBROVNIK = DATA / "dubrovnik-3-7-pre.txt"
-needs_data = pytest.mark.skipif(not LADYBUG.is_file(), reason="shared BAL datasets not available")
+# ladybug-49 is the README's sample (data/, bz2-compressed); the Dubrovnik subset is shipped in tests/data/bal.
+LADYBUG = Path(__file__).resolve().parents[2] / "data" / "ladybug-49.txt.bz2"
+LADYBUG_SHA256 = "96ca2845519d89d0727953d983427ab38a42c54991cd4d73e46a4221da3c61b4"  # of the text; see SOURCE.md
+DUBROVNIK = Path(__file__).resolve().parents[1] / "data" / "bal" / "dubrovnik-3-7-pre.txt"
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +33,8 @@ def ladybug() -> BundleProblem:
 
 
 def _raw_bal(path: Path):
-    """Parse a BAL file naively (independently of raybundle) into its raw arrays."""
-    tok = path.read_text().split()
+    """Parse a BAL file (plain or .bz2) naively (independently of raybundle) into its raw arrays."""
+    tok = (bz2.decompress(path.read_bytes()).decode() if path.suffix == ".bz2" else path.read_text()).split()
     c, p, m = (int(t) for t in tok[:3])
     obs = np.array(tok[3 : 3 + 4 * m], dtype=float).reshape(m, 4)
     cams = np.array(tok[3 + 4 * m : 3 + 4 * m + 9 * c], dtype=float).reshape(c, 9)
@@ -72,7 +73,6 @@ def _rms(res: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------------- real files
 
 
-@needs_data
 def test_read_ladybug_counts_and_shapes(ladybug):
     assert (ladybug.num_cameras, ladybug.num_points, ladybug.num_observations) == (49, 7776, 31843)
     assert ladybug.num_images == 49
@@ -87,24 +87,28 @@ def test_read_ladybug_counts_and_shapes(ladybug):
     assert ladybug.observations.image[-1] == 48 and ladybug.observations.point[-1] == 7775
 
 
-@needs_data
-def test_read_ladybug_is_fast():
+def test_ladybug_sample_is_the_bal_file():
+    """data/ladybug-49.txt.bz2 decompresses to BAL's problem-49-7776-pre.txt byte for byte."""
+    assert hashlib.sha256(bz2.decompress(LADYBUG.read_bytes())).hexdigest() == LADYBUG_SHA256
+
+
+def test_read_ladybug_is_fast(tmp_path):
+    text = tmp_path / "ladybug-49.txt"  # time the text parser, not the bz2 decompression
+    text.write_bytes(bz2.decompress(LADYBUG.read_bytes()))
     best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        read_bal(LADYBUG)
-        best = min(best, time.perf_counter() - t0)
+    for _ in range(3):  # CPU time of this process: a busy machine's waiting does not count
+        t0 = time.process_time()
+        read_bal(text)
+        best = min(best, time.process_time() - t0)
     assert best < 0.5, f"reading ladybug-49 took {best:.3f} s"
 
 
-@needs_data
 def test_read_dubrovnik_counts():
     problem = read_bal(DUBROVNIK)
     assert (problem.num_cameras, problem.num_points, problem.num_observations) == (3, 7, 19)
     np.testing.assert_array_equal(problem.observations.xy[0], [-385.99, -387.12])
 
 
-@needs_data
 @pytest.mark.parametrize(
     ("path", "rms", "median"),
     [(LADYBUG, 7.31, 1.48), (DUBROVNIK, 17.06, 11.25)],
@@ -121,7 +125,6 @@ def test_convention_matches_bal_formula(path, rms, median):
     assert np.median(np.linalg.norm(res_ours, axis=1)) == pytest.approx(median, abs=0.005)
 
 
-@needs_data
 def test_points_lie_in_front_of_cameras_in_our_frame(ladybug):
     obs = ladybug.observations
     R = rotvec_to_matrix(ladybug.cam_from_world[obs.image, :3])
@@ -129,7 +132,6 @@ def test_points_lie_in_front_of_cameras_in_our_frame(ladybug):
     assert np.mean(z > 0) > 0.99  # BAL looks down −z; ours looks down +z
 
 
-@needs_data
 def test_reads_bz2_by_suffix_and_by_magic(tmp_path, ladybug):
     packed = bz2.compress(DUBROVNIK.read_bytes())
     for name in ("d.txt.bz2", "d.txt"):  # the second has no .bz2 suffix: detected by the magic bytes
@@ -160,7 +162,6 @@ def _assert_same_problem(a: BundleProblem, b: BundleProblem, rtol: float = 1e-12
         np.testing.assert_array_equal(cb.params, ca.params)
 
 
-@needs_data
 @pytest.mark.parametrize("name", ["out.txt", "out.txt.bz2"])
 def test_round_trip(tmp_path, ladybug, name):
     path = tmp_path / name
@@ -170,7 +171,6 @@ def test_round_trip(tmp_path, ladybug, name):
     assert [p.name for p in tmp_path.iterdir()] == [name]
 
 
-@needs_data
 def test_written_file_reproduces_raw_bal_values(tmp_path):
     write_bal(tmp_path / "d.txt", read_bal(DUBROVNIK))
     ci0, pi0, xy0, cams0, pts0 = _raw_bal(DUBROVNIK)

@@ -11,10 +11,10 @@ from raybundle.io.matching_txt import read_matching_folder, read_matching_txt
 UNITY = "wpi_rbe549_p3data_unityhall"
 
 
-def test_reads_unity_hall_matching1(datasets):
-    pairs = read_matching_txt(datasets / UNITY / "matching1.txt")
+def test_reads_unity_hall_matching1(test_data):
+    pairs = read_matching_txt(test_data / UNITY / "matching1.txt")
     assert set(pairs) == {(1, 2), (1, 3), (1, 4), (1, 5)}
-    lines = (datasets / UNITY / "matching1.txt").read_text().splitlines()[1:]
+    lines = (test_data / UNITY / "matching1.txt").read_text().splitlines()[1:]
     assert sum(int(line.split()[0]) - 1 for line in lines if line.strip()) == sum(len(p) for p in pairs.values())
     first = lines[0].split()  # "2 255 255 255 5.08304 116.978 3 49.0748 166.783"
     p13 = pairs[(1, 3)]
@@ -26,8 +26,8 @@ def test_reads_unity_hall_matching1(datasets):
         assert np.all((p.xy1 >= -1) & (p.xy1 <= 801)) and np.all((p.xy2 >= -1) & (p.xy2 <= 801))
 
 
-def test_reads_the_whole_folder(datasets):
-    pairs = read_matching_folder(datasets / UNITY)
+def test_reads_the_whole_folder(test_data):
+    pairs = read_matching_folder(test_data / UNITY)
     assert all(i < j for i, j in pairs)
     assert {i for i, _ in pairs} == {1, 2, 3, 4}
     assert len(pairs) == 10  # every pair of the five images

@@ -7,8 +7,8 @@ from raybundle.errors import InputError, MissingInputError
 from raybundle.io.middlebury import read_middlebury_par
 
 
-def test_reads_the_temple_cameras(datasets):
-    cams = read_middlebury_par(datasets / "middlebury_templeSparseRing" / "templeSR_par.txt")
+def test_reads_the_temple_cameras(test_data):
+    cams = read_middlebury_par(test_data / "middlebury_templeSparseRing" / "templeSR_par.txt")
     assert len(cams) == 16
     c = cams["templeSR0001.png"]
     np.testing.assert_allclose(c.K[0], [1520.4, 0.0, 302.32])

@@ -62,9 +62,9 @@ def test_opengl_projection_matches_ours(tmp_path):
         np.testing.assert_allclose(np.column_stack([u, v]), ours + 0.5, atol=1e-9)
 
 
-def test_lego_poses_round_trip(datasets, tmp_path):
+def test_lego_poses_round_trip(test_data, tmp_path):
     """Poses of the NeRF lego scene, read into a Reconstruction and written again, come back unchanged."""
-    src = json.loads((datasets / "nerf_synthetic_lego_train" / "transforms_train.json").read_text())
+    src = json.loads((test_data / "nerf_synthetic_lego_train" / "transforms_train.json").read_text())
     w = h = 800
     f = 0.5 * w / np.tan(0.5 * src["camera_angle_x"])
     rec = Reconstruction()

@@ -56,10 +56,8 @@ def test_read_txt(tmp_path):
     check(read_tracks(tmp_path / "t.txt"), w)
 
 
-def test_read_hotel(datasets):
-    path = datasets / "cmu_hotel_tracked_points" / "point_trajectory.mat"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
+def test_read_hotel(test_data):
+    path = test_data / "cmu_hotel_tracked_points" / "point_trajectory.mat"
     tracks = read_tracks(path)
     raw = scipy.io.loadmat(path)
     assert tracks.w.shape == (102, 491) and tracks.complete

@@ -58,8 +58,8 @@ def sparsity(nc, np_, ci, pi):
 
 
 @pytest.fixture(scope="module")
-def scipy_reference(datasets):
-    cams, pts, ci, pi, xy = read_raw_bal(datasets / SHRINK)
+def scipy_reference(test_data):
+    cams, pts, ci, pi, xy = read_raw_bal(test_data / SHRINK)
     x0 = np.concatenate([cams.ravel(), pts.ravel()])
     res = least_squares(bal_residuals, x0, jac_sparsity=sparsity(len(cams), len(pts), ci, pi), x_scale="jac",
                         ftol=1e-4, method="trf", tr_solver="lsmr", args=(len(cams), len(pts), ci, pi, xy))
@@ -67,9 +67,9 @@ def scipy_reference(datasets):
     return initial, res.cost
 
 
-def test_final_cost_within_a_thousandth_of_scipy(datasets, scipy_reference):
+def test_final_cost_within_a_thousandth_of_scipy(test_data, scipy_reference):
     initial, scipy_cost = scipy_reference
-    problem = raybundle.read_bal(datasets / SHRINK)
+    problem = raybundle.read_bal(test_data / SHRINK)
     summary = raybundle.bundle_adjust(problem)
     assert summary.initial_cost == pytest.approx(initial, rel=1e-9)  # the same objective at the same start
     assert summary.termination is raybundle.Termination.CONVERGENCE

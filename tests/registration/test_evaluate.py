@@ -121,9 +121,9 @@ def test_perturbed_images_outliers_and_missing_images():
     assert plain.inlier_mask.sum() == 15 and np.median(plain.center_errors[others]) > 1e-3
 
 
-def test_middlebury_temple_ring(datasets):
+def test_middlebury_temple_ring(test_data):
     """The calibrated Middlebury temple ring as the reference: a known Sim(3) plus 0.1° / 1 mm noise."""
-    path = datasets / TEMPLE
+    path = test_data / TEMPLE
     ref = {}
     for line in path.read_text().splitlines()[1:]:
         w = line.split()

@@ -9,8 +9,8 @@ from raybundle.registration.evaluate import align_and_compare_poses
 from raybundle.sfm.pipeline import SfmOptions, camera_from_calibration, camera_from_prior, reconstruct_images
 
 
-def test_temple_sparse_ring_against_ground_truth(datasets, tmp_path):
-    folder = datasets / "middlebury_templeSparseRing"
+def test_temple_sparse_ring_against_ground_truth(test_data, tmp_path):
+    folder = test_data / "middlebury_templeSparseRing"
     truth = read_middlebury_par(folder / "templeSR_par.txt")
     result = reconstruct_images(list_images(folder), SfmOptions(), workspace=str(tmp_path))
     rec = result.mapping.best
