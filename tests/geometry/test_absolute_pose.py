@@ -125,7 +125,8 @@ def test_planar_scene():
     res = estimate_absolute_pose(X, uv, PINHOLE)
     assert res.success, res.message
     assert np.rad2deg(angle_between(res.cam_from_world.rotation, R)) < 0.5
-    assert precision_recall(res, {"outlier": outlier}) > (0.95, 0.95)
+    precision, recall = precision_recall(res, {"outlier": outlier})
+    assert precision > 0.95 and recall > 0.95, (precision, recall)
 
 
 def test_refine_focal_recovers_focal_from_5_percent_error():
@@ -138,7 +139,8 @@ def test_refine_focal_recovers_focal_from_5_percent_error():
         assert abs(res.focal - FOCAL) / FOCAL < 5e-3
         rot_deg, _ = errors(res, s)
         assert rot_deg < 0.1
-        assert precision_recall(res, s) > (0.99, 0.99)
+        precision, recall = precision_recall(res, s)
+        assert precision > 0.99 and recall > 0.99, (precision, recall)
         fixed = estimate_absolute_pose(s["X"], s["uv"], wrong)
         assert fixed.focal is None and fixed.rms_px > res.rms_px
 
@@ -150,7 +152,8 @@ def test_simple_radial_camera():
     assert res.success, res.message
     rot_deg, centre = errors(res, s)
     assert rot_deg < BANDS[1.0][0] and centre < BANDS[1.0][1]
-    assert precision_recall(res, s) > (0.99, 0.99)
+    precision, recall = precision_recall(res, s)
+    assert precision > 0.99 and recall > 0.99, (precision, recall)
     assert res.rms_px < 1.2 * np.sqrt(2.0)
     ignoring = estimate_absolute_pose(s["X"], s["uv"], PINHOLE)  # the same data, distortion ignored
     assert ignoring.num_inliers < res.num_inliers and ignoring.rms_px > res.rms_px

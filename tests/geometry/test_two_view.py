@@ -444,7 +444,8 @@ def test_two_view_geometry_planar(noise):
     g = estimate_two_view_geometry(s.x1, s.x2, CAMERA, CAMERA)
     assert g.configuration is TwoViewConfiguration.PLANAR, g.message
     assert g.H is not None and g.cam2_from_cam1 is not None
-    assert precision_recall(g.inlier_mask, s.inlier) > (0.95, 0.9)
+    precision, recall = precision_recall(g.inlier_mask, s.inlier)
+    assert precision > 0.95 and recall > 0.9, (precision, recall)
     # The parallax angle ‖t‖/d: baseline 1 over the plane's distance 7 / ‖n‖.
     assert g.median_triangulation_angle_deg == pytest.approx(np.degrees(np.linalg.norm(NORMAL) / 7.0), abs=0.3)
     g = estimate_two_view_geometry(s.x1, s.x2)
@@ -460,7 +461,8 @@ def test_two_view_geometry_pure_rotation_is_panoramic(noise):
     assert g.median_triangulation_angle_deg < 0.3
     np.testing.assert_array_equal(g.cam2_from_cam1.translation, np.zeros(3))
     assert rotation_error_deg(g.cam2_from_cam1.rotation, s.R) < 0.1
-    assert precision_recall(g.inlier_mask, s.inlier) > (0.95, 0.9)
+    precision, recall = precision_recall(g.inlier_mask, s.inlier)
+    assert precision > 0.95 and recall > 0.9, (precision, recall)
 
 
 def test_small_baseline_plane_is_panoramic():
