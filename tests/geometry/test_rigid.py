@@ -172,8 +172,11 @@ def test_invalid_rotation_raises(rotation):
 
 
 def test_rotation_tolerance():
-    tiny = np.eye(3) + 1e-9 * np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    Rigid3(tiny, np.zeros(3))  # within 1e-6: accepted
+    off = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    tiny = np.eye(3) + 1e-9 * off
+    np.testing.assert_array_equal(Rigid3(tiny, np.zeros(3)).rotation, tiny)  # within 1e-6: accepted as given
+    with pytest.raises(ValueError):
+        Rigid3(np.eye(3) + 1e-5 * off, np.zeros(3))  # ‖RᵀR − I‖ ≈ 1e-5: beyond the tolerance
 
 
 @pytest.mark.parametrize("scale", [0.0, -1.0, np.nan, np.inf])

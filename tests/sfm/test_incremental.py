@@ -1,5 +1,7 @@
 """The incremental mapper end to end on seeded synthetic scenes with known cameras."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -46,7 +48,9 @@ def model_poses(rec):
 
 def test_recovers_every_camera_and_the_focal_length():
     cameras, images, matches, truth, true_cam = mapper_input()
+    start = time.perf_counter()
     summary = incremental_mapping(cameras, images, matches)
+    elapsed = time.perf_counter() - start
     rec = summary.best
     assert len(summary.models) == 1 and rec.num_registered_images == len(images)
     assert summary.unregistered == []
@@ -56,8 +60,11 @@ def test_recovers_every_camera_and_the_focal_length():
     assert abs(rec.cameras[1].params[0] / true_cam.params[0] - 1) < 0.01  # focal from a 15 % wrong prior
     assert 0.3 < rec.mean_reprojection_error < 0.8  # noise 0.5 px per coordinate: mean distance ≈ 0.63 px
     assert rec.num_points > 0.8 * 1500
-    for name in ("global BA", "local BA", "registration", "triangulation"):
-        assert summary.seconds[name] >= 0
+    # Every step ran and was timed; the steps are timed one after another, so they add up to no more than the call.
+    assert {"tracks", "initial pair", "registration", "triangulation", "local BA", "global BA",
+            "filtering"} <= summary.seconds.keys()
+    assert all(summary.seconds[name] > 0 for name in ("global BA", "local BA", "registration", "triangulation"))
+    assert sum(summary.seconds.values()) <= elapsed
 
 
 def test_fixed_intrinsics_stay_fixed():
