@@ -222,24 +222,56 @@ def hotel_w(test_data):
     return np.vstack([mat["Xs"], mat["Ys"]])
 
 
+def tomasi_kanade(w: np.ndarray):
+    """The reference, written out with numpy alone: register each row on its mean, truncate the SVD to rank 3
+    (all of Σ into the motion, unlike the code's even split), solve the orthographic constraints |i_f|² = |j_f|² = 1,
+    i_f·j_f = 0 on the 9 entries of L = QQᵀ through the duplication matrix of symmetric 3 × 3 matrices, and take
+    Q = V·√Λ from L's eigendecomposition (not a Cholesky factor). Returns motion (2F, 3), shape (P, 3),
+    translation (2F,), singular values and L's eigenvalues; the result equals the code's up to a rotation."""
+    f = w.shape[0] // 2
+    t = w.mean(axis=1)
+    u, sv, vt = np.linalg.svd(w - t[:, None], full_matrices=False)
+    m_hat, s_hat = u[:, :3] * sv[:3], vt[:3]
+    dup = np.zeros((9, 6))  # vec(L) = dup @ (L00, L01, L02, L11, L12, L22)
+    for k, (a, b) in enumerate([(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]):
+        dup[3 * a + b, k] = dup[3 * b + a, k] = 1.0
+    i, j = m_hat[:f], m_hat[f:]
+    rows = np.vstack([np.einsum("fa,fb->fab", x, y).reshape(f, 9) for x, y in ((i, i), (j, j), (i, j))]) @ dup
+    vech = np.linalg.lstsq(rows, np.r_[np.ones(2 * f), np.zeros(f)], rcond=None)[0]
+    ell = (dup @ vech).reshape(3, 3)
+    lam, vec = np.linalg.eigh(ell)
+    q = vec * np.sqrt(np.clip(lam, 0.0, None))
+    return m_hat @ q, np.linalg.solve(q, s_hat).T, t, sv, lam
+
+
 def test_hotel_rank3_fit(hotel_w):
     res = factorize(hotel_w)
-    print(f"hotel: residual RMS {res.residual_rms_px:.4f} px, singular values {res.singular_values[:5]}")
-    # Measured 3.2647 px (2D RMS; 2.308 px per coordinate; numpy's own rank-3 SVD truncation gives the same to
-    # 1e-15, see benchmarks/results/factorization.md). A few bad tracks dominate it (one is off by up to 116 px;
-    # without the 10 worst the refit gives 0.87 px) and perspective adds the rest, while the median point fits to
-    # 0.55 px. The band allows other BLAS rounding and nothing else: a wrong registration or a lost row gives
-    # tens of pixels.
-    assert 3.2 < res.residual_rms_px < 3.33
-    err = np.hypot(*(hotel_w - res.reproject()).reshape(2, 51, 491))
-    assert np.median(err) < 0.7
-    sv = res.singular_values
-    assert sv[2] > 0.03 * sv[0] and sv[2] > 1.5 * sv[3]  # measured 0.050 and 1.90: a real third dimension
+    motion, shape, t, sv, lam = tomasi_kanade(hotel_w)
+    f, p = 51, 491
+    assert np.all(lam > 0)  # L is positive definite: no fallback in the reference either
     assert not res.used_pd_fallback
-    assert np.all(np.abs(res.scales - 1) < 0.02)  # orthonormal rows reached; measured within 0.7%
-    extent = np.linalg.svd(res.shape - res.shape.mean(axis=0), compute_uv=False)
+    # The residual is what the rank-3 truncation drops: the reference's model against the input W, and its
+    # singular values. A few bad tracks dominate it (one is off by up to 116 px; without the 10 worst the refit
+    # gives 0.87 px) and perspective adds the rest (3.26 px measured), while the median point fits to 0.55 px.
+    ref_model = motion @ shape.T + t[:, None]
+    ref_rms = np.sqrt(np.sum((hotel_w - ref_model) ** 2) / (f * p))
+    assert ref_rms == pytest.approx(np.sqrt(np.sum(sv[3:] ** 2) / (f * p)), rel=1e-9)
+    assert res.residual_rms_px == pytest.approx(ref_rms, rel=1e-9)
+    np.testing.assert_allclose(res.singular_values, sv, rtol=1e-9)
+    np.testing.assert_allclose(res.reproject(), ref_model, rtol=0, atol=1e-8)
+    # The metric upgrade: the same shape and motion as the reference's, up to one rotation (or reflection).
+    q, _ = orthogonal_procrustes(res.shape, shape)
+    np.testing.assert_allclose(res.shape @ q, shape, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.vstack([res.rows_i, res.rows_j]) @ q, motion, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(res.translation, t.reshape(2, f).T, rtol=0, atol=1e-9)
+    err = np.hypot(*(hotel_w - ref_model).reshape(2, f, p))
+    assert np.median(err) < 0.7
+    assert sv[2] > 0.03 * sv[0] and sv[2] > 1.5 * sv[3]  # measured 0.050 and 1.90: a real third dimension
+    # Orthographic rows reached: measured within 1% of unit length (the constraints are met in least squares).
+    assert np.all(np.abs(np.linalg.norm(motion, axis=1) - 1) < 0.02)
+    extent = np.linalg.svd(shape - shape.mean(axis=0), compute_uv=False)
     assert extent[2] > 0.3 * extent[0]  # a house, not a flat card: measured 0.50
-    assert np.ptp(res.shape, axis=0).max() < 1000  # the image is 512 px wide; no blow-up along the depth
+    assert np.ptp(shape, axis=0).max() < 1000  # the image is 512 px wide; no blow-up along the depth
     # Planar facets: frame 0 looks at a corner of the model house, so the points left and right of the centre lie
     # near two walls. Fit a plane to the closest 80% of each half; the right wall is flat to a few pixels (median
     # 4.1 px measured) and the walls meet at 79° (a right angle in the model, bent by the perspective the affine
@@ -256,11 +288,18 @@ def test_hotel_rank3_fit(hotel_w):
 
 
 def test_hotel_missing_data(hotel_w):
-    full = factorize(hotel_w)
+    motion, shape, t, *_ = tomasi_kanade(hotel_w)
     mask = np.random.default_rng(0).random((51, 491)) >= 0.3
-    res = factorize_missing(np.where(np.vstack([mask, mask]), hotel_w, np.nan), mask)
+    obs = np.vstack([mask, mask])
+    res = factorize_missing(np.where(obs, hotel_w, np.nan), mask)
     assert res.converged
-    # Fewer observations per unknown, so the fit comes closer to them than on the complete data (measured 3.12).
-    assert 2.9 < res.residual_rms_px < full.residual_rms_px
-    err, _ = aligned_error(res.shape, full.shape)
+    # The residual over the observed entries only, recomputed from the returned motion, shape and translation.
+    model = np.vstack([res.rows_i, res.rows_j]) @ res.shape.T + res.translation.T.reshape(-1, 1)
+    rms = np.sqrt(np.sum(np.where(obs, hotel_w - model, 0.0) ** 2) / mask.sum())
+    assert res.residual_rms_px == pytest.approx(rms, rel=1e-9)
+    # ALS minimises exactly that error over rank-3 affine models, and the complete-data reference is one of them:
+    # it must do at least as well on the observed entries (measured 3.12 against 3.16), and not absurdly better.
+    ref = np.sqrt(np.sum(np.where(obs, hotel_w - motion @ shape.T - t[:, None], 0.0) ** 2) / mask.sum())
+    assert 0.9 * ref < res.residual_rms_px <= ref
+    err, _ = aligned_error(res.shape, shape)
     assert err < 3.0  # px, on a shape ~400 px across (measured 1.9)
