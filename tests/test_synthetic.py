@@ -263,9 +263,9 @@ def test_check_accepts_defaults():
 
 
 def test_large_problem_is_fast():
-    start = time.perf_counter()
+    start = time.process_time()  # CPU time: a busy machine's waiting does not count
     scene = make_problem(num_cameras=1000, num_points=100_000, seed=11)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     p = scene.problem
     assert p.num_images == 1000 and p.num_points == 100_000
     assert 300_000 < p.num_observations < 800_000
