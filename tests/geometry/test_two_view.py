@@ -401,7 +401,8 @@ def test_two_view_geometry_planar(noise):
     g = estimate_two_view_geometry(s.x1, s.x2, CAMERA, CAMERA)
     assert g.configuration is TwoViewConfiguration.PLANAR, g.message
     assert g.H is not None and g.cam2_from_cam1 is not None
-    assert precision_recall(g.inlier_mask, s.inlier) > (0.95, 0.9)
+    precision, recall = precision_recall(g.inlier_mask, s.inlier)
+    assert precision > 0.95 and recall > 0.9, (precision, recall)
     # The parallax angle ‖t‖/d: baseline 1 over the plane's distance 7 / ‖n‖.
     assert g.median_triangulation_angle_deg == pytest.approx(np.degrees(np.linalg.norm(NORMAL) / 7.0), abs=0.3)
     g = estimate_two_view_geometry(s.x1, s.x2)
@@ -417,7 +418,8 @@ def test_two_view_geometry_pure_rotation_is_panoramic(noise):
     assert g.median_triangulation_angle_deg < 0.3
     np.testing.assert_array_equal(g.cam2_from_cam1.translation, np.zeros(3))
     assert rotation_error_deg(g.cam2_from_cam1.rotation, s.R) < 0.1
-    assert precision_recall(g.inlier_mask, s.inlier) > (0.95, 0.9)
+    precision, recall = precision_recall(g.inlier_mask, s.inlier)
+    assert precision > 0.95 and recall > 0.9, (precision, recall)
 
 
 def test_small_baseline_plane_is_panoramic():
@@ -508,12 +510,13 @@ def test_cameras_both_or_neither():
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def test_unity_hall_relative_pose(datasets):
-    cv2 = pytest.importorskip("cv2")
+def test_unity_hall_relative_pose(test_data, repo_data):
+    import cv2
+
     from raybundle.io.matching_txt import read_matching_txt
 
-    folder = datasets / "wpi_rbe549_p3data_unityhall"
-    Kmat = np.loadtxt(folder / "calibration.txt")
+    folder = test_data / "wpi_rbe549_p3data_unityhall"
+    Kmat = np.loadtxt(repo_data / "unityhall" / "calibration.txt")
     cam = Camera("PINHOLE", [Kmat[0, 0], Kmat[1, 1], Kmat[0, 2], Kmat[1, 2]], 800, 600)
     pair = read_matching_txt(folder / "matching1.txt")[(1, 2)]
     assert len(pair) == 672
@@ -532,9 +535,10 @@ def test_unity_hall_relative_pose(datasets):
     assert g.configuration is TwoViewConfiguration.CALIBRATED, g.message
 
 
-def test_leuven_sift_relative_pose(datasets):
-    cv2 = pytest.importorskip("cv2")
-    folder = datasets / "opencv_samples_leuven_pair"
+def test_leuven_sift_relative_pose(test_data):
+    import cv2
+
+    folder = test_data / "opencv_samples_leuven_pair"
     # essential_mat_data.txt: the two image names, then the 3×3 K row by row.
     lines = (folder / "essential_mat_data.txt").read_text().split("\n")
     assert lines[:2] == ["leuvenA.jpg", "leuvenB.jpg"]
