@@ -1,4 +1,4 @@
-"""Tests for raybundle.progress.Progress: the terminal bar and the every-10 % log lines."""
+"""Tests for raybundle.progress.Progress: the tqdm bar behind the stages' ``progress(done, total)`` calls."""
 
 from __future__ import annotations
 
@@ -14,15 +14,17 @@ class _Tty(io.StringIO):
         return True
 
 
-def test_log_stream_prints_every_tenth():
+def test_log_stream_redraws_every_tenth():
     out = io.StringIO()
     with Progress(40, "features", stream=out) as bar:
         for k in range(1, 41):
             bar(k, 40)
-    lines = out.getvalue().splitlines()
-    assert len(lines) == 11  # the first step, then 10 %, 20 %, ..., 100 %
-    assert lines[-1].startswith("features [") and " 40/40 " in lines[-1]
-    assert "#" * 30 in lines[-1]
+        assert bar.done == 40 and bar.total == 40
+    draws = [d for d in out.getvalue().replace("\n", "\r").split("\r") if d]
+    # The opening draw, one per tenth (4 steps) and the closing one: not one per call.
+    assert 10 <= len(draws) <= 13
+    assert draws[-1].startswith("features: 100%") and "40/40" in draws[-1]
+    assert out.getvalue().endswith("\n")
 
 
 def test_terminal_redraws_one_line():
@@ -31,8 +33,19 @@ def test_terminal_redraws_one_line():
         bar.advance()
         bar.advance(2)
     text = out.getvalue()
-    assert text.count("\r") == 2 and text.endswith("\n") and text.count("\n") == 1
+    assert text.count("\n") == 1 and text.endswith("\n")
     assert "3/3" in text
+
+
+def test_total_can_change_and_close_is_idempotent():
+    out = io.StringIO()
+    bar = Progress(5, "pairs", stream=out)
+    bar(2, 10)
+    assert bar.total == 10 and bar.done == 2
+    bar.close()
+    bar.close()
+    bar(7)  # after close: ignored, no error
+    assert bar.done == 2 and out.getvalue().count("\n") == 1
 
 
 def test_disabled_and_bad_input():
@@ -42,7 +55,3 @@ def test_disabled_and_bad_input():
     assert out.getvalue() == ""
     with pytest.raises(ValueError):
         Progress(-1)
-    empty = io.StringIO()
-    with Progress(0, stream=empty):
-        pass
-    assert "0/0" in empty.getvalue()

@@ -1,18 +1,19 @@
-"""A small text progress bar on standard error, for per-image work (no dependency beyond the standard library).
+"""Progress bars for per-image and per-pair work, drawn by tqdm.
 
-On a terminal it redraws one line (``label [#####     ] 12/40  3.1 s``); otherwise (a log file, a CI job) it
-prints a line at every further 10 % so that logs stay short.
+The stages report progress through a plain callable, ``progress(done, total)``, so that they depend on no
+progress library; ``Progress`` adapts that call to a tqdm bar. On a terminal tqdm redraws one line; when the stream
+is not a terminal (a log file, a CI job) the bar is redrawn only when the count has moved by a tenth of the total,
+so that logs stay short.
 """
 
 from __future__ import annotations
 
 import sys
-import time
 from typing import TextIO
 
-__all__ = ["Progress"]
+from tqdm import tqdm
 
-_WIDTH = 30
+__all__ = ["Progress"]
 
 
 class Progress:
@@ -25,60 +26,42 @@ class Progress:
     def __init__(self, total: int, label: str = "", enabled: bool = True, stream: TextIO | None = None) -> None:
         if int(total) < 0:
             raise ValueError(f"total must be >= 0, got {total}")
-        self.total = int(total)
-        self.label = label
-        self.enabled = bool(enabled)
-        self.stream = sys.stderr if stream is None else stream
-        self.done = 0
-        self._start = time.perf_counter()
-        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._last_decile = -1
+        stream = sys.stderr if stream is None else stream
+        tty = bool(getattr(stream, "isatty", lambda: False)())
+        total = int(total)
+        # Off a terminal, tqdm's time-based refresh would redraw at every update; miniters at a tenth of the total
+        # (and no time limit) redraws about ten times instead.
+        self._bar = tqdm(total=total, desc=label or None, file=stream, disable=not enabled, leave=True,
+                         dynamic_ncols=tty, ascii=not tty, mininterval=0.1 if tty else 0.0,
+                         miniters=None if tty else max(1, total // 10), smoothing=0.3)
         self._closed = False
 
+    @property
+    def total(self) -> int:
+        return int(self._bar.total or 0)
+
+    @property
+    def done(self) -> int:
+        return int(self._bar.n)
+
     def __call__(self, done: int, total: int | None = None) -> None:
-        if total is not None:
-            self.total = int(total)
-        self.done = int(done)
-        self._draw()
+        if self._closed:
+            return
+        if total is not None and int(total) != self._bar.total:
+            self._bar.total = int(total)
+        self._bar.update(int(done) - self._bar.n)
 
     def advance(self, n: int = 1) -> None:
         self(self.done + n)
 
     def close(self) -> None:
-        """End the bar's line (terminal) or print the final count when it was not printed yet (log)."""
-        if self._closed:
-            return
-        self._closed = True
-        if not self.enabled:
-            return
-        if self._tty:
-            self.stream.write("\n")
-        elif self._last_decile < 10:
-            self.stream.write(self._line() + "\n")
-        self.stream.flush()
+        """End the bar's line, printing the final count."""
+        if not self._closed:
+            self._closed = True
+            self._bar.close()
 
     def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    def _line(self) -> str:
-        frac = self.done / self.total if self.total else 1.0
-        filled = round(_WIDTH * min(frac, 1.0))
-        head = f"{self.label} " if self.label else ""
-        return (f"{head}[{'#' * filled}{' ' * (_WIDTH - filled)}] {self.done}/{self.total}"
-                f"  {time.perf_counter() - self._start:.1f} s")
-
-    def _draw(self) -> None:
-        if not self.enabled or self._closed:
-            return
-        if self._tty:
-            self.stream.write("\r" + self._line())
-            self.stream.flush()
-            return
-        decile = int(10 * self.done / self.total) if self.total else 10
-        if decile > self._last_decile:
-            self._last_decile = decile
-            self.stream.write(self._line() + "\n")
-            self.stream.flush()
