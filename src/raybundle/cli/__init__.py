@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
+from raybundle._version import __version__
 from raybundle.cli import align, ba, calibrate, factorize, sfm
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail
 
@@ -26,7 +27,7 @@ SUBCOMMANDS: dict[str, Callable] = {
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="raybundle", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version="raybundle 0.1.0")
+    parser.add_argument("--version", action="version", version=f"raybundle {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in SUBCOMMANDS.values():
         add(sub)
