@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
+from raybundle.features import _match_kernels as kern
 from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors
-from raybundle.features.match import MatchOptions, match_descriptors
+from raybundle.features.match import (
+    _PREFILTER_MIN_SIZE,
+    MatchOptions,
+    PreparedDescriptors,
+    descriptor_basis,
+    match_descriptors,
+    match_prepared,
+)
 from raybundle.io.images import read_image
 
 
@@ -136,6 +146,108 @@ def test_bad_input():
     with pytest.raises(TypeError):
         match_descriptors(a, a, {"ratio": 0.8})
     for opts in (dict(ratio=0), dict(ratio=1.5), dict(mutual="yes"), dict(max_distance=-1), dict(block_size=0),
-                 dict(block_size=2.0)):
+                 dict(block_size=2.0), dict(prefilter_dim=-1), dict(prefilter_dim=2.0), dict(prefilter_candidates=0)):
         with pytest.raises(ValueError):
             MatchOptions(**opts).check()
+
+
+# --- The projected prefilter: the brute-force matches, found faster --------------------------------------------
+
+SAMPLE = Path(__file__).resolve().parents[2] / "data" / "unityhall"
+
+
+@pytest.fixture(scope="module")
+def sample_descriptors() -> tuple[np.ndarray, np.ndarray]:
+    """RootSIFT of two Unity Hall photographs at the default options (~3000 keypoints each: large enough for
+    the prefilter to run)."""
+    return tuple(detect_features(read_image(SAMPLE / f"{k}.png")).descriptors for k in (1, 2))
+
+
+def _pairs(m: np.ndarray) -> set[tuple[int, int]]:
+    return set(map(tuple, m.tolist()))
+
+
+def test_prefilter_agrees_with_opencv_brute_force(sample_descriptors):
+    """cv2.BFMatcher knnMatch(k=2) + ratio + cross-check is the reference; the prefilter must run here."""
+    d1, d2 = sample_descriptors
+    assert min(len(d1), len(d2)) >= _PREFILTER_MIN_SIZE
+    ours = _pairs(match_descriptors(d1, d2))
+    ref = _opencv(d1, d2, 0.8, True)
+    assert len(ref) > 300
+    assert len(ours & ref) >= 0.99 * len(ref) and len(ours & ref) >= 0.99 * len(ours)
+
+
+@pytest.mark.parametrize("opts", [dict(), dict(ratio=0.6), dict(ratio=0.95), dict(ratio=1.0), dict(mutual=False),
+                                  dict(ratio=1.0, mutual=False), dict(max_distance=0.5)])
+def test_prefilter_equals_brute_force(sample_descriptors, opts):
+    d1, d2 = sample_descriptors
+    exact = match_descriptors(d1, d2, MatchOptions(prefilter_dim=0, **opts))
+    np.testing.assert_array_equal(match_descriptors(d1, d2, MatchOptions(**opts)), exact)
+
+
+@pytest.mark.parametrize("dim, candidates", [(4, 1), (8, 2), (64, 3), (32, 30)])
+def test_weak_bounds_fall_back_to_exact_search(sample_descriptors, dim, candidates):
+    """Few dimensions or candidates leave most rows and matches to the exact fallbacks (and with 4 dimensions the
+    projected ranges hold too many pairs, so the brute-force fallback runs); the matches stay the same."""
+    d1, d2 = sample_descriptors
+    exact = match_descriptors(d1, d2, MatchOptions(prefilter_dim=0))
+    got = match_descriptors(d1, d2, MatchOptions(prefilter_dim=dim, prefilter_candidates=candidates))
+    np.testing.assert_array_equal(got, exact)
+
+
+def test_prefilter_on_unnormalised_descriptors(sample_descriptors):
+    """Raw-SIFT-like scale 512: the rounding allowance scales with the norms."""
+    d1, d2 = (d * 512 for d in sample_descriptors)
+    np.testing.assert_array_equal(match_descriptors(d1, d2), match_descriptors(d1, d2, MatchOptions(prefilter_dim=0)))
+
+
+def test_prefilter_with_duplicates(sample_descriptors):
+    """Repeated rows on both sides. The prefilter breaks exact ties towards the lower row (its exact distances are
+    per pair in float64); the brute-force product may not (BLAS can round two equal rows of a block differently),
+    so the two agree up to such ties."""
+    d1, d2 = sample_descriptors
+    n = len(d1)
+    a = np.vstack([d1, d1[:200]])
+    b = np.vstack([d2[:1500], d1[100:300], d2[1500:]])
+    got, exact = _pairs(match_descriptors(a, b)), _pairs(match_descriptors(a, b, MatchOptions(prefilter_dim=0)))
+    same_row = {(i % n, j) for i, j in exact}  # a copy winning the tie is the same match
+    assert len(got & same_row) >= 0.99 * max(len(got), len(exact))
+    assert {(100 + t, 1500 + t) for t in range(200)} <= got  # copied rows match their copies...
+    assert all(i < n for i, _ in got)  # ...and a repeated query never wins the tie
+
+
+def test_prepared_sets_share_a_basis(sample_descriptors):
+    d1, d2 = sample_descriptors
+    basis = descriptor_basis([d1, d2])
+    assert basis.shape == (128, 32) and basis.dtype == np.float32
+    np.testing.assert_allclose(basis.T @ basis, np.eye(32), atol=1e-5)
+    p1, p2 = PreparedDescriptors.of(d1, basis), PreparedDescriptors.of(d2, basis)
+    np.testing.assert_array_equal(match_prepared(p1, p2, MatchOptions()), match_descriptors(d1, d2))
+    # Projected distances never exceed the true ones (the bound everything rests on).
+    exact = np.sum((d1[:50, None] - d2[None, :400]) ** 2, axis=2)
+    proj = np.sum((p1.proj[:50, None] - p2.proj[None, :400]) ** 2, axis=2)
+    assert np.all(proj <= exact + 1e-5) and np.mean(proj) > 0.5 * np.mean(exact)
+    assert descriptor_basis([d1], MatchOptions(prefilter_dim=0)) is None
+    assert descriptor_basis([d1[:, :16]]) is None  # no fewer dimensions to project on
+
+
+@pytest.mark.parametrize("m", [3, 255, 256, 700])
+def test_scan_block_against_numpy(m):
+    """Per row the k smallest values and their columns (ties: lower column), per column the two smallest."""
+    rng = np.random.default_rng(m)
+    G = rng.integers(0, 40, (37, m)).astype(np.float32)  # many exact ties
+    pa2 = rng.integers(0, 4, 37).astype(np.float32)
+    pb2 = rng.integers(0, 4, m).astype(np.float32)
+    k = 5
+    top_val, top_idx = np.empty((37, k), np.float32), np.empty((37, k), np.int64)
+    c1, c2 = np.full(m, kern.BIG, np.float32), np.full(m, kern.BIG, np.float32)
+    kern.scan_block(G, pa2, pb2, top_val, top_idx, c1, c2, True)
+    v = (G + pb2) + pa2[:, None]
+    order = np.argsort(v, axis=1, kind="stable")[:, :k]
+    kk = min(k, m)
+    np.testing.assert_array_equal(top_idx[:, :kk], order[:, :kk])
+    np.testing.assert_array_equal(top_val[:, :kk], np.take_along_axis(v, order, 1)[:, :kk])
+    assert np.all(top_idx[:, kk:] == -1)
+    s = np.sort(v, axis=0)
+    np.testing.assert_array_equal(c1, s[0])
+    np.testing.assert_array_equal(c2, s[1])

@@ -22,7 +22,7 @@ from raybundle._validation import as_array, check_indices
 from raybundle.features._parallel import check_num_workers, process_pool
 from raybundle.features.detect import Keypoints
 from raybundle.features.extract import FeatureSet
-from raybundle.features.match import MatchOptions, match_descriptors
+from raybundle.features.match import MatchOptions, PreparedDescriptors, descriptor_basis, match_prepared
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import (
     TwoViewConfiguration,
@@ -150,7 +150,8 @@ def match_images(
 ) -> MatchGraph:
     """Match and verify every pair: pairs (P, 2) image indices -> ``MatchGraph``.
 
-    Each pair is put in order (i < j) and matched by ``match_descriptors`` (here, where BLAS uses every core);
+    Each pair is put in order (i < j) and matched as by ``match_descriptors`` (here, where BLAS uses every core;
+    each image's descriptors are prepared once, projected on one basis of the whole set);
     pairs with at least ``options.min_num_matches`` matches are verified by ``estimate_two_view_geometry``, in
     ``num_workers`` processes while matching goes on (1: here). cameras: as for ``verify_pairs``; e.g.
     ``features.cameras()`` (EXIF priors). progress: ``progress(done, total)`` after each verified pair.
@@ -171,9 +172,12 @@ def match_images(
         raise ValueError("pairs holds a pair twice")
     cams = _cameras_of(cameras, n)
     num_workers = check_num_workers(num_workers)
+    used = np.unique(ordered)
+    basis = descriptor_basis([keypoints[k].descriptors for k in used], opts.match) if len(ordered) else None
+    prepared = {int(k): PreparedDescriptors.of(keypoints[k].descriptors, basis) for k in used}
     with _Runner(num_workers, len(ordered), progress) as run:
         for i, j in ordered.tolist():
-            m = match_descriptors(keypoints[i].descriptors, keypoints[j].descriptors, opts.match)
+            m = match_prepared(prepared[i], prepared[j], opts.match)
             if len(m) < opts.min_num_matches:
                 run.add((i, j), _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"))
                 continue
