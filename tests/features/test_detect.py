@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -21,7 +23,7 @@ def test_shapes_and_count_bound(image):
     kp = detect_features(image, OPTIONS)
     assert isinstance(kp, Keypoints)
     n = len(kp)
-    assert 1000 < n <= 2000  # the image has about 2040 SIFT keypoints at the default thresholds
+    assert n == 2000  # the image has about 3200 SIFT keypoints at the default thresholds
     assert kp.xy.shape == (n, 2) and kp.xy.dtype == np.float64
     assert kp.scale.shape == (n,) and kp.orientation.shape == (n,)
     assert kp.descriptors.shape == (n, 128) and kp.descriptors.dtype == np.float32
@@ -122,3 +124,99 @@ def test_cache_key_changes_with_options():
     assert FeatureOptions().cache_key() == FeatureOptions().cache_key()
     assert FeatureOptions().cache_key() != FeatureOptions(upright=True).cache_key()
     assert FeatureOptions().cache_key() != FeatureOptions(max_num_features=100).cache_key()
+
+
+# --- COLMAP-like thresholds, the adaptive threshold, detection on a shrunk copy ----------------------------------
+
+SAMPLE = Path(__file__).resolve().parents[2] / "data" / "unityhall"
+
+
+@pytest.fixture(scope="module")
+def sample() -> np.ndarray:
+    return read_image(SAMPLE / "1.png")
+
+
+def _set(kp: Keypoints) -> set:
+    return {tuple(np.round(v, 3)) for v in np.column_stack([kp.xy, kp.scale, kp.orientation])}
+
+
+def test_defaults_follow_colmap():
+    o = FeatureOptions()
+    # COLMAP: peak_threshold 0.02 / octave_resolution on [0, 1] intensities; OpenCV divides by nOctaveLayers.
+    assert o.num_octave_layers == 3 and o.peak_threshold / o.num_octave_layers == pytest.approx(0.02 / 3)
+    assert o.edge_threshold == 10 and o.max_num_features == 8192 and o.max_image_size == 3200
+
+
+def test_one_pass_equals_detect_then_compute(sample):
+    """detectAndCompute with OpenCV's own cut gives the strongest keypoints and the descriptors that a separate
+    compute() would."""
+    kp = detect_features(sample, FeatureOptions(max_num_features=1500, root_sift=False))
+    sift = cv2.SIFT_create(contrastThreshold=0.02, enable_precise_upscale=True)
+    ref = sorted(sift.detect(sample, None), key=lambda k: -k.response)[:1500]
+    ref, desc = sift.compute(sample, ref)
+    assert len(kp) == 1500
+    angles = np.degrees(kp.orientation)
+    ours = {(round(x, 3), round(y, 3), round(a % 360, 2)): d
+            for (x, y), a, d in zip(kp.xy, angles, kp.descriptors, strict=True)}
+    hits = 0
+    for k, d in zip(ref, desc, strict=True):
+        mine = ours.get((round(k.pt[0], 3), round(k.pt[1], 3), round(k.angle % 360, 2)))
+        if mine is not None:
+            hits += 1
+            np.testing.assert_allclose(mine, d / np.linalg.norm(d), atol=1e-6)
+    assert hits >= 1490  # the same up to ties in response at the cut
+
+
+def test_adaptive_threshold_on_low_contrast(sample):
+    """A quarter of the contrast: too few keypoints at 0.02, so the threshold halves until there are enough, and
+    the keypoints are the ones a detection at that threshold gives."""
+    dim = (sample.astype(np.float32) * 0.25 + 96).astype(np.uint8)
+    fixed = detect_features(dim, FeatureOptions(min_num_features=0))
+    assert len(fixed) < 1500
+    adaptive = detect_features(dim, FeatureOptions(min_num_features=1500))
+    assert len(adaptive) >= 1500
+    chosen = next(t for t in (0.01, 0.005, 0.0025)
+                  if len(detect_features(dim, FeatureOptions(peak_threshold=t, min_num_features=0))) >= 1500)
+    direct = detect_features(dim, FeatureOptions(peak_threshold=chosen, min_num_features=0))
+    assert _set(adaptive) == _set(direct)
+    np.testing.assert_allclose(adaptive.descriptors, direct.descriptors, atol=1e-6)
+    # The floor bounds the lowering: never below min_peak_threshold.
+    floor = detect_features(dim, FeatureOptions(min_num_features=10 ** 6, min_peak_threshold=0.01))
+    assert _set(floor) == _set(detect_features(dim, FeatureOptions(peak_threshold=0.01, min_num_features=0)))
+    # Upright takes the same route.
+    up = detect_features(dim, FeatureOptions(min_num_features=1500, upright=True))
+    assert len(up) >= 1500 and np.all(up.orientation == 0)
+
+
+def test_max_image_size_maps_keypoints_to_full_resolution(sample):
+    h, w = sample.shape
+    shrunk = cv2.resize(sample, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    kp = detect_features(sample, FeatureOptions(max_image_size=w // 2))
+    ref = detect_features(shrunk, FeatureOptions(max_image_size=None))
+    np.testing.assert_allclose(kp.xy, (ref.xy + 0.5) * 2 - 0.5, atol=1e-9)
+    np.testing.assert_allclose(kp.scale, ref.scale * 2)
+    np.testing.assert_array_equal(kp.descriptors, ref.descriptors)
+    assert len(detect_features(sample, FeatureOptions(max_image_size=w))) > len(kp)  # no shrinking at the limit
+
+
+def test_max_image_size_keeps_the_pixel_convention(sample):
+    """Each pixel doubled into 2 × 2 and detected at the original size: area averaging gives back the original, so
+    the keypoints are the original's, at x_big = 2x + 0.5 (the centre of the top-left pixel at 0)."""
+    w = sample.shape[1]
+    big = np.repeat(np.repeat(sample, 2, axis=0), 2, axis=1)
+    kp = detect_features(big, FeatureOptions(max_image_size=w))
+    ref = detect_features(sample)
+    np.testing.assert_allclose(kp.xy, 2 * ref.xy + 0.5, atol=1e-9)
+    np.testing.assert_allclose(kp.scale, 2 * ref.scale)
+    np.testing.assert_array_equal(kp.descriptors, ref.descriptors)
+
+
+def test_new_options_are_checked_and_keyed():
+    for bad in (dict(min_num_features=-1), dict(min_num_features=1.5), dict(max_image_size=0),
+                dict(max_image_size=100.0), dict(min_peak_threshold=0), dict(min_peak_threshold=float("inf"))):
+        with pytest.raises(ValueError):
+            FeatureOptions(**bad).check()
+    keys = {FeatureOptions(**o).cache_key() for o in (dict(), dict(max_image_size=1600), dict(max_image_size=None),
+                                                       dict(min_num_features=0), dict(peak_threshold=0.04),
+                                                       dict(min_peak_threshold=0.005))}
+    assert len(keys) == 6
