@@ -128,3 +128,89 @@ def test_bad_input_exits_2_with_a_message(tmp_path, capsys, case):
     err = capsys.readouterr().err
     assert {"missing folder": "no such folder", "one image": "need at least two",
             "bad calibration": "K.txt:2"}[case] in err
+
+
+# --- Options users reach for: presets, SIFT, image size, one camera ----------------------------------------------
+
+def _parse(*extra):
+    from raybundle.cli import build_parser
+
+    return build_parser().parse_args(["sfm", str(SAMPLE), "-o", "out", *extra])
+
+
+def test_presets_and_explicit_options_override_them():
+    from raybundle.cli.sfm import PRESET_NAMES, sfm_options
+    from raybundle.features.detect import FeatureOptions
+    from raybundle.sfm.pipeline import PRESETS
+
+    assert set(PRESET_NAMES) == set(PRESETS)
+    default = sfm_options(_parse())
+    assert default.feature_options() == FeatureOptions() and default.shared_camera is None
+    fast = sfm_options(_parse("--preset", "fast"))
+    assert fast.features.max_num_features == 4096 and fast.features.max_image_size == 1600
+    assert fast.mapper.local_ba_max_iterations < default.mapper.local_ba_max_iterations
+    accurate = sfm_options(_parse("--preset", "accurate"))
+    assert accurate.features.max_num_features == 16384 and accurate.features.peak_threshold == 0.01
+    assert accurate.mapper.global_ba_max_iterations > default.mapper.global_ba_max_iterations
+    mixed = sfm_options(_parse("--preset", "fast", "--max-features", "5000", "--upright", "--single-camera",
+                               "--sift-octave-layers", "4", "--sift-peak-threshold", "0.03",
+                               "--sift-edge-threshold", "12", "--max-image-size", "0"))
+    f = mixed.feature_options()
+    assert (f.max_num_features, f.num_octave_layers, f.peak_threshold, f.edge_threshold) == (5000, 4, 0.03, 12.0)
+    assert f.upright and f.max_image_size is None  # 0: no limit, over the preset's 1600
+    assert mixed.shared_camera is True and mixed.mapper == fast.mapper
+    assert sfm_options(_parse("--per-image-camera")).shared_camera is False
+
+
+@pytest.mark.parametrize("flags, words", [
+    (["--sift-edge-threshold", "0"], "--sift-edge-threshold"),
+    (["--sift-octave-layers", "0"], "--sift-octave-layers"),
+    (["--sift-peak-threshold", "-0.01"], "--sift-peak-threshold"),
+    (["--max-image-size", "-5"], "--max-image-size"),
+    (["--max-image-size", "big"], "--max-image-size"),
+    (["--max-features", "0"], "--max-features"),
+    (["--preset", "turbo"], "--preset"),
+    (["--single-camera", "--per-image-camera"], "not allowed with"),
+])
+def test_bad_option_values_exit_2(flags, words, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sfm", str(SAMPLE), "-o", str(tmp_path / "out"), *flags])
+    assert exc.value.code == EXIT_BAD_INPUT
+    assert words in capsys.readouterr().err
+
+
+def test_option_checks_after_parsing_exit_2(tmp_path, capsys):
+    assert main(["sfm", str(SAMPLE), "-o", str(tmp_path / "a"), "--sift-peak-threshold", "inf"]) == EXIT_BAD_INPUT
+    assert "peak_threshold must be finite" in capsys.readouterr().err
+    assert main(["sfm", str(SAMPLE), "-o", str(tmp_path / "b"), "--camera-model", "FISHEYE9"]) == EXIT_BAD_INPUT
+    assert "FISHEYE9" in capsys.readouterr().err
+
+
+def test_fast_preset_with_small_detection_images_and_one_camera(tmp_path):
+    """Detection at half size (400 px wide): keypoints come back in full-size pixels, so the model still fits the
+    800 × 600 calibration to well under two pixels."""
+    out = tmp_path / "out"
+    code = main(["sfm", str(SAMPLE), "-o", str(out), "--calibration", str(SAMPLE / "calibration.txt"), "--quiet",
+                 "--preset", "fast", "--max-image-size", "400", "--single-camera", "--upright", "--no-plot"])
+    assert code == EXIT_OK
+    report = json.loads((out / "report.json").read_text())
+    assert report["preset"] == "fast"
+    assert report["feature_options"]["max_image_size"] == 400 and report["feature_options"]["upright"] is True
+    best = report["models"][0]
+    assert best["registered_images"] == 5 and len(best["cameras"]) == 1
+    assert best["mean_reprojection_error_px"] < 1.5
+
+
+def test_single_camera_needs_one_image_size(tmp_path, capsys):
+    import cv2
+
+    images = tmp_path / "images"
+    images.mkdir()
+    for name in ("1.png", "2.png"):
+        shutil.copyfile(SAMPLE / name, images / name)
+    small = cv2.resize(cv2.imread(str(SAMPLE / "3.png")), (400, 300), interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(images / "3.png"), small)
+    code = main(["sfm", str(images), "-o", str(tmp_path / "out"), "--single-camera", "--no-plot", "--quiet"])
+    assert code == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "3.png" in err and "one shared camera needs one image size" in err

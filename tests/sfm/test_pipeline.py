@@ -66,3 +66,22 @@ def test_focal_prior_from_the_pairs_fundamental_matrices():
     exif = {1: camera_from_prior("SIMPLE_RADIAL", 1.2 * w, w, h)}
     _focal_priors_from_pairs(exif, [1] * 5, [700.0] * 5, SimpleNamespace(pairs=pairs), lines.append)
     assert exif[1].params[0] == 1.2 * w  # an EXIF prior is kept
+
+
+def test_feature_options_and_presets():
+    from raybundle.features.detect import FeatureOptions
+    from raybundle.sfm.pipeline import preset_options
+
+    assert SfmOptions().feature_options() == FeatureOptions()
+    assert SfmOptions(max_num_features=100).feature_options().max_num_features == 100
+    opts = SfmOptions(features=FeatureOptions(upright=True, max_image_size=800))
+    assert opts.feature_options().upright and opts.feature_options().max_image_size == 800
+    with pytest.raises(ValueError, match="max_image_size"):
+        SfmOptions(features=FeatureOptions(max_image_size=0)).check()
+    with pytest.raises(ValueError, match="features"):
+        SfmOptions(features={"upright": True}).check()
+    fast = preset_options("fast", matcher="sequential")
+    assert fast.matcher == "sequential" and fast.features.max_image_size == 1600
+    assert preset_options("default") == SfmOptions()
+    with pytest.raises(ValueError, match="preset"):
+        preset_options("turbo")

@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int, write_json
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    fail,
+    nonnegative_float,
+    positive_int,
+    write_json,
+)
+
+PRESET_NAMES = ("fast", "default", "accurate")  # raybundle.sfm.pipeline.PRESETS, without importing it for --help
 
 
 def add_parser(sub) -> None:
@@ -23,18 +34,77 @@ def add_parser(sub) -> None:
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
     p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
-    p.add_argument("--max-features", type=positive_int, default=8192, help="SIFT keypoints per image")
+    p.add_argument("--preset", choices=PRESET_NAMES, default="default",
+                   help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
+                        "16384 keypoints at half the peak threshold, longer adjustments. The options below override "
+                        "it")
+    p.add_argument("--max-features", type=positive_int, default=None,
+                   help="SIFT keypoints kept per image, the strongest (default 8192)")
+    p.add_argument("--max-image-size", type=_nonnegative_int, default=None, metavar="N",
+                   help="detect features on a copy at most N px wide or high (default 3200; 0: full size)")
+    p.add_argument("--sift-peak-threshold", type=nonnegative_float, default=None, metavar="T",
+                   help="SIFT contrast threshold in OpenCV's units (default 0.02, COLMAP's 0.02/3 per layer)")
+    p.add_argument("--sift-edge-threshold", type=_positive_float, default=None, metavar="R",
+                   help="reject edge-like SIFT extrema above this curvature ratio (default 10)")
+    p.add_argument("--sift-octave-layers", type=positive_int, default=None, metavar="N",
+                   help="SIFT scale-space layers per octave (default 3)")
+    p.add_argument("--upright", action="store_true",
+                   help="upright SIFT: no rotation invariance (for images without camera roll)")
     p.add_argument("--matches", help="folder of RBE549 matchingI.txt files to use instead of extracted features")
     p.add_argument("--workspace", help="feature cache folder (default OUTPUT/workspace)")
     p.add_argument("--threads", type=positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--focal-from-pairs", action="store_true",
                    help="without EXIF, start from the median focal length of the pairs' F (Sturm) instead of "
                         "1.2 x max(w, h)")
-    p.add_argument("--per-image-camera", action="store_true", help="one camera per image instead of shared")
+    cams = p.add_mutually_exclusive_group()
+    cams.add_argument("--per-image-camera", action="store_true", help="one camera per image instead of shared")
+    cams.add_argument("--single-camera", action="store_true",
+                      help="one camera for all images (they must have one size), even with different EXIF focal "
+                           "lengths; by default images share a camera when size and EXIF focal length agree")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run_sfm)
+
+
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def sfm_options(args):
+    """The ``SfmOptions`` of parsed arguments: the preset, then every option given explicitly. Raises ValueError
+    for a bad combination (e.g. an unknown camera model)."""
+    import dataclasses
+
+    from raybundle.sfm.pipeline import preset_options
+
+    options = preset_options(args.preset)
+    given = {"max_num_features": args.max_features, "peak_threshold": args.sift_peak_threshold,
+             "edge_threshold": args.sift_edge_threshold, "num_octave_layers": args.sift_octave_layers}
+    features = {k: v for k, v in given.items() if v is not None}
+    if args.max_image_size is not None:
+        features["max_image_size"] = args.max_image_size or None
+    if args.upright:
+        features["upright"] = True
+    shared = True if args.single_camera else False if args.per_image_camera else None
+    options = dataclasses.replace(options, camera_model=args.camera_model, matcher=args.matcher,
+                                  sequential_overlap=args.overlap,
+                                  features=dataclasses.replace(options.features, **features),
+                                  refine_calibration=args.refine_calibration, shared_camera=shared,
+                                  focal_from_pairs=args.focal_from_pairs,
+                                  num_workers=args.threads or os.cpu_count() or 1)
+    options.check()
+    return options
 
 
 def _progress_factory(enabled: bool):
@@ -50,7 +120,7 @@ def run_sfm(args) -> int:
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
     from raybundle.io.images import list_images
-    from raybundle.sfm.pipeline import SfmOptions, reconstruct_from_matches, reconstruct_images
+    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
 
     say = (lambda *a: None) if args.quiet or args.json else (lambda line: print(line, flush=True))
     try:
@@ -67,12 +137,7 @@ def run_sfm(args) -> int:
     except OSError as exc:
         return fail(f"-o {args.output}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
     try:
-        options = SfmOptions(camera_model=args.camera_model, matcher=args.matcher, sequential_overlap=args.overlap,
-                             max_num_features=args.max_features, refine_calibration=args.refine_calibration,
-                             shared_camera=False if args.per_image_camera else None,
-                             focal_from_pairs=args.focal_from_pairs,
-                             num_workers=args.threads or os.cpu_count() or 1)
-        options.check()
+        options = sfm_options(args)
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     workspace = args.workspace or os.path.join(args.output, "workspace")
@@ -90,7 +155,7 @@ def run_sfm(args) -> int:
     if not mapping.models:
         return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
                     "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
-    report = _report(result, args)
+    report = _report(result, args, options)
     try:
         written = _write_models(mapping, args.output, plot=not args.no_plot)
         write_json(os.path.join(args.output, "report.json"), report)
@@ -149,7 +214,9 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
     return written
 
 
-def _report(result, args) -> dict:
+def _report(result, args, options) -> dict:
+    import dataclasses
+
     models = []
     for rec in result.mapping.models:
         models.append({
@@ -165,6 +232,8 @@ def _report(result, args) -> dict:
     names = [os.path.basename(p) for p in result.image_paths]
     return {
         "images_dir": args.images,
+        "preset": args.preset,
+        "feature_options": dataclasses.asdict(options.feature_options()),
         "num_images": len(result.image_paths),
         "failed_images": result.failed_images,
         "unregistered_images": [names[i] for i in result.mapping.unregistered],

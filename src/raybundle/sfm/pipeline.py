@@ -6,6 +6,7 @@ the incremental mapper. Each stage is timed, and a failure in one image only rem
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -15,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from raybundle.camera.models import get_camera_model
+from raybundle.errors import InputError
+from raybundle.features.detect import FeatureOptions
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
@@ -58,9 +61,11 @@ class SfmOptions:
     camera_model: model of the cameras to refine (default SIMPLE_RADIAL; a calibration gives PINHOLE unless set).
     matcher: pair selection, a key of ``PAIR_SELECTORS``: "exhaustive" (default) or "sequential" (video).
     sequential_overlap: for "sequential", each image is matched with its next this many (10).
-    max_num_features: SIFT keypoints kept per image (8192).
-    shared_camera: one camera for all images (True), one per image (False), or None (default): shared when all
-        images have the same size and the same EXIF focal length.
+    features: ``FeatureOptions`` of the SIFT extraction (its defaults: 8192 keypoints, COLMAP's thresholds,
+        detection at most 3200 px wide).
+    max_num_features: when set, replaces ``features.max_num_features`` (None: keep it).
+    shared_camera: one camera for all images (True; they must have one size), one per image (False), or None
+        (default): shared when all images have the same size and the same EXIF focal length.
     refine_calibration: with a known calibration, refine it in bundle adjustment instead of holding it (False).
     focal_from_pairs: for cameras without an EXIF focal length, start from the median of the focal lengths that
         Sturm's method finds in the verified pairs' fundamental matrices instead of 1.2 × max(w, h) (False: ring
@@ -72,7 +77,8 @@ class SfmOptions:
     camera_model: str | None = None
     matcher: str = "exhaustive"
     sequential_overlap: int = 10
-    max_num_features: int = 8192
+    features: FeatureOptions = field(default_factory=FeatureOptions)
+    max_num_features: int | None = None
     shared_camera: bool | None = None
     refine_calibration: bool = False
     focal_from_pairs: bool = False
@@ -87,9 +93,44 @@ class SfmOptions:
             raise ValueError(f"matcher must be one of {', '.join(PAIR_SELECTORS)}, got {self.matcher!r}")
         for name in ("sequential_overlap", "max_num_features", "num_workers"):
             value = getattr(self, name)
+            if name == "max_num_features" and value is None:
+                continue
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.features, FeatureOptions):
+            raise ValueError(f"features must be a FeatureOptions, got {type(self.features).__name__}")
+        self.feature_options().check()
         self.mapper.check()
+
+    def feature_options(self) -> FeatureOptions:
+        """``features`` with ``max_num_features`` applied."""
+        if self.max_num_features is None:
+            return self.features
+        return dataclasses.replace(self.features, max_num_features=self.max_num_features)
+
+
+# What ``raybundle sfm --preset`` starts from; explicit options override it. fast: half the keypoints, detection at
+# most 1600 px wide, shorter adjustments; accurate: twice the keypoints at half the peak threshold, longer
+# adjustments. The mapper fields are MapperOptions' iteration caps.
+PRESETS: dict[str, dict] = {
+    "fast": {"features": {"max_num_features": 4096, "max_image_size": 1600},
+             "mapper": {"local_ba_max_iterations": 10, "global_ba_max_iterations": 25}},
+    "default": {"features": {}, "mapper": {}},
+    "accurate": {"features": {"max_num_features": 16384, "peak_threshold": 0.01},
+                 "mapper": {"local_ba_max_iterations": 50, "global_ba_max_iterations": 100}},
+}
+
+
+def preset_options(name: str, **overrides) -> SfmOptions:
+    """SfmOptions of a ``PRESETS`` entry, then ``overrides`` (SfmOptions fields). Raises ValueError for an unknown
+    preset."""
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {name!r}")
+    preset = PRESETS[name]
+    base = SfmOptions()
+    options = dataclasses.replace(base, features=dataclasses.replace(base.features, **preset["features"]),
+                                  mapper=dataclasses.replace(base.mapper, **preset["mapper"]))
+    return dataclasses.replace(options, **overrides)
 
 
 @dataclass
@@ -122,12 +163,17 @@ def camera_from_calibration(K: np.ndarray, model: str, width: int, height: int) 
 
 
 def _cameras(sizes: list[tuple[int, int]], priors: list[float | None], options: SfmOptions,
-             calibration: np.ndarray | None) -> tuple[dict[int, Camera], list[int]]:
-    """Cameras and each image's camera id."""
+             calibration: np.ndarray | None, paths: list[str] | None = None) -> tuple[dict[int, Camera], list[int]]:
+    """Cameras and each image's camera id. Raises InputError (naming the image) when a shared camera is asked for
+    images of different sizes."""
     model = options.camera_model or ("PINHOLE" if calibration is not None else "SIMPLE_RADIAL")
     shared = options.shared_camera
     if shared is None:
         shared = len(set(sizes)) == 1 and len(set(priors)) == 1
+    elif shared and len(set(sizes)) > 1 and paths is not None:
+        odd = next(k for k, size in enumerate(sizes) if size != sizes[0])
+        raise InputError(paths[odd], f"is {sizes[odd][0]} × {sizes[odd][1]}, the first image "
+                                     f"{sizes[0][0]} × {sizes[0][1]}: one shared camera needs one image size")
     cameras: dict[int, Camera] = {}
     ids = []
     for (w, h), f in zip(sizes, priors, strict=True):
@@ -192,7 +238,6 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     images. say: receives one line per event; progress_factory(label, total) returns a ``progress(done, total)``
     callback for per-image and per-pair work. Raises ValueError when fewer than two images can be read.
     """
-    from raybundle.features.detect import FeatureOptions
     from raybundle.features.extract import extract_features
     from raybundle.features.verify import MatchImagesOptions, match_images
 
@@ -201,9 +246,9 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     say = say or (lambda line: None)
     seconds: dict[str, float] = {}
     start = time.perf_counter()
-    features = extract_features(image_paths, FeatureOptions(max_num_features=options.max_num_features),
-                                workspace=workspace, num_workers=options.num_workers,
-                                progress=progress_factory("features", len(image_paths)) if progress_factory else None)
+    progress = progress_factory("features", len(image_paths)) if progress_factory else None
+    features = extract_features(image_paths, options.feature_options(), workspace=workspace,
+                                num_workers=options.num_workers, progress=progress)
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():
         say(f"skipped {path}: {message}")
@@ -213,7 +258,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
         raise ValueError(f"need at least two readable images, got {len(features)}")
     sizes = [(im.width, im.height) for im in features.images]
     priors = [im.focal_length_prior_px for im in features.images]
-    cameras, camera_ids = _cameras(sizes, priors, options, calibration)
+    cameras, camera_ids = _cameras(sizes, priors, options, calibration, features.paths)
 
     start = time.perf_counter()
     pairs = PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
@@ -310,7 +355,7 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     for path in image_paths:
         h, w = read_image(path).shape[:2]
         sizes.append((w, h))
-    cameras, camera_ids = _cameras(sizes, [None] * n, options, calibration)
+    cameras, camera_ids = _cameras(sizes, [None] * n, options, calibration, list(image_paths))
     seconds["features"] = time.perf_counter() - start
 
     from raybundle.features.detect import Keypoints
