@@ -11,7 +11,7 @@ import pytest
 from raybundle.features import _match_kernels as kern
 from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors
 from raybundle.features.match import (
-    _PREFILTER_MIN_SIZE,
+    _PREFILTER_MIN_SIZE_ONE_PAIR,
     MatchOptions,
     PreparedDescriptors,
     descriptor_basis,
@@ -170,7 +170,7 @@ def _pairs(m: np.ndarray) -> set[tuple[int, int]]:
 def test_prefilter_agrees_with_opencv_brute_force(sample_descriptors):
     """cv2.BFMatcher knnMatch(k=2) + ratio + cross-check is the reference; the prefilter must run here."""
     d1, d2 = sample_descriptors
-    assert min(len(d1), len(d2)) >= _PREFILTER_MIN_SIZE
+    assert min(len(d1), len(d2)) >= _PREFILTER_MIN_SIZE_ONE_PAIR
     ours = _pairs(match_descriptors(d1, d2))
     ref = _opencv(d1, d2, 0.8, True)
     assert len(ref) > 300

@@ -182,3 +182,16 @@ def test_bad_input(unity):
         verify_pairs(fs, {(0, 7): [[0, 0]]})
     with pytest.raises(TypeError):
         verify_pairs(["not keypoints"], {})
+
+
+def test_match_images_prefilter_gives_the_brute_force_matches(unity):
+    """match_images prepares each image once on one basis for the whole set (the prefiltered search runs at these
+    2000 keypoints); its putative matches are the brute-force ones, pair by pair."""
+    fs, _, _ = unity
+    opts = MatchImagesOptions(two_view=TwoViewOptions(max_iterations=200), min_num_matches=10 ** 6)
+    graph = match_images(fs, exhaustive_pairs(3), opts)
+    exact = MatchOptions(prefilter_dim=0)
+    for (i, j), message in graph.rejected.items():  # every pair stops before verification: too few matches
+        m = match_descriptors(fs[i].keypoints.descriptors, fs[j].keypoints.descriptors, exact)
+        assert f"({len(m)} < " in message and len(m) > 100
+    assert len(graph.rejected) == 3

@@ -16,7 +16,7 @@ REJECT, ACCEPT, UNDECIDED = 0, 1, 2
 # Larger than any squared distance of the package's descriptors: the "no value yet" of the running minima.
 BIG = np.float32(3.0e38)
 ZERO = np.float32(0.0)
-# Interleaved lanes of the per-row minimum pass (a multiple of the SIMD width).
+# The most interleaved lanes of the per-row minimum pass (a multiple of the SIMD width).
 _LANES = 256
 
 
@@ -30,13 +30,14 @@ def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns)
     here (BIG / −1 past M). col_min1, col_min2 (M,) float32: per column the smallest and second smallest value
     over the rows seen so far (equal for a tie); updated only if track_columns.
 
-    Per row, one vectorised pass keeps the minimum of each of L = 256 interleaved lanes (columns t, t + L, ...)
-    and updates the columns; the k-th smallest lane minimum τ bounds the row's k-th smallest value from above, so
-    only the lanes whose minimum is at most τ (usually k of them) are searched element by element.
+    Per row, one vectorised pass keeps the minimum of each of L interleaved lanes (columns t, t + L, ...) and
+    updates the columns; the k-th smallest lane minimum τ bounds the row's k-th smallest value from above, so only
+    the lanes whose minimum is at most τ (usually k of them) are searched element by element. Choosing τ costs
+    ~L steps and the search ~k·M/L, hence L ≈ √(k·M), a multiple of 8 up to 256.
     """
     R, M = G.shape
     k = top_val.shape[1]
-    L = min(_LANES, M)
+    L = min(_LANES, M, max(16, (int(np.sqrt(k * M)) + 7) // 8 * 8))
     S = M // L
     full = S * L
     # (S, L) views, so that every index below is a loop counter: numba then drops its negative-index handling and
@@ -70,18 +71,22 @@ def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns)
                     v = gr[q, t] + pbr[q, t]
                     lane = acc[t]
                     acc[t] = (v if v < lane else lane) + ZERO
-        for j in range(full, M):  # the last, partial step
-            v = G[r, j] + pb2[j]
-            t = j - full
-            if v < acc[t]:
-                acc[t] = v
-            if track_columns:
-                w = v + a2
-                if w < col_min1[j]:
-                    col_min2[j] = col_min1[j]
-                    col_min1[j] = w
-                elif w < col_min2[j]:
-                    col_min2[j] = w
+        if full < M:  # the last, partial step, on views as well
+            gt = G[r, full:]
+            pt = pb2[full:]
+            c1t = col_min1[full:]
+            c2t = col_min2[full:]
+            for t in range(M - full):
+                v = gt[t] + pt[t]
+                lane = acc[t]
+                acc[t] = (v if v < lane else lane) + ZERO
+                if track_columns:
+                    w = v + a2
+                    m1 = c1t[t]
+                    m2 = c2t[t]
+                    hi = w if w > m1 else m1
+                    c2t[t] = (hi if hi < m2 else m2) + ZERO
+                    c1t[t] = (w if w < m1 else m1) + ZERO
         # τ: the k-th smallest lane minimum (BIG when there are fewer than k lanes).
         for t in range(k):
             sel[t] = BIG

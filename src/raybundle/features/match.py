@@ -32,8 +32,10 @@ __all__ = ["MatchOptions", "PreparedDescriptors", "descriptor_basis", "match_des
 
 # Norms within this of 1 count as unit descriptors, whose squared norms need not be added to every distance.
 _UNIT_TOL = 1e-3
-# Below this many rows or columns the projected prefilter does not pay for its extra steps.
+# Below this many rows or columns the projected prefilter does not pay for its extra steps (measured break-even:
+# ~1000 × 1000 RootSIFT), and below the second not for the basis either when it serves a single pair (~5 ms).
 _PREFILTER_MIN_SIZE = 1024
+_PREFILTER_MIN_SIZE_ONE_PAIR = 2048
 # Rows sampled to estimate the principal directions (a 128 × 128 covariance and eigh: ~5 ms).
 _BASIS_SAMPLE = 2048
 # Allowance for float32 rounding in the projected distances, relative to the mean squared norm (1 for unit
@@ -137,8 +139,8 @@ def descriptor_basis(sets: Sequence[np.ndarray], options: MatchOptions | None = 
     return np.ascontiguousarray(vectors[:, ::-1][:, :opts.prefilter_dim], dtype=np.float32)
 
 
-def _use_prefilter(n: int, m: int, dim: int, opts: MatchOptions) -> bool:
-    return 0 < opts.prefilter_dim < dim and min(n, m) >= _PREFILTER_MIN_SIZE and m > opts.prefilter_candidates
+def _use_prefilter(n: int, m: int, dim: int, opts: MatchOptions, min_size: int = _PREFILTER_MIN_SIZE) -> bool:
+    return 0 < opts.prefilter_dim < dim and min(n, m) >= min_size and m > opts.prefilter_candidates
 
 
 def match_descriptors(d1, d2, options: MatchOptions | None = None) -> np.ndarray:
@@ -149,7 +151,8 @@ def match_descriptors(d1, d2, options: MatchOptions | None = None) -> np.ndarray
     repeats. Ties in distance are broken towards the lower index (in the brute-force product float32 rounding
     may split two equal rows); an exact duplicate of the nearest neighbour fails the ratio test, as it should:
     the match is ambiguous. Empty inputs give (0, 2). The result is that of the brute-force search whether or not
-    the projected prefilter (``MatchOptions.prefilter_dim``, for sets of 1024 rows or more) runs.
+    the projected prefilter (``MatchOptions.prefilter_dim``, for sets of 2048 rows or more here, 1024 in
+    ``raybundle.features.verify.match_images``, which prepares each image once) runs.
     Raises ValueError for bad shapes, non-finite values or bad options.
     """
     opts = MatchOptions() if options is None else options
@@ -160,7 +163,8 @@ def match_descriptors(d1, d2, options: MatchOptions | None = None) -> np.ndarray
     b = np.ascontiguousarray(as_array("d2", d2, (None, None), dtype=np.float32))
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"d1 and d2 must have the same descriptor length, got {a.shape[1]} and {b.shape[1]}")
-    basis = descriptor_basis([a, b], opts) if _use_prefilter(len(a), len(b), a.shape[1], opts) else None
+    use = _use_prefilter(len(a), len(b), a.shape[1], opts, _PREFILTER_MIN_SIZE_ONE_PAIR)
+    basis = descriptor_basis([a, b], opts) if use else None
     return match_prepared(PreparedDescriptors.of(a, basis), PreparedDescriptors.of(b, basis), opts)
 
 
