@@ -195,3 +195,15 @@ def test_match_images_prefilter_gives_the_brute_force_matches(unity):
         m = match_descriptors(fs[i].keypoints.descriptors, fs[j].keypoints.descriptors, exact)
         assert f"({len(m)} < " in message and len(m) > 100
     assert len(graph.rejected) == 3
+
+
+def test_match_images_in_threads_gives_the_same_graph(unity):
+    fs, cam, _ = unity
+    opts = MatchImagesOptions(two_view=TwoViewOptions(max_iterations=300))
+    one = match_images(fs, exhaustive_pairs(3), opts, cameras=[cam] * 3)
+    two = match_images(fs, exhaustive_pairs(3), opts, cameras=[cam] * 3, num_threads=2)
+    assert list(one.pairs) == list(two.pairs) and len(one.pairs) >= 2
+    for p in one.pairs:
+        np.testing.assert_array_equal(one.pairs[p].matches, two.pairs[p].matches)
+    with pytest.raises(ValueError, match="num_threads"):
+        match_images(fs, exhaustive_pairs(3), opts, num_threads=0)

@@ -20,7 +20,7 @@ ZERO = np.float32(0.0)
 _LANES = 256
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns):
     """Update the row and column statistics with one block of distances, reading the block once.
 
@@ -125,7 +125,7 @@ def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns)
                 vals[t] = vals[t] + a2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def pairs_within(G, pq2, pt2, limit, max_pairs):
     """The pairs (q, t) with G[q, t] + pt2[t] <= limit[q] − pq2[q], in row order: G (Q, T), pq2 (Q,), pt2 (T,)
     float32, limit (Q,) -> (rows, cols, ok), rows and cols int64; ok False (and both empty) when more than
@@ -154,7 +154,7 @@ def pairs_within(G, pq2, pt2, limit, max_pairs):
     return rows, cols, True
 
 
-@nb.njit(cache=True, fastmath={"reassoc"})
+@nb.njit(cache=True, nogil=True, fastmath={"reassoc"})
 def _d2(a, b, na2, nb2, i, j):
     """‖a_i − b_j‖² in float64 (the sum reassociated, so that it vectorises)."""
     s = 0.0
@@ -165,14 +165,14 @@ def _d2(a, b, na2, nb2, i, j):
     return na2[i] + nb2[j] - 2.0 * s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def pair_d2(a, b, na2, nb2, rows, cols, out):
     """out[p] = ‖a[rows[p]] − b[cols[p]]‖² (float64) for P pairs."""
     for p in range(rows.shape[0]):
         out[p] = _d2(a, b, na2, nb2, rows[p], cols[p])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def rerank(a, b, na2, nb2, cand, bound, ratio2, use_ratio, eps, best_j, best_slot, best_d2, second_d2, decision):
     """Exact squared distances to each row's candidate columns, and the ratio test where it can be decided.
 

@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 
 
-def check_num_workers(num_workers) -> int:
-    """num_workers as an int; ValueError unless it is an integer >= 1."""
+def check_num_workers(num_workers, name: str = "num_workers") -> int:
+    """num_workers as an int; ValueError (naming it ``name``) unless it is an integer >= 1."""
     if not (isinstance(num_workers, int | np.integer) and not isinstance(num_workers, bool) and num_workers >= 1):
-        raise ValueError(f"num_workers must be an integer >= 1, got {num_workers!r}")
+        raise ValueError(f"{name} must be an integer >= 1, got {num_workers!r}")
     return int(num_workers)
 
 

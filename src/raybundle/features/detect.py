@@ -14,11 +14,12 @@ Thresholds as COLMAP's: COLMAP (VLFeat) rejects difference-of-Gaussian extrema b
 ``peak_threshold`` default, 0.02 over 3 layers per octave) on intensities in [0, 1]; OpenCV rejects those below
 ``contrastThreshold / nOctaveLayers`` on the same scale, so COLMAP's default is ``contrastThreshold`` 0.02 with 3
 layers (OpenCV's own default, 0.04, is twice as strict). On weakly textured images that factor decides whether a
-model forms (46 phone photos of a wooden object: 15 images registered at 0.04, all 46 at 0.02). An image that still
-yields fewer than ``min_num_features`` keypoints is detected again at halved thresholds, down to
-``min_peak_threshold``: the keypoints at threshold t are exactly those found at a lower one with response ≥ t / 3,
-so one detection at the lowest threshold serves every step. Images larger than ``max_image_size`` are detected on
-a copy shrunk by area averaging (COLMAP's default limit, 3200 px) and the keypoints mapped back to full resolution.
+model forms (issue 9: of 46 phone photos of a wooden object, 15 registered at 0.04, all 46 at 0.02). An image
+that still yields fewer than ``min_num_features`` keypoints is detected again at halved thresholds, down to
+``min_peak_threshold``: the keypoints at threshold t are those found at a lower one with response · layers ≥ t
+(OpenCV's own test; identical sets on the sample images), so one detection at the lowest threshold serves every
+step. Images larger than ``max_image_size`` are detected on a copy shrunk by area averaging (COLMAP's default
+limit, 3200 px) and the keypoints mapped back to full resolution.
 """
 
 from __future__ import annotations

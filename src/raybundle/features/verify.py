@@ -12,11 +12,13 @@ from __future__ import annotations
 import logging
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from threadpoolctl import threadpool_limits
 
 from raybundle._validation import as_array, check_indices
 from raybundle.features._parallel import check_num_workers, process_pool
@@ -147,15 +149,17 @@ def match_images(
     cameras: Sequence[Camera | None] | None = None,
     num_workers: int = 1,
     progress: ProgressCallback | None = None,
+    num_threads: int = 1,
 ) -> MatchGraph:
     """Match and verify every pair: pairs (P, 2) image indices -> ``MatchGraph``.
 
-    Each pair is put in order (i < j) and matched as by ``match_descriptors`` (here, where BLAS uses every core;
-    each image's descriptors are prepared once, projected on one basis of the whole set);
-    pairs with at least ``options.min_num_matches`` matches are verified by ``estimate_two_view_geometry``, in
-    ``num_workers`` processes while matching goes on (1: here). cameras: as for ``verify_pairs``; e.g.
-    ``features.cameras()`` (EXIF priors). progress: ``progress(done, total)`` after each verified pair.
-    Raises ValueError for bad pairs (out of range, i == j, repeated), cameras or options.
+    Each pair is put in order (i < j) and matched as by ``match_descriptors`` (each image's descriptors prepared
+    once, projected on one basis of the whole set): here with BLAS on every core, or with num_threads > 1 that
+    many pairs at a time, each with BLAS on one thread. Pairs with at least ``options.min_num_matches`` matches are
+    verified by ``estimate_two_view_geometry``, in ``num_workers`` processes while matching goes on (1: here).
+    cameras: as for ``verify_pairs``; e.g. ``features.cameras()`` (EXIF priors). progress: ``progress(done,
+    total)`` after each verified pair. The result does not depend on num_workers or num_threads.
+    Raises ValueError for bad pairs (out of range, i == j, repeated), cameras, options or num_threads.
     """
     keypoints = _keypoints_of(features)
     opts = MatchImagesOptions() if options is None else options
@@ -172,12 +176,12 @@ def match_images(
         raise ValueError("pairs holds a pair twice")
     cams = _cameras_of(cameras, n)
     num_workers = check_num_workers(num_workers)
+    num_threads = check_num_workers(num_threads, "num_threads")
     used = np.unique(ordered)
     basis = descriptor_basis([keypoints[k].descriptors for k in used], opts.match) if len(ordered) else None
     prepared = {int(k): PreparedDescriptors.of(keypoints[k].descriptors, basis) for k in used}
     with _Runner(num_workers, len(ordered), progress) as run:
-        for i, j in ordered.tolist():
-            m = match_prepared(prepared[i], prepared[j], opts.match)
+        for (i, j), m in _matched_pairs(ordered.tolist(), prepared, opts.match, num_threads):
             if len(m) < opts.min_num_matches:
                 run.add((i, j), _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"))
                 continue
@@ -187,6 +191,24 @@ def match_images(
     verified = {p: r for p, r in results.items() if r.is_verified}
     rejected = {p: r.message for p, r in results.items() if not r.is_verified}
     return MatchGraph(n, dict(sorted(verified.items())), dict(sorted(rejected.items())))
+
+
+def _matched_pairs(pairs: list, prepared: dict, options: MatchOptions, num_threads: int):
+    """(pair, matches) in the order of ``pairs``. With several threads, pairs run concurrently with BLAS on one
+    thread each: the kernels release the GIL, and whole pairs in parallel scale better than one pair's short
+    products split over threads (which on 2 loaded cores took longer than one thread)."""
+    if num_threads == 1 or len(pairs) < 2:
+        for i, j in pairs:
+            yield (i, j), match_prepared(prepared[i], prepared[j], options)
+        return
+    pool = ThreadPoolExecutor(max_workers=num_threads)
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            futures = [pool.submit(match_prepared, prepared[i], prepared[j], options) for i, j in pairs]
+            for pair, fut in zip(pairs, futures, strict=True):
+                yield tuple(pair), fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # Ctrl-C does not wait for the queued pairs
 
 
 @dataclass(eq=False)

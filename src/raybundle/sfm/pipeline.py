@@ -70,7 +70,7 @@ class SfmOptions:
     focal_from_pairs: for cameras without an EXIF focal length, start from the median of the focal lengths that
         Sturm's method finds in the verified pairs' fundamental matrices instead of 1.2 × max(w, h) (False: ring
         and turntable sequences are near-critical for it; on templeSparseRing it gives ~160 px for 1520).
-    num_workers: processes for feature extraction and verification (1).
+    num_workers: processes for feature extraction and verification, threads for matching (1).
     mapper: ``MapperOptions``.
     """
 
@@ -264,7 +264,8 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     pairs = PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
     graph = match_images(features, pairs, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
                          num_workers=_workers(options.num_workers, len(pairs), _PAIRS_PER_WORKER),
-                         progress=progress_factory("matching", len(pairs)) if progress_factory else None)
+                         progress=progress_factory("matching", len(pairs)) if progress_factory else None,
+                         num_threads=options.num_workers)
     seconds["matching"] = time.perf_counter() - start
     stats = graph.statistics()
     say(f"matching: {stats.brief_report()} ({seconds['matching']:.1f} s)")
