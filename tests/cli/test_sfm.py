@@ -30,6 +30,7 @@ def test_writes_the_model_the_ply_the_picture_and_the_report(unityhall_run):
     report = json.loads((out / "report.json").read_text())
     best = report["models"][0]
     assert best["registered_images"] == 5 and report["num_images"] == 5
+    assert report["unregistered_images"] == [] and report["unregistered_reasons"] == {}
     assert best["points"] > 500
     assert best["mean_reprojection_error_px"] < 1.0
     assert best["mean_track_length"] >= 2.0

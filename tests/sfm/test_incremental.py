@@ -1,14 +1,18 @@
-"""The incremental mapper end to end on seeded synthetic scenes with known cameras."""
+"""The incremental mapper end to end on seeded synthetic scenes with known cameras, including how it holds a
+connected match graph together: relaxed retries, model merging, reasons for the images left out."""
 
 import numpy as np
 import pytest
 
-from raybundle.geometry.rigid import Rigid3
+from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
 from raybundle.registration.evaluate import align_and_compare_poses
 from raybundle.sfm.incremental import incremental_mapping
+from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
-from raybundle.sfm.state import MapperImage
+from raybundle.sfm.state import MapperImage, MapperState
+from raybundle.sfm.tracks import build_tracks
+from raybundle.sfm.triangulate import triangulate_tracks
 from raybundle.synthetic import make_problem
 from raybundle.types import Camera
 
@@ -116,3 +120,99 @@ def test_bad_options_raise():
 def test_rotation_helpers_round_trip():  # the test scene's poses come through rotvec_to_matrix
     R = rotvec_to_matrix(np.array([0.1, -0.2, 0.3]))
     np.testing.assert_allclose(matrix_to_rotvec(R), [0.1, -0.2, 0.3], atol=1e-12)
+
+def weak_bridge(num_cameras=12, bridge=20, seed=0):
+    """A ring cut into two arcs whose only link is ``bridge`` matches between the last image of the first arc and
+    the first of the second: too few for the strict PnP thresholds on either side."""
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=num_cameras, num_points=1500, seed=seed)
+    half = num_cameras // 2
+    cut = {p: m for p, m in matches.items() if (p[0] < half) == (p[1] < half)}
+    cut[(half - 1, half)] = matches[(half - 1, half)][:bridge]
+    return cameras, images, cut, truth, true_cam
+
+
+def test_a_weak_bridge_gives_one_model():
+    # The mapper before relaxed retries and merging made two models of six images here.
+    cameras, images, matches, truth, _ = weak_bridge()
+    lines = []
+    summary = incremental_mapping(cameras, images, matches, progress=lines.append)
+    assert len(summary.models) == 1
+    rec = summary.best
+    assert rec.num_registered_images == len(images) and summary.unregistered == []
+    cmp = align_and_compare_poses(model_poses(rec), truth)
+    assert cmp.median_rotation_error_deg < 0.1
+    assert np.max(cmp.rotation_errors_deg) < 0.3
+    assert any("(relaxed)" in line for line in lines)
+    assert any(line.startswith("merged a model") for line in lines)
+
+
+def test_without_relaxed_retries_or_merging_the_bridge_splits():
+    # The same scene with the second chances switched off: the split the new steps repair.
+    cameras, images, matches, _, _ = weak_bridge()
+    strict = MapperOptions(abs_pose_relaxed_min_num_inliers=30, abs_pose_relaxed_max_error_px=12.0,
+                           abs_pose_relaxed_min_inlier_ratio=0.25, merge_min_num_inliers=10_000)
+    summary = incremental_mapping(cameras, images, matches, options=strict)
+    assert len(summary.models) == 2
+
+
+def _state_from_truth(cameras, images, tracks, truth, members, true_cam):
+    state = MapperState({1: true_cam}, images, tracks)
+    for i in members:
+        state.rec.images[i + 1].cam_from_world = truth[images[i].name]
+    triangulate_tracks(state, np.arange(tracks.num_tracks), MapperOptions())
+    return state
+
+
+def test_merging_recovers_the_similarity_between_two_sub_models():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=12, num_points=1500, seed=1)
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    target = _state_from_truth(cameras, images, tracks, truth, range(0, 7), true_cam)
+    source = _state_from_truth(cameras, images, tracks, truth, range(5, 12), true_cam)
+    # The source lives in another frame: x_source = S⁻¹·x_target.
+    S = Sim3(2.5, rotvec_to_matrix(np.array([0.3, -0.5, 1.1])), np.array([4.0, -2.0, 7.0]))
+    source.rec.transform(S.inverse())
+    alignment = align_models(target, source, MapperOptions())
+    assert alignment is not None
+    assert alignment.num_common_images == 2
+    assert alignment.num_inliers >= 0.9 * alignment.num_common_points > 50
+    T = alignment.target_from_source
+    assert T.scale == pytest.approx(S.scale, rel=1e-3)
+    angle = np.degrees(np.arccos(np.clip((np.trace(T.rotation.T @ S.rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.05
+    np.testing.assert_allclose(T.translation, S.translation, atol=0.02 * np.linalg.norm(S.translation))
+    added = merge_models(target, source, T)
+    assert sorted(added) == list(range(7, 12))
+    assert target.rec.num_registered_images == 12
+    cmp = align_and_compare_poses(model_poses(target.rec), truth)
+    assert cmp.median_rotation_error_deg < 0.05
+    # Tracks seen only by the source's images became target points.
+    only_source = [t for t in range(tracks.num_tracks) if source.track_point[t] >= 0
+                   and set(tracks.members(t)[0].tolist()) <= set(range(7, 12))]
+    assert only_source and all(target.track_point[t] >= 0 for t in only_source)
+
+
+def test_models_that_do_not_fit_are_not_merged():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=12, num_points=1500, seed=1)
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    target = _state_from_truth(cameras, images, tracks, truth, range(0, 7), true_cam)
+    source = _state_from_truth(cameras, images, tracks, truth, range(5, 12), true_cam)
+    # Scramble the source's points: each common track now sits somewhere unrelated.
+    rng = np.random.default_rng(0)
+    ids = list(source.rec.points)
+    for p, q in zip(ids, rng.permutation(ids), strict=True):
+        source.rec.points[p].xyz = source.rec.points[q].xyz.copy() if p != q else source.rec.points[p].xyz + 5
+    assert align_models(target, source, MapperOptions()) is None
+
+
+def test_unregistered_images_carry_a_reason():
+    cameras, images, matches, _, _ = mapper_input(num_cameras=8, num_points=1000)
+    isolated, weak = 7, 6
+    kept = {p: m for p, m in matches.items() if isolated not in p and weak not in p}
+    kept[(5, weak)] = matches[(5, weak)][:8]  # eight matches: far too few 2D–3D correspondences
+    summary = incremental_mapping(cameras, images, kept)
+    assert sorted(summary.unregistered) == [weak, isolated]
+    reasons = summary.unregistered_reasons
+    assert set(reasons) == {weak, isolated}
+    assert reasons[isolated].startswith("not connected in the match graph")
+    assert reasons[weak].startswith("too few 2D–3D correspondences")
+    assert summary.best.num_registered_images == 6

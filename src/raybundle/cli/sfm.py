@@ -168,6 +168,7 @@ def _report(result, args) -> dict:
         "num_images": len(result.image_paths),
         "failed_images": result.failed_images,
         "unregistered_images": [names[i] for i in result.mapping.unregistered],
+        "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},
         "models": models,
         "match_graph": result.match_statistics,
         "seconds": result.seconds,

@@ -4,7 +4,12 @@
 Start from the best initial pair, then repeatedly register the next best image by PnP, triangulate the tracks it
 completes, adjust it with its neighbours (local BA) and filter; after every growth of the model by
 ``global_ba_ratio`` adjust everything (global BA), filter and extend the tracks. When no image can be registered
-the model is finished; with ``multiple_models`` the images left over seed the next one.
+the model has stalled: as COLMAP's mapper (its ``reg_next_success`` / ``prev_reg_next_success`` loop) it refines
+the whole model and retriangulates, then tries the images left over again, and before giving up tries them once
+more with relaxed PnP thresholds. With ``multiple_models`` the images left over then seed the next model, which may
+register images of earlier models too; a new model that shares enough points with an earlier one is merged into
+it (``raybundle.sfm.merge``) and the merged model grows on, so that one connected match graph gives one model.
+Every image left out gets a reason (``MappingSummary.unregistered_reasons``).
 """
 
 from __future__ import annotations
@@ -22,9 +27,10 @@ from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.sfm.adjust import adjust, neighbours
 from raybundle.sfm.filter import filter_points
 from raybundle.sfm.initialize import choose_initial_pair
+from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.reconstruction import Reconstruction
-from raybundle.sfm.register import next_images, register_image
+from raybundle.sfm.register import Registration, next_images, register_image
 from raybundle.sfm.state import MapperImage, MapperState
 from raybundle.sfm.tracks import Tracks, build_tracks
 from raybundle.sfm.triangulate import complete_tracks, triangulate_tracks
@@ -36,13 +42,15 @@ log = logging.getLogger(__name__)
 @dataclass
 class MappingSummary:
     """What ``incremental_mapping`` did: the models (largest first), the tracks, per-model registration order,
-    images that could not be registered, and seconds per step."""
+    images that could not be registered with the reason for each (input index -> reason in words), and seconds
+    per step."""
 
     models: list[Reconstruction]
     tracks: Tracks
     registration_order: list[list[int]]
     unregistered: list[int]
     seconds: dict[str, float] = field(default_factory=dict)
+    unregistered_reasons: dict[int, str] = field(default_factory=dict)
 
     @property
     def best(self) -> Reconstruction | None:
@@ -55,6 +63,30 @@ class _Clock:
 
     def add(self, name: str, start: float) -> None:
         self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+
+@dataclass
+class _Run:
+    """What every step of one mapping run shares."""
+
+    options: MapperOptions
+    fixed_intrinsics: bool
+    clock: _Clock
+    say: Callable[[str], None]
+    # The most informative failed registration of each image so far (most 2D–3D correspondences).
+    attempts: dict[int, Registration] = field(default_factory=dict)
+
+    def failed(self, image: int, attempt: Registration) -> None:
+        old = self.attempts.get(image)
+        if old is None or (attempt.num_correspondences, attempt.num_inliers) >= (old.num_correspondences,
+                                                                                old.num_inliers):
+            self.attempts[image] = attempt
+
+
+@dataclass
+class _Model:
+    state: MapperState
+    order: list[int]
 
 
 def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage],
@@ -87,68 +119,160 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
 
 def _mapping(cameras, images, matches, configurations, options: MapperOptions, fixed_intrinsics: bool,
              progress, known_poses) -> MappingSummary:
-    say = progress or (lambda line: None)
-    clock = _Clock()
+    run = _Run(options, fixed_intrinsics, _Clock(), progress or (lambda line: None))
     start = time.perf_counter()
     tracks = build_tracks([len(im.keypoints) for im in images], matches)
-    clock.add("tracks", start)
-    say(f"{tracks.num_tracks} tracks over {len(images)} images ({tracks.num_conflicts} conflicting keypoints "
-        "dropped)")
-    models, orders, excluded = [], [], set()
+    run.clock.add("tracks", start)
+    run.say(f"{tracks.num_tracks} tracks over {len(images)} images ({tracks.num_conflicts} conflicting keypoints "
+            "dropped)")
+    models: list[_Model] = []
+    excluded: set[int] = set()  # images registered in a model, or seeds that gave none
+    too_small: dict[int, str] = {}
     while True:
         start = time.perf_counter()
         pair = choose_initial_pair(cameras, images, matches, configurations, excluded, options, known_poses)
-        clock.add("initial pair", start)
+        run.clock.add("initial pair", start)
         if pair is None:
             break
         state = MapperState(cameras, images, tracks)
-        order = _grow(state, pair, options, fixed_intrinsics, clock, say)
-        if len(order) >= options.min_model_size:
-            models.append(state.rec)
-            orders.append(order)
-            excluded.update(order)
-            say(f"model {len(models)}: {len(order)} images, {state.rec.num_points} points")
-        else:
+        order = _initialize(state, pair, run)
+        order += _extend(state, run)
+        if len(order) < options.min_model_size:
             excluded.update((pair.image1, pair.image2))
+            for i in order:
+                too_small[i] = f"its model had only {len(order)} images (min_model_size = {options.min_model_size})"
+        else:
+            model = _merge_into_earlier(_Model(state, order), models, run)
+            models.append(model)
+            excluded.update(model.order)
+            run.say(f"model {len(models)}: {len(model.order)} images, {model.state.rec.num_points} points")
         if not options.multiple_models or len(images) - len(excluded) < 2:
             break
-    ranked = sorted(range(len(models)), key=lambda k: -models[k].num_registered_images)
-    registered = {i for o in orders for i in o}
-    return MappingSummary([models[k] for k in ranked], tracks, [orders[k] for k in ranked],
-                          [i for i in range(len(images)) if i not in registered], clock.seconds)
+    models.sort(key=lambda m: -m.state.rec.num_registered_images)
+    registered = {i for m in models for i in m.order}
+    unregistered = [i for i in range(len(images)) if i not in registered]
+    reasons = _reasons(unregistered, len(images), matches, registered, run.attempts, too_small)
+    return MappingSummary([m.state.rec for m in models], tracks, [m.order for m in models], unregistered,
+                          run.clock.seconds, reasons)
 
 
-def _grow(state: MapperState, pair, options: MapperOptions, fixed_intrinsics: bool, clock: _Clock,
-          say: Callable[[str], None]) -> list[int]:
-    """Grow one model from ``pair``; returns the input indices of its images in registration order."""
+def _merge_into_earlier(model: _Model, models: list[_Model], run: _Run) -> _Model:
+    """Merge ``model`` with every earlier model it aligns with (the larger one is the target; the merged model
+    grows on); the merged-away models leave ``models``. Returns the model that holds the result."""
+    merged = True
+    while merged:
+        merged = False
+        for other in sorted(models, key=lambda m: -len(m.order)):
+            start = time.perf_counter()
+            target, source = (other, model) if len(other.order) >= len(model.order) else (model, other)
+            alignment = align_models(target.state, source.state, run.options)
+            if alignment is None:
+                run.clock.add("merging", start)
+                continue
+            added = merge_models(target.state, source.state, alignment.target_from_source)
+            target.order.extend(added)
+            run.clock.add("merging", start)
+            run.say(f"merged a model of {len(source.order)} images into one of {len(target.order) - len(added)}: "
+                    f"{alignment.num_inliers} of {alignment.num_common_points} common points agree, "
+                    f"{alignment.num_common_images} common images, {len(added)} images added")
+            models.remove(other)
+            _global(target.state, run, refine=True)
+            target.order.extend(_extend(target.state, run))
+            model, merged = target, True
+            break
+    return model
+
+
+def _reasons(unregistered: list[int], num_images: int, matches, registered: set[int],
+             attempts: dict[int, Registration], too_small: dict[int, str]) -> dict[int, str]:
+    """Why each unregistered image is not in a model, in words."""
+    parent = list(range(num_images))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    paired = set()
+    for (i, j), m in matches.items():
+        if len(m):
+            paired.update((i, j))
+            parent[find(i)] = find(j)
+    with_model = {find(i) for i in registered}
+    reasons = {}
+    for i in unregistered:
+        if i not in paired:
+            reasons[i] = "not connected in the match graph: no verified pair"
+        elif registered and find(i) not in with_model:
+            reasons[i] = "not connected in the match graph to any model's images"
+        elif i in attempts:
+            reasons[i] = attempts[i].reason
+        elif i in too_small:
+            reasons[i] = too_small[i]
+        elif not registered:
+            reasons[i] = "no initial pair qualified"
+        else:
+            reasons[i] = "too few 2D–3D correspondences: none of its tracks has a 3D point in a model"
+    return reasons
+
+
+def _initialize(state: MapperState, pair, run: _Run) -> list[int]:
+    """Start a model from ``pair``; returns its two images."""
     rec = state.rec
     i, j = pair.image1, pair.image2
     rec.images[i + 1].cam_from_world = Rigid3.identity()
     rec.images[j + 1].cam_from_world = pair.cam2_from_cam1
     start = time.perf_counter()
     shared = np.intersect1d(state.tracks.of_image(i), state.tracks.of_image(j))
-    triangulate_tracks(state, shared[shared >= 0], options)
-    clock.add("triangulation", start)
-    say(f"initial pair {state.images[i].name} + {state.images[j].name}: {pair.num_inliers} inliers, median "
-        f"triangulation angle {pair.median_angle_deg:.1f}°, {rec.num_points} points")
-    _global(state, options, fixed_intrinsics, clock, refine=False)
-    order = [i, j]
-    last_global = (2, max(rec.num_points, 1))
+    triangulate_tracks(state, shared[shared >= 0], run.options)
+    run.clock.add("triangulation", start)
+    run.say(f"initial pair {state.images[i].name} + {state.images[j].name}: {pair.num_inliers} inliers, median "
+            f"triangulation angle {pair.median_angle_deg:.1f}°, {rec.num_points} points")
+    _global(state, run, refine=False)
+    return [i, j]
+
+
+def _extend(state: MapperState, run: _Run) -> list[int]:
+    """Register images into the model until it stalls for good; returns their input indices in order.
+
+    On a stall after registrations since the last global refinement, refine and retry everything (COLMAP's retry
+    after ``IterativeGlobalRefinement``); on a stall right after one, retry with the relaxed thresholds; a stall
+    in relaxed mode ends the model. A relaxed registration returns the mapper to the strict thresholds.
+    """
+    options, clock, rec = run.options, run.clock, state.rec
+    order: list[int] = []
+    last_global = (len(state.registered()), max(rec.num_points, 1))
     failed: set[int] = set()
+    relaxed, changed = False, False
     while True:
         candidates = [k for k in range(len(state.images)) if not state.is_registered(k) and k not in failed]
         start = time.perf_counter()
         ranked = next_images(state, candidates)[:options.max_reg_trials]
         new = None
         for k in ranked:
-            if register_image(state, k, options):
+            attempt = register_image(state, k, options, relaxed=relaxed)
+            if attempt.success:
                 new = k
                 break
             failed.add(k)  # retried after the next registration changes the model
+            run.failed(k, attempt)
         clock.add("registration", start)
         if new is None:
-            break
+            if changed:
+                _global(state, run, refine=len(state.registered()) >= 3)
+                last_global = (len(state.registered()), max(rec.num_points, 1))
+                changed = False
+            elif not relaxed:
+                relaxed = True
+            else:
+                break
+            failed.clear()
+            continue
+        run.attempts.pop(new, None)
+        mode = " (relaxed)" if relaxed else ""
         failed.clear()
+        relaxed, changed = False, True
         order.append(new)
         start = time.perf_counter()
         created = triangulate_tracks(state, np.unique(state.tracks.of_image(new)[state.tracks.of_image(new) >= 0]),
@@ -161,26 +285,27 @@ def _grow(state: MapperState, pair, options: MapperOptions, fixed_intrinsics: bo
         start = time.perf_counter()
         filter_points(state, options, {int(p) for v in local for p in rec.images[v + 1].point3d_ids if p >= 0})
         clock.add("filtering", start)
-        say(f"registered {state.images[new].name} ({len(order)} images): {created} new points, "
-            f"{rec.num_points} in all")
-        n_img, n_pts = len(order), rec.num_points
+        n_img, n_pts = len(state.registered()), rec.num_points
+        run.say(f"registered {state.images[new].name}{mode} ({n_img} images): {created} new points, {n_pts} in all")
         if n_img >= options.global_ba_ratio * last_global[0] or n_pts >= options.global_ba_ratio * last_global[1]:
-            _global(state, options, fixed_intrinsics, clock, refine=len(order) >= 3)
-            last_global = (len(order), max(rec.num_points, 1))
-    _global(state, options, fixed_intrinsics, clock, refine=len(order) >= 3)
+            _global(state, run, refine=n_img >= 3)
+            last_global = (n_img, max(rec.num_points, 1))
+            changed = False
     return order
 
 
-def _global(state: MapperState, options: MapperOptions, fixed_intrinsics: bool, clock: _Clock, refine: bool):
+def _global(state: MapperState, run: _Run, refine: bool):
     """Global BA, filtering, track completion and retriangulation, then a second adjustment if they changed much."""
-    _adjust_all_and_filter(state, options, refine and not fixed_intrinsics, clock)
+    options, clock = run.options, run.clock
+    refine = refine and not run.fixed_intrinsics
+    _adjust_all_and_filter(state, options, refine, clock)
     start = time.perf_counter()
     pending = np.flatnonzero(state.track_point < 0)
     created = triangulate_tracks(state, pending, options)
     added = complete_tracks(state, options)
     clock.add("triangulation", start)
     if created + added > 0.05 * max(state.rec.num_observations, 1):
-        _adjust_all_and_filter(state, options, refine and not fixed_intrinsics, clock)
+        _adjust_all_and_filter(state, options, refine, clock)
 
 
 def _adjust_all_and_filter(state: MapperState, options: MapperOptions, refine_intrinsics: bool, clock: _Clock):

@@ -20,7 +20,10 @@ class MapperOptions:
     abs_pose_max_error_px: reprojection threshold of PnP RANSAC when registering an image (12.0, COLMAP's).
     abs_pose_min_num_inliers: fewest PnP inliers to register an image (30).
     abs_pose_min_inlier_ratio: fewest PnP inliers as a share of its 2D–3D correspondences (0.25).
-    max_reg_trials: candidate images tried, best first, before the model is declared finished (10).
+    abs_pose_relaxed_min_num_inliers, abs_pose_relaxed_max_error_px, abs_pose_relaxed_min_inlier_ratio: the
+        second chance of images left over when a model stalls, after a global refinement and a strict retry
+        (15, 16.0, 0.15); RANSAC then also draws more samples.
+    max_reg_trials: candidate images tried, best first, before the model is declared stalled (10).
     tri_min_angle_deg: a point's largest triangulation angle must reach this (1.5).
     max_reproj_error_px: observations with a larger reprojection error are filtered out (4.0).
     local_ba_num_images: the new image and its most-connected registered neighbours adjusted together (6).
@@ -32,6 +35,10 @@ class MapperOptions:
         refine (True, True, False, as COLMAP). ``fixed_intrinsics`` in ``incremental_mapping`` overrides them.
     min_model_size: fewest registered images for a model to be kept (3).
     multiple_models: when the model stops growing, start another one from the images left (True).
+    merge_max_reproj_error_px: a point common to two models supports their similarity when it reprojects within
+        this in the other model's images (8.0).
+    merge_min_num_inliers, merge_min_inlier_ratio: two models merge when at least this many of their common
+        points, and this share of them, support one similarity (15, 0.3; COLMAP's model merger asks 0.3).
     seed: RANSAC seed (0).
     """
 
@@ -42,6 +49,9 @@ class MapperOptions:
     abs_pose_max_error_px: float = 12.0
     abs_pose_min_num_inliers: int = 30
     abs_pose_min_inlier_ratio: float = 0.25
+    abs_pose_relaxed_min_num_inliers: int = 15
+    abs_pose_relaxed_max_error_px: float = 16.0
+    abs_pose_relaxed_min_inlier_ratio: float = 0.15
     max_reg_trials: int = 10
     tri_min_angle_deg: float = 1.5
     max_reproj_error_px: float = 4.0
@@ -55,6 +65,9 @@ class MapperOptions:
     refine_principal_point: bool = False
     min_model_size: int = 3
     multiple_models: bool = True
+    merge_max_reproj_error_px: float = 8.0
+    merge_min_num_inliers: int = 15
+    merge_min_inlier_ratio: float = 0.3
     seed: int = 0
 
     def check(self) -> None:
@@ -66,15 +79,20 @@ class MapperOptions:
             if f.type == "bool" and not isinstance(value, bool):
                 raise ValueError(f"{f.name} must be a bool, got {value!r}")
         positive = ("init_min_num_inliers", "init_max_error_px", "init_max_pairs", "abs_pose_max_error_px",
-                    "abs_pose_min_num_inliers", "max_reg_trials", "max_reproj_error_px", "local_ba_num_images",
-                    "min_model_size")
+                    "abs_pose_min_num_inliers", "abs_pose_relaxed_min_num_inliers", "abs_pose_relaxed_max_error_px",
+                    "max_reg_trials", "max_reproj_error_px", "merge_max_reproj_error_px", "merge_min_num_inliers",
+                    "local_ba_num_images", "min_model_size")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if not self.init_tri_angles_deg or any(not 0 < a < 90 for a in self.init_tri_angles_deg):
             raise ValueError(f"init_tri_angles_deg must be angles in (0, 90), got {self.init_tri_angles_deg!r}")
-        if not 0 <= self.abs_pose_min_inlier_ratio <= 1:
-            raise ValueError(f"abs_pose_min_inlier_ratio must lie in [0, 1], got {self.abs_pose_min_inlier_ratio}")
+        for name in ("abs_pose_min_inlier_ratio", "abs_pose_relaxed_min_inlier_ratio", "merge_min_inlier_ratio"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        if self.abs_pose_relaxed_min_num_inliers < 4:
+            raise ValueError("abs_pose_relaxed_min_num_inliers must be at least 4 (PnP RANSAC's fewest), got "
+                             f"{self.abs_pose_relaxed_min_num_inliers}")
         if not 0 <= self.tri_min_angle_deg < 90:
             raise ValueError(f"tri_min_angle_deg must lie in [0, 90), got {self.tri_min_angle_deg}")
         if self.global_ba_ratio <= 1:
