@@ -17,11 +17,12 @@ from raybundle.synthetic import make_problem
 from raybundle.types import Camera
 
 
-def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0):
+def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0,
+                 focal=800.0):
     """A ring scene as the mapper sees it: shuffled keypoints per image and the matches between images."""
     scene = make_problem(num_cameras=num_cameras, num_points=num_points, camera_model="SIMPLE_RADIAL",
                          shared_intrinsics=True, noise_px=noise_px, min_track=3, max_track=8, seed=seed,
-                         outlier_fraction=outliers)
+                         outlier_fraction=outliers, focal=focal)
     truth = scene.ground_truth
     obs = scene.problem.observations
     rng = np.random.default_rng(seed)
@@ -216,3 +217,32 @@ def test_unregistered_images_carry_a_reason():
     assert reasons[isolated].startswith("not connected in the match graph")
     assert reasons[weak].startswith("too few 2D–3D correspondences")
     assert summary.best.num_registered_images == 6
+
+
+def _shifted(images, shift):
+    """The keypoints as a camera whose principal point lies ``shift`` pixels off the centre would see them."""
+    return [MapperImage(im.name, im.camera_id, im.keypoints + shift) for im in images]
+
+
+def test_final_adjustment_finds_an_off_centre_principal_point():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=10, num_points=1500, focal_prior=1.05)
+    shift = np.array([12.0, -9.0])  # 1.5 % of the 1024-pixel width; the field of view is 65°
+    lines = []
+    summary = incremental_mapping(cameras, _shifted(images, shift), matches, progress=lines.append)
+    cam = summary.best.cameras[1]
+    np.testing.assert_allclose(cam.params[1:3], true_cam.params[1:3] + shift, atol=1.5)
+    assert any("principal point refined" in line for line in lines)
+    refined = align_and_compare_poses(model_poses(summary.best), truth).median_rotation_error_deg
+    held = incremental_mapping(cameras, _shifted(images, shift), matches,
+                               options=MapperOptions(final_principal_point=False)).best
+    np.testing.assert_array_equal(held.cameras[1].params[1:3], cameras[1].params[1:3])
+    # Held at the centre, the 12-pixel offset tilts every camera by about atan(15 / 800) ≈ 1°.
+    assert refined < 0.1 < 0.5 < align_and_compare_poses(model_poses(held), truth).median_rotation_error_deg
+
+
+def test_a_narrow_field_of_view_keeps_the_principal_point():
+    # f = 3000 px for 1024 px: a 19° field of view, where a principal point shift looks like a rotation.
+    cameras, images, matches, _, _ = mapper_input(num_cameras=8, num_points=1200, focal=3000.0, focal_prior=1.0)
+    summary = incremental_mapping(cameras, _shifted(images, np.array([12.0, -9.0])), matches)
+    assert summary.best.num_registered_images == 8
+    np.testing.assert_array_equal(summary.best.cameras[1].params[1:3], cameras[1].params[1:3])

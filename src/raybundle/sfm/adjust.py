@@ -21,8 +21,9 @@ from raybundle.sfm.state import MapperState
 _PARALLEL_MIN_OBSERVATIONS = 50_000
 
 
-def held_intrinsics(model: str, options: MapperOptions, refine: bool) -> list[str]:
-    """Parameter names of ``model`` that stay constant: all when not ``refine``, else per the options."""
+def held_intrinsics(model: str, options: MapperOptions, refine: bool, principal_point: bool = False) -> list[str]:
+    """Parameter names of ``model`` that stay constant: all when not ``refine``, else per the options
+    (``principal_point``: refine the principal point whatever ``refine_principal_point`` says)."""
     names = list(get_camera_model(model).param_names)
     if not refine:
         return names
@@ -30,17 +31,20 @@ def held_intrinsics(model: str, options: MapperOptions, refine: bool) -> list[st
     for name in names:
         is_focal = name in ("f", "fx", "fy")
         is_principal = name in ("cx", "cy")
-        if (is_focal and not options.refine_focal_length) or (is_principal and not options.refine_principal_point) \
+        refine_principal = options.refine_principal_point or principal_point
+        if (is_focal and not options.refine_focal_length) or (is_principal and not refine_principal) \
                 or (not is_focal and not is_principal and not options.refine_extra_params):
             held.append(name)
     return held
 
 
 def adjust(state: MapperState, options: MapperOptions, variable_images: list[int] | None,
-           refine_intrinsics: bool, max_iterations: int) -> BundleSummary | None:
+           refine_intrinsics: bool, max_iterations: int,
+           principal_point_cameras: frozenset[int] = frozenset()) -> BundleSummary | None:
     """Adjust the poses of ``variable_images`` (input indices; None: every registered image) and the points they
     see; other registered images that see those points enter with constant poses. Intrinsics are refined only
-    with ``refine_intrinsics``. Returns the summary (None when there is nothing to adjust)."""
+    with ``refine_intrinsics``, the principal point also of the cameras (ids) in ``principal_point_cameras``.
+    Returns the summary (None when there is nothing to adjust)."""
     rec = state.rec
     if variable_images is None:
         point_ids = list(rec.points)
@@ -54,13 +58,15 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     variable_ids = None if variable_images is None else {v + 1 for v in variable_images}
     constant = set() if variable_ids is None else {r for r, i in enumerate(index.image_ids.tolist())
                                                    if i not in variable_ids}
-    intrinsics = {c: held_intrinsics(cam.model, options, refine_intrinsics) for c, cam in enumerate(problem.cameras)}
+    intrinsics = {c: held_intrinsics(cam.model, options, refine_intrinsics, int(cid) in principal_point_cameras)
+                  for c, (cam, cid) in enumerate(zip(problem.cameras, index.camera_ids.tolist(), strict=True))}
     config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics,
                           gauge=Gauge.FIX_FIRST_POSE if not constant else Gauge.FREE)
     # numba's parallel regions cost more than they save on small problems, and far more when another process holds
     # a core (seen: 5 ms per kernel call instead of 50 µs), so small adjustments run on one thread.
     threads = None if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
-    solver = SolverOptions(loss=Loss.parse(options.loss), max_num_iterations=max_iterations, num_threads=threads)
+    loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
+    solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads)
     previous = numba.get_num_threads()
     try:
         summary = bundle_adjust(problem, config, solver)

@@ -15,13 +15,17 @@ Every image left out gets a reason (``MappingSummary.unregistered_reasons``).
 from __future__ import annotations
 
 import logging
+import math
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from scipy.stats import chi2
 
+from raybundle.camera.models import get_camera_model
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.sfm.adjust import adjust, neighbours
@@ -148,6 +152,8 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
             run.say(f"model {len(models)}: {len(model.order)} images, {model.state.rec.num_points} points")
         if not options.multiple_models or len(images) - len(excluded) < 2:
             break
+    for model in models:
+        _refine_principal_points(model.state, run)
     models.sort(key=lambda m: -m.state.rec.num_registered_images)
     registered = {i for m in models for i in m.order}
     unregistered = [i for i in range(len(images)) if i not in registered]
@@ -244,7 +250,9 @@ def _extend(state: MapperState, run: _Run) -> list[int]:
     order: list[int] = []
     last_global = (len(state.registered()), max(rec.num_points, 1))
     failed: set[int] = set()
-    relaxed, changed = False, False
+    # changed: registrations since the last global adjustment; refined: the iterative refinement ran since the
+    # last registration.
+    relaxed, changed, refined = False, False, False
     while True:
         candidates = [k for k in range(len(state.images)) if not state.is_registered(k) and k not in failed]
         start = time.perf_counter()
@@ -259,10 +267,10 @@ def _extend(state: MapperState, run: _Run) -> list[int]:
             run.failed(k, attempt)
         clock.add("registration", start)
         if new is None:
-            if changed:
-                _global(state, run, refine=len(state.registered()) >= 3)
+            if changed or not refined:
+                _global(state, run, refine=len(state.registered()) >= 3, rounds=options.final_refinements)
                 last_global = (len(state.registered()), max(rec.num_points, 1))
-                changed = False
+                changed, refined = False, True
             elif not relaxed:
                 relaxed = True
             else:
@@ -272,7 +280,7 @@ def _extend(state: MapperState, run: _Run) -> list[int]:
         run.attempts.pop(new, None)
         mode = " (relaxed)" if relaxed else ""
         failed.clear()
-        relaxed, changed = False, True
+        relaxed, changed, refined = False, True, False
         order.append(new)
         start = time.perf_counter()
         created = triangulate_tracks(state, np.unique(state.tracks.of_image(new)[state.tracks.of_image(new) >= 0]),
@@ -294,18 +302,113 @@ def _extend(state: MapperState, run: _Run) -> list[int]:
     return order
 
 
-def _global(state: MapperState, run: _Run, refine: bool):
-    """Global BA, filtering, track completion and retriangulation, then a second adjustment if they changed much."""
+def _global(state: MapperState, run: _Run, refine: bool, rounds: int = 1):
+    """Global BA, filtering, track completion and triangulation of new tracks (with ``retriangulate`` also of the
+    tracks that failed before), then a second adjustment if they changed much. Up to ``rounds`` times while the
+    observations change by more than ``refinement_change`` (COLMAP's IterativeGlobalRefinement)."""
+    retriangulate = run.options.retriangulate
     options, clock = run.options, run.clock
     refine = refine and not run.fixed_intrinsics
-    _adjust_all_and_filter(state, options, refine, clock)
-    start = time.perf_counter()
-    pending = np.flatnonzero(state.track_point < 0)
-    created = triangulate_tracks(state, pending, options)
-    added = complete_tracks(state, options)
-    clock.add("triangulation", start)
-    if created + added > 0.05 * max(state.rec.num_observations, 1):
+    for _ in range(rounds):
+        before = state.rec.num_observations
         _adjust_all_and_filter(state, options, refine, clock)
+        start = time.perf_counter()
+        pending = np.flatnonzero(state.track_point < 0)
+        created = triangulate_tracks(state, pending, options, retry=retriangulate)
+        added = complete_tracks(state, options)
+        clock.add("triangulation", start)
+        if created + added > 0.05 * max(state.rec.num_observations, 1):
+            _adjust_all_and_filter(state, options, refine, clock)
+        if abs(state.rec.num_observations - before) + created + added <= options.refinement_change * before:
+            break
+
+
+def _refine_principal_points(state: MapperState, run: _Run) -> None:
+    """A last global adjustment that also refines the principal point of the cameras whose images can determine
+    it, kept only where the result is plausible.
+
+    A principal point held at the image centre while the true one lies off it (by 0.5 % of the width in the
+    Strecha photographs) tilts every camera of the model by the same small rotation, which no adjustment of the
+    poses removes. It can be told from a rotation only by perspective, whose effect grows with the field of view,
+    so cameras with a field of view below ``principal_point_min_fov_deg`` or fewer than
+    ``principal_point_min_images`` registered images keep theirs. A camera whose principal point moves by more
+    than ``principal_point_max_shift`` of its long side has traded it against the other parameters (seen on a
+    narrow ring): the adjustment is undone and, if other cameras qualified, run again without that camera. A
+    refinement that lowers the squared reprojection error by less than chance would (the
+    ``principal_point_confidence`` quantile of χ² with two degrees of freedom per camera, in units of the residual
+    variance) is undone as well: there the data do not say that the principal point lies off the centre, and a
+    camera ring's common tilt would move it by noise alone.
+    """
+    options, rec = run.options, state.rec
+    if run.fixed_intrinsics or options.refine_principal_point or not options.final_principal_point:
+        return
+    counts = Counter(rec.images[i].camera_id for i in rec.registered_image_ids())
+    cameras = set()
+    for cid, count in counts.items():
+        cam = rec.cameras[cid]
+        spec = get_camera_model(cam.model)
+        if "cx" not in spec.param_names or not spec.focal_indices() or count < options.principal_point_min_images:
+            continue
+        focal = float(np.mean(cam.params[spec.focal_indices()]))
+        fov = 2.0 * math.degrees(math.atan(0.5 * max(cam.width, cam.height) / focal)) if focal > 0 else 0.0
+        if fov >= options.principal_point_min_fov_deg:
+            cameras.add(cid)
+    while cameras:
+        start = time.perf_counter()
+        saved = _Snapshot(rec)
+        sse_held = float(np.sum(rec.reprojection_errors() ** 2))
+        adjust(state, options, None, refine_intrinsics=True, max_iterations=options.global_ba_max_iterations,
+               principal_point_cameras=frozenset(cameras))
+        run.clock.add("global BA", start)
+        moved = {}
+        for cid in cameras:
+            spec = get_camera_model(rec.cameras[cid].model)
+            at = [spec.param_names.index("cx"), spec.param_names.index("cy")]
+            cam = rec.cameras[cid]
+            moved[cid] = float(np.linalg.norm(cam.params[at] - saved.cameras[cid][at])) / max(cam.width, cam.height, 1)
+        implausible = {cid for cid, share in moved.items() if share > options.principal_point_max_shift}
+        if implausible:
+            saved.restore(rec)
+            for cid in implausible:
+                run.say(f"camera {cid}: principal point kept; refined, it moved by {moved[cid]:.1%} of the long "
+                        "side")
+            cameras -= implausible
+            continue
+        # The likelihood-ratio test of "the principal points lie where they were": the fall of the squared error
+        # against χ² with two degrees of freedom per camera, in units of the residual variance.
+        err = rec.reprojection_errors()
+        sse = float(np.sum(err**2))
+        dof = max(2 * err.size - 6 * len(counts) - 3 * rec.num_points, 1)
+        ratio = (sse_held - sse) / max(sse / dof, 1e-300)
+        if ratio < chi2.ppf(options.principal_point_confidence, 2 * len(cameras)):
+            saved.restore(rec)
+            run.say(f"principal points kept: refining them lowers the squared error by only {ratio:.1f} σ²")
+            return
+        for cid, share in moved.items():
+            run.say(f"camera {cid}: principal point refined, moved by {share:.2%} of the long side (squared error "
+                    f"down by {ratio:.0f} σ²)")
+        start = time.perf_counter()
+        filter_points(state, options)
+        run.clock.add("filtering", start)
+        return
+
+
+class _Snapshot:
+    """The cameras, poses and point positions of a model, to undo an adjustment (which changes nothing else)."""
+
+    def __init__(self, rec: Reconstruction) -> None:
+        self.cameras = {c: cam.params.copy() for c, cam in rec.cameras.items()}
+        self.poses = {i: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+        self.points = {p: pt.xyz.copy() for p, pt in rec.points.items()}
+
+    def restore(self, rec: Reconstruction) -> None:
+        for c, params in self.cameras.items():
+            cam = rec.cameras[c]
+            rec.cameras[c] = Camera(cam.model, params, cam.width, cam.height)
+        for i, pose in self.poses.items():
+            rec.images[i].cam_from_world = pose
+        for p, xyz in self.points.items():
+            rec.points[p].xyz = xyz
 
 
 def _adjust_all_and_filter(state: MapperState, options: MapperOptions, refine_intrinsics: bool, clock: _Clock):

@@ -30,9 +30,20 @@ class MapperOptions:
     local_ba_max_iterations, global_ba_max_iterations: Levenberg–Marquardt iterations (25, 50).
     global_ba_ratio: a global adjustment runs whenever the number of registered images or of points has grown by
         this factor since the last one (1.1).
-    loss: robust loss of every adjustment ("soft_l1:1": soft L1 with a 1 px scale).
+    loss: robust loss of the local adjustments ("soft_l1:1": soft L1 with a 1 px scale, as COLMAP's local BA).
+    global_loss: robust loss of the global adjustments (None: ``loss``).
     refine_focal_length, refine_extra_params, refine_principal_point: which intrinsics the global adjustments
         refine (True, True, False, as COLMAP). ``fixed_intrinsics`` in ``incremental_mapping`` overrides them.
+    retriangulate: after every global adjustment, try again the tracks whose triangulation failed (True).
+    final_refinements, refinement_change: when a model stalls, global adjustments are repeated up to this many
+        times while the observations change by more than this share (5, 0.0005: COLMAP's
+        ba_global_max_refinements and ba_global_max_refinement_change).
+    final_principal_point: a last global adjustment of each finished model also refines the principal point of
+        cameras with at least ``principal_point_min_images`` registered images and a field of view (of the long
+        side) of at least ``principal_point_min_fov_deg``; a camera whose principal point then moves by more than
+        ``principal_point_max_shift`` of its long side keeps the old one, and all keep theirs unless the squared
+        reprojection error falls by more than the ``principal_point_confidence`` quantile of χ² (two degrees of
+        freedom per camera) times the residual variance (True, 3, 40.0, 0.02, 0.999).
     min_model_size: fewest registered images for a model to be kept (3).
     multiple_models: when the model stops growing, start another one from the images left (True).
     merge_max_reproj_error_px: a point common to two models supports their similarity when it reprojects within
@@ -60,9 +71,18 @@ class MapperOptions:
     global_ba_max_iterations: int = 50
     global_ba_ratio: float = 1.1
     loss: str = "soft_l1:1"
+    global_loss: str | None = None
     refine_focal_length: bool = True
     refine_extra_params: bool = True
     refine_principal_point: bool = False
+    retriangulate: bool = True
+    final_refinements: int = 5
+    refinement_change: float = 0.0005
+    final_principal_point: bool = True
+    principal_point_min_images: int = 3
+    principal_point_min_fov_deg: float = 40.0
+    principal_point_max_shift: float = 0.02
+    principal_point_confidence: float = 0.999
     min_model_size: int = 3
     multiple_models: bool = True
     merge_max_reproj_error_px: float = 8.0
@@ -97,7 +117,18 @@ class MapperOptions:
             raise ValueError(f"tri_min_angle_deg must lie in [0, 90), got {self.tri_min_angle_deg}")
         if self.global_ba_ratio <= 1:
             raise ValueError(f"global_ba_ratio must exceed 1, got {self.global_ba_ratio}")
-        for name in ("local_ba_max_iterations", "global_ba_max_iterations", "seed"):
+        if not 0 < self.principal_point_min_fov_deg < 180:
+            raise ValueError("principal_point_min_fov_deg must lie in (0, 180), got "
+                             f"{self.principal_point_min_fov_deg}")
+        if not 0 <= self.principal_point_max_shift <= 1:
+            raise ValueError(f"principal_point_max_shift must lie in [0, 1], got {self.principal_point_max_shift}")
+        if not 0 < self.principal_point_confidence < 1:
+            raise ValueError(f"principal_point_confidence must lie in (0, 1), got {self.principal_point_confidence}")
+        if not 0 <= self.refinement_change < 1:
+            raise ValueError(f"refinement_change must lie in [0, 1), got {self.refinement_change}")
+        for name in ("local_ba_max_iterations", "global_ba_max_iterations", "final_refinements", "seed"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         Loss.parse(self.loss)
+        if self.global_loss is not None:
+            Loss.parse(self.global_loss)

@@ -34,10 +34,11 @@ def _observation_errors(state: MapperState, views: list[int], X: np.ndarray, uv:
     return err
 
 
-def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOptions) -> int:
+def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOptions, retry: bool = False) -> int:
     """Create points for the given tracks (K,) that have none and at least two registered members.
 
-    Returns the number of points created.
+    A track that failed is skipped until it gains a registered member, unless ``retry`` (after a global
+    adjustment has moved the poses: COLMAP's retriangulation). Returns the number of points created.
     """
     tracks = np.asarray(tracks, dtype=np.int64)
     tracks = tracks[state.track_point[tracks] < 0]
@@ -48,7 +49,7 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     seen = np.bincount(cols, minlength=tracks.size)
     # A track that failed with the same registered members is not tried again until a new image sees it. The
     # selection comes before the dense (views × tracks) arrays, which only the tracks to try then occupy.
-    enough = (seen >= 2) & (state.tried_with[tracks] != seen)
+    enough = (seen >= 2) & ((state.tried_with[tracks] != seen) | retry)
     tracks, seen = tracks[enough], seen[enough]
     kept = enough[cols]
     rows, cols, members = rows[kept], (np.cumsum(enough) - 1)[cols[kept]], members[kept]
