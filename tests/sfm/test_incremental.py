@@ -12,7 +12,7 @@ from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage, MapperState
 from raybundle.sfm.tracks import build_tracks
-from raybundle.sfm.triangulate import triangulate_tracks
+from raybundle.sfm.triangulate import merge_coincident_points, triangulate_tracks
 from raybundle.synthetic import make_problem
 from raybundle.types import Camera
 
@@ -246,3 +246,41 @@ def test_a_narrow_field_of_view_keeps_the_principal_point():
     summary = incremental_mapping(cameras, _shifted(images, np.array([12.0, -9.0])), matches)
     assert summary.best.num_registered_images == 8
     np.testing.assert_array_equal(summary.best.cameras[1].params[1:3], cameras[1].params[1:3])
+
+
+def test_points_of_one_scene_point_on_two_tracks_are_merged():
+    scene = make_problem(num_cameras=8, num_points=800, camera_model="SIMPLE_RADIAL", shared_intrinsics=True,
+                         noise_px=0.3, min_track=4, max_track=6, seed=5)
+    truth, obs = scene.ground_truth, scene.problem.observations
+    images = [MapperImage(f"view{i}.png", 1, obs.xy[obs.image == i]) for i in range(truth.num_images)]
+    keypoint = [{int(p): k for k, p in enumerate(obs.point[obs.image == i].tolist())} for i in range(len(images))]
+    views = [sorted(i for i in range(len(images)) if p in keypoint[i]) for p in range(truth.num_points)]
+    # Every third scene point is matched only within the first half and within the second half of its views:
+    # two tracks, with no match between them.
+    split = {p for p in range(truth.num_points) if p % 3 == 0}
+    rows: dict[tuple[int, int], list] = {}
+    for p, seen in enumerate(views):
+        groups = [seen[:len(seen) // 2], seen[len(seen) // 2:]] if p in split else [seen]
+        for group in groups:
+            for a in range(len(group)):
+                for b in range(a + 1, len(group)):
+                    i, j = group[a], group[b]
+                    rows.setdefault((i, j), []).append([keypoint[i][p], keypoint[j][p]])
+    matches = {pair: np.array(r) for pair, r in rows.items()}
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    state = MapperState({1: truth.cameras[0]}, images, tracks)
+    for i in range(len(images)):
+        state.rec.images[i + 1].cam_from_world = Rigid3(rotvec_to_matrix(truth.cam_from_world[i, :3]),
+                                                        truth.cam_from_world[i, 3:])
+    triangulate_tracks(state, np.arange(tracks.num_tracks), MapperOptions())
+    track_of = [{tracks.of_image(i)[keypoint[i][p]] for i in views[p]} for p in range(truth.num_points)]
+    both = [p for p in split if len(track_of[p]) == 2 and all(state.track_point[t] >= 0 for t in track_of[p])]
+    before = state.rec.num_points
+    merged = merge_coincident_points(state, MapperOptions())
+    together = [p for p in both if len({int(state.track_point[t]) for t in track_of[p]}) == 1]
+    assert len(together) >= 0.9 * len(both) > 100
+    assert merged == len(together) == before - state.rec.num_points  # no other point was merged
+    for p in together:
+        pid = int(state.track_point[next(iter(track_of[p]))])
+        assert sorted(state.rec.points[pid].track_image_ids.tolist()) == [i + 1 for i in views[p]]
+        assert sorted(state.point_tracks[pid]) == sorted(track_of[p])

@@ -37,7 +37,7 @@ from raybundle.sfm.reconstruction import Reconstruction
 from raybundle.sfm.register import Registration, next_images, register_image
 from raybundle.sfm.state import MapperImage, MapperState
 from raybundle.sfm.tracks import Tracks, build_tracks
-from raybundle.sfm.triangulate import complete_tracks, triangulate_tracks
+from raybundle.sfm.triangulate import complete_tracks, merge_coincident_points, triangulate_tracks
 from raybundle.types import Camera
 
 log = logging.getLogger(__name__)
@@ -316,6 +316,8 @@ def _global(state: MapperState, run: _Run, refine: bool, rounds: int = 1):
         pending = np.flatnonzero(state.track_point < 0)
         created = triangulate_tracks(state, pending, options, retry=retriangulate)
         added = complete_tracks(state, options)
+        if options.merge_points:
+            added += merge_coincident_points(state, options)
         clock.add("triangulation", start)
         if created + added > 0.05 * max(state.rec.num_observations, 1):
             _adjust_all_and_filter(state, options, refine, clock)

@@ -131,18 +131,26 @@ def merge_models(target: MapperState, source: MapperState, target_from_source: S
     for i in added:
         pose = srec.images[i + 1].cam_from_world
         trec.images[i + 1].cam_from_world = Rigid3(pose.rotation, pose.translation)
-    for track in np.flatnonzero(source.track_point >= 0).tolist():
-        point = srec.points[int(source.track_point[track])]
+    for spid, tracks in source.point_tracks.items():
+        point = srec.points[spid]
         members = [(i - 1, k) for i, k in point.track()
                    if trec.images[i].registered and trec.images[i].point3d_ids[k] < 0]
-        pid = int(target.track_point[track])
-        if pid < 0:
+        own = [int(target.track_point[t]) for t in tracks if target.track_point[t] >= 0]
+        if not own:
             if len(members) >= 2:
-                target.add_point(track, point.xyz, members)
+                pid = target.add_point(tracks[0], point.xyz, members)
+                for t in tracks[1:]:
+                    target.link(t, pid)
             continue
+        pid = own[0]
+        for t in tracks:  # tracks the source merged and the target has no point for join this one
+            if target.track_point[t] < 0:
+                target.link(t, pid)
         seen = set(trec.points[pid].track_image_ids.tolist())
         for i, k in members:
-            if i + 1 not in seen:
+            # A keypoint observes only the point of its own track (a track the target has another point for
+            # keeps its keypoints for that one).
+            if i + 1 not in seen and target.track_point[target.tracks.of_image(i)[k]] == pid:
                 trec.add_observation(pid, i + 1, k)
                 seen.add(i + 1)
     return added

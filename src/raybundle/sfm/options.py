@@ -35,6 +35,8 @@ class MapperOptions:
     refine_focal_length, refine_extra_params, refine_principal_point: which intrinsics the global adjustments
         refine (True, True, False, as COLMAP). ``fixed_intrinsics`` in ``incremental_mapping`` overrides them.
     retriangulate: after every global adjustment, try again the tracks whose triangulation failed (True).
+    merge_points: after every global adjustment, merge points that reproject as one in each other's images and are
+        seen in disjoint images (True; COLMAP's MergeAllTracks).
     final_refinements, refinement_change: when a model stalls, global adjustments are repeated up to this many
         times while the observations change by more than this share (5, 0.0005: COLMAP's
         ba_global_max_refinements and ba_global_max_refinement_change).
@@ -76,6 +78,7 @@ class MapperOptions:
     refine_extra_params: bool = True
     refine_principal_point: bool = False
     retriangulate: bool = True
+    merge_points: bool = True
     final_refinements: int = 5
     refinement_change: float = 0.0005
     final_principal_point: bool = True

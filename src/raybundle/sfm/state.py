@@ -24,7 +24,8 @@ class MapperImage:
 
 class MapperState:
     """A model under construction. Image index i of the inputs is image id i + 1 of ``rec``; track t has the 3D
-    point ``track_point[t]`` (−1 while it has none)."""
+    point ``track_point[t]`` (−1 while it has none). A point may hold several tracks once coincident points have
+    been merged (``point_tracks``)."""
 
     def __init__(self, cameras: dict[int, Camera], images: list[MapperImage], tracks: Tracks) -> None:
         self.rec = Reconstruction()
@@ -39,7 +40,7 @@ class MapperState:
         self.track_point = np.full(tracks.num_tracks, -1, dtype=np.int64)
         # Registered members a track had when its triangulation last failed (−1: never tried).
         self.tried_with = np.full(tracks.num_tracks, -1, dtype=np.int64)
-        self.point_track: dict[int, int] = {}
+        self.point_tracks: dict[int, list[int]] = {}
 
     def registered(self) -> list[int]:
         """Input indices of the registered images."""
@@ -57,11 +58,23 @@ class MapperState:
         image, keypoint = members[0]
         pid = self.rec.add_point(xyz, [(i + 1, k) for i, k in members], color=self.color(image, keypoint))
         self.track_point[track] = pid
-        self.point_track[pid] = track
+        self.point_tracks[pid] = [track]
         return pid
+
+    def link(self, track: int, pid: int) -> None:
+        """Make ``pid`` the point of ``track`` too (the track had none)."""
+        self.track_point[track] = pid
+        self.point_tracks[pid].append(track)
+
+    def merge_points(self, keep: int, gone: int) -> None:
+        """Merge point ``gone`` into ``keep`` (``Reconstruction.merge_points``); its tracks follow."""
+        self.rec.merge_points(keep, gone)
+        tracks = self.point_tracks.pop(gone)
+        self.track_point[tracks] = keep
+        self.point_tracks[keep].extend(tracks)
 
     def forget_deleted_points(self) -> None:
         """Unlink tracks whose point the reconstruction has deleted (e.g. by losing observations)."""
-        gone = [p for p in self.point_track if p not in self.rec.points]
+        gone = [p for p in self.point_tracks if p not in self.rec.points]
         for p in gone:
-            self.track_point[self.point_track.pop(p)] = -1
+            self.track_point[self.point_tracks.pop(p)] = -1

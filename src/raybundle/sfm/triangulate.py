@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from raybundle.camera.models import get_camera_model
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.triangulation import triangulate_points, triangulation_angle
 from raybundle.sfm.options import MapperOptions
@@ -152,3 +154,71 @@ def complete_tracks(state: MapperState, options: MapperOptions) -> int:
             state.rec.add_observation(p, v + 1, k)
             added += 1
     return added
+
+
+def merge_coincident_points(state: MapperState, options: MapperOptions) -> int:
+    """Merge pairs of points that are one scene point: COLMAP's ``MergeAllTracks`` for the tracks that the
+    matches did not join (a point matched in images 1–3 and again in images 4–6, with no match between the two
+    groups).
+
+    Candidates lie within the distance that ``max_reproj_error_px`` spans at their depth and are seen in
+    disjoint images (two points in one image are two keypoints: the orientations of one SIFT blob, or two scene
+    points). Closest pairs first, the merged position (track-length weighted mean, as COLMAP's) must reproject
+    within ``max_reproj_error_px`` in front of every camera of both tracks; each point merges at most once per
+    call. Returns the number of merges.
+    """
+    rec = state.rec
+    if len(rec.points) < 2:
+        return 0
+    pids = np.fromiter(rec.points, dtype=np.int64, count=len(rec.points))
+    X = np.stack([rec.points[p].xyz for p in pids.tolist()])
+    first = [rec.points[p].track_image_ids[0] for p in pids.tolist()]
+    centers = {i: rec.images[i].projection_center() for i in set(first)}
+    focal = {c: _focal(cam) for c, cam in rec.cameras.items()}
+    C = np.stack([centers[i] for i in first])
+    f = np.array([focal[rec.images[i].camera_id] for i in first])
+    radius = np.linalg.norm(X - C, axis=1) * options.max_reproj_error_px / np.maximum(f, 1e-12)
+    tree = cKDTree(X)
+    pairs = []
+    for a, near in enumerate(tree.query_ball_point(X, radius)):
+        pairs.extend((a, b) for b in near if b > a)
+    if not pairs:
+        return 0
+    pairs = np.asarray(pairs, dtype=np.int64)
+    distance = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1)
+    merged, done = 0, set()
+    max_sq = options.max_reproj_error_px ** 2
+    for a, b in pairs[np.argsort(distance, kind="stable")].tolist():
+        pa, pb = int(pids[a]), int(pids[b])
+        if pa in done or pb in done:
+            continue
+        A, B = rec.points[pa], rec.points[pb]
+        if np.intersect1d(A.track_image_ids, B.track_image_ids).size:
+            continue
+        na, nb = A.track_length, B.track_length
+        xyz = (na * A.xyz + nb * B.xyz) / (na + nb)
+        if not _reprojects(rec, xyz, A, max_sq) or not _reprojects(rec, xyz, B, max_sq):
+            continue
+        state.merge_points(pa, pb)
+        done.update((pa, pb))
+        merged += 1
+    return merged
+
+
+def _focal(camera) -> float:
+    """The mean focal length of a camera in pixels (1 for a model without one)."""
+    at = get_camera_model(camera.model).focal_indices()
+    return float(np.mean(camera.params[at])) if at else 1.0
+
+
+def _reprojects(rec, xyz: np.ndarray, point, max_sq: float) -> bool:
+    """True when ``xyz`` projects in front of, and within sqrt(max_sq) pixels in, every image observing point."""
+    for i, k in zip(point.track_image_ids.tolist(), point.track_keypoints.tolist(), strict=True):
+        im = rec.images[i]
+        pc = im.cam_from_world.apply(xyz[None])
+        if pc[0, 2] <= 0:
+            return False
+        uv = img_from_cam(rec.cameras[im.camera_id], pc).uv[0]
+        if float(np.sum((uv - im.keypoints[k]) ** 2)) > max_sq:
+            return False
+    return True
