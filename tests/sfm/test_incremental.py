@@ -1,13 +1,18 @@
 """The incremental mapper end to end on seeded synthetic scenes with known cameras, including how it holds a
 connected match graph together: relaxed retries, model merging, reasons for the images left out."""
 
+import re
+
 import numpy as np
 import pytest
 
+from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
+from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.registration.evaluate import align_and_compare_poses
 from raybundle.sfm.incremental import incremental_mapping
+from raybundle.sfm.initialize import choose_initial_pair, rank_initial_pairs
 from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage, MapperState
@@ -284,3 +289,57 @@ def test_points_of_one_scene_point_on_two_tracks_are_merged():
         pid = int(state.track_point[next(iter(track_of[p]))])
         assert sorted(state.rec.points[pid].track_image_ids.tolist()) == [i + 1 for i in views[p]]
         assert sorted(state.point_tracks[pid]) == sorted(track_of[p])
+
+
+def _look_at_origin(center):
+    """cam_from_world of a camera at ``center`` looking at (0, 0, 3) with y down."""
+    z = np.array([0.0, 0.0, 3.0]) - center
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return Rigid3(R, -R @ center)
+
+
+def test_the_initial_pair_needs_parallax_not_only_inliers():
+    # Pair (0, 1) sees 400 points of one plane and 40 off it, pair (0, 2) 200 points spread in depth; both
+    # baselines are wide. The mapper before this ranking took (0, 1): the most inliers in the widest angle tier.
+    rng = np.random.default_rng(3)
+    camera = Camera("SIMPLE_RADIAL", np.array([800.0, 511.5, 383.5, 0.0]), 1024, 768)
+    plane = np.vstack([np.column_stack([rng.uniform(-1, 1, (400, 2)), np.full(400, 3.0)]),
+                       np.column_stack([rng.uniform(-1, 1, (40, 2)), rng.uniform(2.0, 4.5, 40)])])
+    solid = np.column_stack([rng.uniform(-1, 1, (200, 2)), rng.uniform(2.0, 4.5, 200)])
+    poses = [_look_at_origin(np.zeros(3)), _look_at_origin(np.array([1.0, 0.0, 0.0])),
+             _look_at_origin(np.array([-1.1, 0.2, 0.0]))]
+
+    def project(pose, X):
+        return img_from_cam(camera, pose.apply(X)).uv + rng.normal(0, 0.3, (len(X), 2))
+
+    images = [MapperImage("a.png", 1, np.vstack([project(poses[0], plane), project(poses[0], solid)])),
+              MapperImage("b.png", 1, project(poses[1], plane)), MapperImage("c.png", 1, project(poses[2], solid))]
+    matches = {(0, 1): np.column_stack([np.arange(440), np.arange(440)]),
+               (0, 2): np.column_stack([440 + np.arange(200), np.arange(200)])}
+    calibrated = dict.fromkeys(matches, TwoViewConfiguration.CALIBRATED)
+    ranked = rank_initial_pairs({1: camera}, images, matches, calibrated, set(), MapperOptions(), count=2)
+    assert [(p.image1, p.image2) for p in ranked] == [(0, 2), (0, 1)]
+    assert ranked[1].num_inliers > ranked[0].num_inliers  # the plane has more inliers ...
+    assert ranked[1].homography_ratio > 0.85 > 0.3 > ranked[0].homography_ratio  # ... a homography explains
+    assert min(p.median_angle_deg for p in ranked) >= MapperOptions().init_tri_angles_deg[0]
+    chosen = choose_initial_pair({1: camera}, images, matches, calibrated, set(), MapperOptions())
+    assert (chosen.image1, chosen.image2) == (0, 2)
+    assert choose_initial_pair({1: camera}, images, matches, calibrated, {2}, MapperOptions()).image2 == 1
+
+
+def test_a_poor_first_model_makes_the_mapper_try_other_initial_pairs():
+    cameras, images, matches, truth, _ = weak_bridge()
+    lines = []
+    eager = MapperOptions(init_accept_fraction=1.0, init_trial_time_factor=100.0, init_num_trials=20)
+    summary = incremental_mapping(cameras, images, matches, options=eager, progress=lines.append)
+    tried = [line for line in lines if re.match(r"initial pair \d+: the model reached only 7 of 12", line)]
+    assert len(tried) >= 2
+    assert len(summary.models) == 1 and summary.best.num_registered_images == 12
+    assert align_and_compare_poses(model_poses(summary.best), truth).median_rotation_error_deg < 0.1
+    lines.clear()
+    hurried = MapperOptions(init_accept_fraction=1.0, init_trial_time_factor=0.0, init_num_trials=20)
+    incremental_mapping(cameras, images, matches, options=hurried, progress=lines.append)
+    assert not any(re.match(r"initial pair \d+:", line) for line in lines)

@@ -30,7 +30,7 @@ from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.sfm.adjust import adjust, neighbours
 from raybundle.sfm.filter import filter_points
-from raybundle.sfm.initialize import choose_initial_pair
+from raybundle.sfm.initialize import rank_initial_pairs
 from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.reconstruction import Reconstruction
@@ -132,15 +132,18 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
     models: list[_Model] = []
     excluded: set[int] = set()  # images registered in a model, or seeds that gave none
     too_small: dict[int, str] = {}
+    component = _components(len(images), matches)
     while True:
         start = time.perf_counter()
-        pair = choose_initial_pair(cameras, images, matches, configurations, excluded, options, known_poses)
+        pairs = rank_initial_pairs(cameras, images, matches, configurations, excluded, options, known_poses,
+                                   count=options.init_num_trials)
         run.clock.add("initial pair", start)
-        if pair is None:
+        if not pairs:
             break
-        state = MapperState(cameras, images, tracks)
-        order = _initialize(state, pair, run)
-        order += _extend(state, run)
+        # The images a model from these seeds could reach: the seeds' connected component, less earlier models'.
+        reachable = int(np.count_nonzero((component == component[pairs[0].image1])
+                                         & ~np.isin(np.arange(len(images)), list(excluded))))
+        pair, state, order = _grow_best(pairs, reachable, cameras, images, tracks, run)
         if len(order) < options.min_model_size:
             excluded.update((pair.image1, pair.image2))
             for i in order:
@@ -160,6 +163,49 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
     reasons = _reasons(unregistered, len(images), matches, registered, run.attempts, too_small)
     return MappingSummary([m.state.rec for m in models], tracks, [m.order for m in models], unregistered,
                           run.clock.seconds, reasons)
+
+
+def _grow_best(pairs, reachable: int, cameras, images, tracks, run: _Run):
+    """Grow a model from the best-ranked initial pair; while it reaches fewer than ``init_accept_fraction`` of
+    the ``reachable`` images, and the time allows, try the next pairs too (COLMAP tries initial pairs until one
+    gives a model), and keep the model that registered most images. Returns (pair, state, order)."""
+    options = run.options
+    best = None
+    spent, first = 0.0, None
+    for k, pair in enumerate(pairs):
+        if best is not None:
+            if len(best[2]) >= options.init_accept_fraction * reachable:
+                break
+            if spent - first >= options.init_trial_time_factor * first:
+                break  # the trials beyond the first have had their time
+            if best[1].is_registered(pair.image1) and best[1].is_registered(pair.image2):
+                continue  # a start inside the model at hand would grow the same model
+            run.say(f"initial pair {k + 1}: the model reached only {len(best[2])} of {reachable} images")
+        start = time.perf_counter()
+        state = MapperState(cameras, images, tracks)
+        order = _initialize(state, pair, run)
+        order += _extend(state, run)
+        spent += time.perf_counter() - start
+        first = spent if first is None else first
+        if best is None or (len(order), state.rec.num_points) > (len(best[2]), best[1].rec.num_points):
+            best = (pair, state, order)
+    return best
+
+
+def _components(num_images: int, matches) -> np.ndarray:
+    """(I,) the connected component of each image in the graph of pairs with matches."""
+    parent = list(range(num_images))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for (i, j), m in matches.items():
+        if len(m):
+            parent[find(i)] = find(j)
+    return np.array([find(i) for i in range(num_images)], dtype=np.int64)
 
 
 def _merge_into_earlier(model: _Model, models: list[_Model], run: _Run) -> _Model:
@@ -192,25 +238,14 @@ def _merge_into_earlier(model: _Model, models: list[_Model], run: _Run) -> _Mode
 def _reasons(unregistered: list[int], num_images: int, matches, registered: set[int],
              attempts: dict[int, Registration], too_small: dict[int, str]) -> dict[int, str]:
     """Why each unregistered image is not in a model, in words."""
-    parent = list(range(num_images))
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    paired = set()
-    for (i, j), m in matches.items():
-        if len(m):
-            paired.update((i, j))
-            parent[find(i)] = find(j)
-    with_model = {find(i) for i in registered}
+    component = _components(num_images, matches)
+    paired = {i for pair, m in matches.items() if len(m) for i in pair}
+    with_model = {int(component[i]) for i in registered}
     reasons = {}
     for i in unregistered:
         if i not in paired:
             reasons[i] = "not connected in the match graph: no verified pair"
-        elif registered and find(i) not in with_model:
+        elif registered and int(component[i]) not in with_model:
             reasons[i] = "not connected in the match graph to any model's images"
         elif i in attempts:
             reasons[i] = attempts[i].reason

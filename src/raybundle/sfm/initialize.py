@@ -1,10 +1,18 @@
 """The initial image pair of a model: many inliers, a wide baseline, not a plane or a rotation (Schönberger &
 Frahm 2016, §4.2; Snavely et al. 2006, §4.2).
 
-Candidate pairs are tried by decreasing number of verified matches. Each gets an essential matrix from the
-cameras' current intrinsics (``raybundle.geometry.two_view.estimate_essential``) and the median triangulation
-angle of its inliers in front of both cameras. The first angle threshold of ``init_tri_angles_deg`` that some
-pair reaches picks the pair with the most such inliers; narrower thresholds are the fallback.
+Each candidate pair gets an essential matrix from the cameras' current intrinsics
+(``raybundle.geometry.two_view.estimate_essential``), the median triangulation angle of its inliers in front of
+both cameras, and a homography fitted to those inliers. Its quality is the number of inliers that show parallax:
+in front of both cameras under E's pose but not explained by the homography (a plane's or a rotation's matches
+fit one, and leave E's pose ambiguous or undetermined). Pairs whose baseline points along the viewing direction
+(COLMAP's ``init_max_forward_motion``) are left out: their points near the epipole triangulate poorly. The first
+angle threshold of ``init_tri_angles_deg`` that some pair reaches ranks its pairs by quality; narrower thresholds
+are the fallback.
+
+Pairs are evaluated by decreasing number of verified matches, which bounds the quality of the pairs not yet
+evaluated, so the evaluation stops once the best pairs found cannot be beaten (branch and bound: the ranking is
+the one that evaluating every candidate would give).
 """
 
 from __future__ import annotations
@@ -16,24 +24,42 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle.geometry.rigid import Rigid3
-from raybundle.geometry.two_view import TwoViewConfiguration, TwoViewOptions, estimate_essential, recover_pose
+from raybundle.geometry.two_view import (
+    TwoViewConfiguration,
+    TwoViewOptions,
+    estimate_essential,
+    estimate_homography,
+    recover_pose,
+)
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
 from raybundle.types import Camera
 
 # Pair configurations that can never seed a model: no parallax, or a plane with an ambiguous pose.
 _UNUSABLE = {TwoViewConfiguration.PANORAMIC, TwoViewConfiguration.DEGENERATE, TwoViewConfiguration.PLANAR}
+# Candidates are ranked on at most this many of their matches (evenly spread), the homography's share on at most
+# _HOMOGRAPHY_SAMPLE of the inliers: shares and angles are all the ranking needs, and RANSAC's cost grows with the
+# data. The chosen pairs are then evaluated on all their matches.
+_RANK_SAMPLE = 600
+_HOMOGRAPHY_SAMPLE = 256
 
 
 @dataclass(frozen=True, eq=False)
 class InitialPair:
-    """image1, image2 (input indices); cam2_from_cam1 (‖t‖ = 1); num_inliers in front; median angle (degrees)."""
+    """image1, image2 (input indices); cam2_from_cam1 (‖t‖ = 1); num_inliers in front; median angle (degrees);
+    homography_ratio: the share of those inliers that a homography explains (0 when not measured)."""
 
     image1: int
     image2: int
     cam2_from_cam1: Rigid3
     num_inliers: int
     median_angle_deg: float
+    homography_ratio: float = 0.0
+
+    @property
+    def num_parallax_inliers(self) -> int:
+        """Inliers in front of both cameras that the homography does not explain: the pair's quality."""
+        return round(self.num_inliers * (1.0 - self.homography_ratio))
 
 
 def choose_initial_pair(cameras: Mapping[int, Camera], images: list[MapperImage],
@@ -42,44 +68,88 @@ def choose_initial_pair(cameras: Mapping[int, Camera], images: list[MapperImage]
                         excluded: set[int], options: MapperOptions,
                         known_poses: Mapping[tuple[int, int], tuple[Rigid3, float]] | None = None,
                         ) -> InitialPair | None:
-    """The best initial pair among images not in ``excluded``, or None when no pair qualifies.
+    """The best initial pair among images not in ``excluded``, or None when no pair qualifies (see
+    ``rank_initial_pairs``)."""
+    ranked = rank_initial_pairs(cameras, images, matches, configurations, excluded, options, known_poses, count=1)
+    return ranked[0] if ranked else None
+
+
+def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
+                       matches: Mapping[tuple[int, int], np.ndarray],
+                       configurations: Mapping[tuple[int, int], TwoViewConfiguration],
+                       excluded: set[int], options: MapperOptions,
+                       known_poses: Mapping[tuple[int, int], tuple[Rigid3, float]] | None = None,
+                       count: int = 1) -> list[InitialPair]:
+    """The ``count`` best initial pairs among images not in ``excluded``, best first (fewer when fewer qualify).
 
     known_poses: {(i, j): (cam2_from_cam1, median triangulation angle in degrees)} from the verification of
-    calibrated pairs; those pairs are not estimated again.
+    calibrated pairs; their essential matrices are not estimated again.
     """
     known_poses = known_poses or {}
-    ranked = sorted(((len(m), pair) for pair, m in matches.items()
-                     if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
-                     and len(m) >= options.init_min_num_inliers), reverse=True)
-    evaluated: list[InitialPair] = []
-    for count, (i, j) in ranked[:options.init_max_pairs]:
-        if (i, j) in known_poses:
-            pose, angle = known_poses[(i, j)]
-            evaluated.append(InitialPair(i, j, pose, count, float(angle)))
+    candidates = sorted(((len(m), pair) for pair, m in matches.items()
+                         if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
+                         and len(m) >= options.init_min_num_inliers), reverse=True)[:options.init_max_pairs]
+    thresholds = options.init_tri_angles_deg
+    best: list[tuple[tuple, InitialPair]] = []
+    for num_matches, (i, j) in candidates:
+        # No pair left can beat the count best ones: their quality is at most their number of matches.
+        if len(best) >= count and best[count - 1][0] <= (0, -num_matches, 0):
+            break
+        found = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options, known_poses.get((i, j)),
+                               _RANK_SAMPLE)
+        if found is None:
             continue
-        found = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options)
-        if found is not None:
-            evaluated.append(found)
-    for threshold in options.init_tri_angles_deg:
-        wide = [p for p in evaluated if p.median_angle_deg >= threshold]
-        if wide:
-            return max(wide, key=lambda p: p.num_inliers)
-    return None
+        tier = _tier(found, thresholds)
+        if tier is None:
+            continue
+        best.append(((tier, -found.num_parallax_inliers, -found.num_inliers), found))
+        best.sort(key=lambda item: item[0])
+    chosen = []
+    for _, pair in best[:count]:
+        i, j = pair.image1, pair.image2
+        if len(matches[(i, j)]) > _RANK_SAMPLE and (i, j) not in known_poses:
+            full = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options, None, None)
+            if full is None or _tier(full, thresholds) is None:
+                continue  # the sample misjudged it
+            pair = full
+        chosen.append(pair)
+    return chosen
 
 
-def _evaluate_pair(cameras, images, i: int, j: int, m: np.ndarray, options: MapperOptions) -> InitialPair | None:
+def _tier(pair: InitialPair, thresholds) -> int | None:
+    """The first angle threshold the pair reaches (None: none)."""
+    return next((k for k, t in enumerate(thresholds) if pair.median_angle_deg >= t), None)
+
+
+def _evaluate_pair(cameras, images, i: int, j: int, m: np.ndarray, options: MapperOptions,
+                   known: tuple[Rigid3, float] | None, sample: int | None) -> InitialPair | None:
+    """The pair's pose and quality, on at most ``sample`` of its matches (None: all), counts scaled to all."""
     cam1, cam2 = cameras[images[i].camera_id], cameras[images[j].camera_id]
+    scale = 1.0
+    if known is None and sample is not None and len(m) > sample:
+        scale = len(m) / sample
+        m = m[np.linspace(0, len(m) - 1, sample).astype(np.int64)]
     x1, x2 = images[i].keypoints[m[:, 0]], images[j].keypoints[m[:, 1]]
-    two_view = TwoViewOptions(max_error_px=options.init_max_error_px, seed=options.seed)
-    result = estimate_essential(x1, x2, cam1, cam2, two_view)
-    if not result.success:
+    two_view = TwoViewOptions(max_error_px=options.init_max_error_px,
+                              max_homography_error_px=options.init_max_error_px, seed=options.seed)
+    if known is not None:
+        pose, angle = known
+        front = np.ones(len(m), dtype=bool)
+    else:
+        result = estimate_essential(x1, x2, cam1, cam2, two_view)
+        if not result.success:
+            return None
+        relative = recover_pose(result.E, x1, x2, cam1, cam2, inlier_mask=result.inlier_mask)
+        pose, front = relative.cam2_from_cam1, relative.in_front
+        angle = float(np.median(relative.triangulation_angle_deg[front])) if front.any() else math.nan
+    count = round(scale * np.count_nonzero(front))
+    if count < options.init_min_num_inliers or not math.isfinite(angle):
         return None
-    pose = recover_pose(result.E, x1, x2, cam1, cam2, inlier_mask=result.inlier_mask)
-    front = pose.in_front
-    count = int(np.count_nonzero(front))
-    if count < options.init_min_num_inliers:
+    t = pose.translation / max(float(np.linalg.norm(pose.translation)), 1e-300)
+    if abs(t[2]) > options.init_max_forward_motion:
         return None
-    angle = float(np.median(pose.triangulation_angle_deg[front]))
-    if not math.isfinite(angle):
-        return None
-    return InitialPair(i, j, pose.cam2_from_cam1, count, angle)
+    rows = np.flatnonzero(front)
+    rows = rows[np.linspace(0, rows.size - 1, min(rows.size, _HOMOGRAPHY_SAMPLE)).astype(np.int64)]
+    homography = estimate_homography(x1[rows], x2[rows], two_view)
+    ratio = homography.num_inliers / rows.size if homography.success else 0.0
+    return InitialPair(i, j, pose, count, float(angle), float(ratio))

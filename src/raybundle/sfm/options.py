@@ -16,7 +16,14 @@ class MapperOptions:
     init_tri_angles_deg: the median triangulation angle an initial pair must reach, tried in this order: the
         widest baseline that exists wins, narrower ones are the fallback (16, 8, 4, 2; COLMAP starts at 16).
     init_max_error_px: Sampson threshold of the initial pair's essential matrix (4.0).
-    init_max_pairs: initial pairs tried, most inliers first (50).
+    init_max_pairs: candidate initial pairs, most matches first (50).
+    init_num_trials, init_accept_fraction, init_trial_time_factor: when the model of the best initial pair
+        reaches fewer than ``init_accept_fraction`` of the images its pair's connected component offers, the next
+        of the ``init_num_trials`` best pairs seed trial models too, while the trials beyond the first have taken
+        at most ``init_trial_time_factor`` times the first one's time; the model with most images is kept
+        (3, 0.5, 1.0).
+    init_max_forward_motion: pairs whose unit baseline has a larger component along camera 1's viewing direction
+        never seed a model (0.95, COLMAP's).
     abs_pose_max_error_px: reprojection threshold of PnP RANSAC when registering an image (12.0, COLMAP's).
     abs_pose_min_num_inliers: fewest PnP inliers to register an image (30).
     abs_pose_min_inlier_ratio: fewest PnP inliers as a share of its 2D–3D correspondences (0.25).
@@ -59,6 +66,10 @@ class MapperOptions:
     init_tri_angles_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0)
     init_max_error_px: float = 4.0
     init_max_pairs: int = 50
+    init_num_trials: int = 3
+    init_accept_fraction: float = 0.5
+    init_trial_time_factor: float = 1.0
+    init_max_forward_motion: float = 0.95
     abs_pose_max_error_px: float = 12.0
     abs_pose_min_num_inliers: int = 30
     abs_pose_min_inlier_ratio: float = 0.25
@@ -101,16 +112,21 @@ class MapperOptions:
                 raise ValueError(f"{f.name} must be a finite number, got {value!r}")
             if f.type == "bool" and not isinstance(value, bool):
                 raise ValueError(f"{f.name} must be a bool, got {value!r}")
-        positive = ("init_min_num_inliers", "init_max_error_px", "init_max_pairs", "abs_pose_max_error_px",
-                    "abs_pose_min_num_inliers", "abs_pose_relaxed_min_num_inliers", "abs_pose_relaxed_max_error_px",
-                    "max_reg_trials", "max_reproj_error_px", "merge_max_reproj_error_px", "merge_min_num_inliers",
-                    "local_ba_num_images", "min_model_size")
+        positive = ("init_min_num_inliers", "init_max_error_px", "init_max_pairs", "init_num_trials",
+                    "abs_pose_max_error_px", "abs_pose_min_num_inliers", "abs_pose_relaxed_min_num_inliers",
+                    "abs_pose_relaxed_max_error_px", "max_reg_trials", "max_reproj_error_px",
+                    "merge_max_reproj_error_px", "merge_min_num_inliers", "local_ba_num_images", "min_model_size")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.init_trial_time_factor < 0:
+            raise ValueError(f"init_trial_time_factor must be >= 0, got {self.init_trial_time_factor}")
+        if not 0 < self.init_max_forward_motion <= 1:
+            raise ValueError(f"init_max_forward_motion must lie in (0, 1], got {self.init_max_forward_motion}")
         if not self.init_tri_angles_deg or any(not 0 < a < 90 for a in self.init_tri_angles_deg):
             raise ValueError(f"init_tri_angles_deg must be angles in (0, 90), got {self.init_tri_angles_deg!r}")
-        for name in ("abs_pose_min_inlier_ratio", "abs_pose_relaxed_min_inlier_ratio", "merge_min_inlier_ratio"):
+        for name in ("abs_pose_min_inlier_ratio", "abs_pose_relaxed_min_inlier_ratio", "merge_min_inlier_ratio",
+                     "init_accept_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.abs_pose_relaxed_min_num_inliers < 4:
