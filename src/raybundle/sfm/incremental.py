@@ -133,10 +133,11 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
     excluded: set[int] = set()  # images registered in a model, or seeds that gave none
     too_small: dict[int, str] = {}
     component = _components(len(images), matches)
+    pair_cache: dict = {}
     while True:
         start = time.perf_counter()
         pairs = rank_initial_pairs(cameras, images, matches, configurations, excluded, options, known_poses,
-                                   count=options.init_num_trials)
+                                   count=options.init_num_trials, cache=pair_cache)
         run.clock.add("initial pair", start)
         if not pairs:
             break

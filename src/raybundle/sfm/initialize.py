@@ -79,40 +79,49 @@ def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
                        configurations: Mapping[tuple[int, int], TwoViewConfiguration],
                        excluded: set[int], options: MapperOptions,
                        known_poses: Mapping[tuple[int, int], tuple[Rigid3, float]] | None = None,
-                       count: int = 1) -> list[InitialPair]:
+                       count: int = 1, cache: dict | None = None) -> list[InitialPair]:
     """The ``count`` best initial pairs among images not in ``excluded``, best first (fewer when fewer qualify).
 
     known_poses: {(i, j): (cam2_from_cam1, median triangulation angle in degrees)} from the verification of
-    calibrated pairs; their essential matrices are not estimated again.
+    calibrated pairs; their essential matrices are not estimated again. cache: a dict kept between the calls of
+    one mapping run (same cameras and matches), so that a pair is evaluated once.
     """
     known_poses = known_poses or {}
+    cache = {} if cache is None else cache
     candidates = sorted(((len(m), pair) for pair, m in matches.items()
                          if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
                          and len(m) >= options.init_min_num_inliers), reverse=True)[:options.init_max_pairs]
     thresholds = options.init_tri_angles_deg
-    best: list[tuple[tuple, InitialPair]] = []
-    for num_matches, (i, j) in candidates:
+
+    def evaluate(pair: tuple[int, int], sample: int | None) -> InitialPair | None:
+        key = (pair, sample)
+        if key not in cache:
+            cache[key] = _evaluate_pair(cameras, images, *pair, matches[pair], options, known_poses.get(pair), sample)
+        return cache[key]
+
+    best: list[tuple[tuple, _Evaluation]] = []
+    for num_matches, pair in candidates:
         # No pair left can beat the count best ones: their quality is at most their number of matches.
         if len(best) >= count and best[count - 1][0] <= (0, -num_matches, 0):
             break
-        found = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options, known_poses.get((i, j)),
-                               _RANK_SAMPLE)
-        if found is None:
+        found = evaluate(pair, _RANK_SAMPLE)
+        if found is None or (tier := _tier(found.pair, thresholds)) is None:
             continue
-        tier = _tier(found, thresholds)
-        if tier is None:
+        # The homography, the costly part, only for pairs that can still make the count best.
+        if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
             continue
-        best.append(((tier, -found.num_parallax_inliers, -found.num_inliers), found))
+        ranked = found.ranked(options)
+        best.append(((tier, -ranked.num_parallax_inliers, -ranked.num_inliers), found))
         best.sort(key=lambda item: item[0])
     chosen = []
-    for _, pair in best[:count]:
-        i, j = pair.image1, pair.image2
-        if len(matches[(i, j)]) > _RANK_SAMPLE and (i, j) not in known_poses:
-            full = _evaluate_pair(cameras, images, i, j, matches[(i, j)], options, None, None)
-            if full is None or _tier(full, thresholds) is None:
+    for _, found in best[:count]:
+        pair = (found.pair.image1, found.pair.image2)
+        if len(matches[pair]) > _RANK_SAMPLE and pair not in known_poses:
+            full = evaluate(pair, None)
+            if full is None or _tier(full.pair, thresholds) is None:
                 continue  # the sample misjudged it
-            pair = full
-        chosen.append(pair)
+            found = full
+        chosen.append(found.ranked(options))
     return chosen
 
 
@@ -121,22 +130,42 @@ def _tier(pair: InitialPair, thresholds) -> int | None:
     return next((k for k, t in enumerate(thresholds) if pair.median_angle_deg >= t), None)
 
 
+class _Evaluation:
+    """A pair's essential-matrix evaluation, and its homography share once asked for."""
+
+    def __init__(self, pair: InitialPair, x1: np.ndarray, x2: np.ndarray) -> None:
+        self.pair, self.x1, self.x2 = pair, x1, x2
+        self._ranked: InitialPair | None = None
+
+    def ranked(self, options: MapperOptions) -> InitialPair:
+        """The pair with its homography share: the inliers in front that a homography explains."""
+        if self._ranked is None:
+            rows = np.linspace(0, len(self.x1) - 1, min(len(self.x1), _HOMOGRAPHY_SAMPLE)).astype(np.int64)
+            homography = estimate_homography(self.x1[rows], self.x2[rows], TwoViewOptions(
+                max_homography_error_px=options.init_max_error_px, seed=options.seed))
+            ratio = homography.num_inliers / rows.size if homography.success else 0.0
+            p = self.pair
+            self._ranked = InitialPair(p.image1, p.image2, p.cam2_from_cam1, p.num_inliers, p.median_angle_deg,
+                                       float(ratio))
+        return self._ranked
+
+
 def _evaluate_pair(cameras, images, i: int, j: int, m: np.ndarray, options: MapperOptions,
-                   known: tuple[Rigid3, float] | None, sample: int | None) -> InitialPair | None:
-    """The pair's pose and quality, on at most ``sample`` of its matches (None: all), counts scaled to all."""
+                   known: tuple[Rigid3, float] | None, sample: int | None) -> _Evaluation | None:
+    """The pair's pose, inliers in front and angle, on at most ``sample`` of its matches (None: all), counts
+    scaled to all; None when it cannot seed a model."""
     cam1, cam2 = cameras[images[i].camera_id], cameras[images[j].camera_id]
     scale = 1.0
     if known is None and sample is not None and len(m) > sample:
         scale = len(m) / sample
         m = m[np.linspace(0, len(m) - 1, sample).astype(np.int64)]
     x1, x2 = images[i].keypoints[m[:, 0]], images[j].keypoints[m[:, 1]]
-    two_view = TwoViewOptions(max_error_px=options.init_max_error_px,
-                              max_homography_error_px=options.init_max_error_px, seed=options.seed)
     if known is not None:
         pose, angle = known
         front = np.ones(len(m), dtype=bool)
     else:
-        result = estimate_essential(x1, x2, cam1, cam2, two_view)
+        result = estimate_essential(x1, x2, cam1, cam2, TwoViewOptions(max_error_px=options.init_max_error_px,
+                                                                       seed=options.seed))
         if not result.success:
             return None
         relative = recover_pose(result.E, x1, x2, cam1, cam2, inlier_mask=result.inlier_mask)
@@ -148,8 +177,4 @@ def _evaluate_pair(cameras, images, i: int, j: int, m: np.ndarray, options: Mapp
     t = pose.translation / max(float(np.linalg.norm(pose.translation)), 1e-300)
     if abs(t[2]) > options.init_max_forward_motion:
         return None
-    rows = np.flatnonzero(front)
-    rows = rows[np.linspace(0, rows.size - 1, min(rows.size, _HOMOGRAPHY_SAMPLE)).astype(np.int64)]
-    homography = estimate_homography(x1[rows], x2[rows], two_view)
-    ratio = homography.num_inliers / rows.size if homography.success else 0.0
-    return InitialPair(i, j, pose, count, float(angle), float(ratio))
+    return _Evaluation(InitialPair(i, j, pose, count, float(angle)), x1[front], x2[front])

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from raybundle.camera.models import get_camera_model
-from raybundle.camera.projection import img_from_cam
+from raybundle.camera.projection import img_from_cam, project_general
 from raybundle.geometry.triangulation import triangulate_points, triangulation_angle
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperState
@@ -163,62 +163,81 @@ def merge_coincident_points(state: MapperState, options: MapperOptions) -> int:
 
     Candidates lie within the distance that ``max_reproj_error_px`` spans at their depth and are seen in
     disjoint images (two points in one image are two keypoints: the orientations of one SIFT blob, or two scene
-    points). Closest pairs first, the merged position (track-length weighted mean, as COLMAP's) must reproject
-    within ``max_reproj_error_px`` in front of every camera of both tracks; each point merges at most once per
-    call. Returns the number of merges.
+    points). The merged position (track-length weighted mean, as COLMAP's) must reproject within
+    ``max_reproj_error_px`` in front of every camera of both tracks; closest pairs first, each point merges at
+    most once per call. Returns the number of merges.
     """
     rec = state.rec
     if len(rec.points) < 2:
         return 0
     pids = np.fromiter(rec.points, dtype=np.int64, count=len(rec.points))
-    X = np.stack([rec.points[p].xyz for p in pids.tolist()])
-    first = [rec.points[p].track_image_ids[0] for p in pids.tolist()]
-    centers = {i: rec.images[i].projection_center() for i in set(first)}
-    focal = {c: _focal(cam) for c, cam in rec.cameras.items()}
-    C = np.stack([centers[i] for i in first])
-    f = np.array([focal[rec.images[i].camera_id] for i in first])
-    radius = np.linalg.norm(X - C, axis=1) * options.max_reproj_error_px / np.maximum(f, 1e-12)
-    tree = cKDTree(X)
-    pairs = []
-    for a, near in enumerate(tree.query_ball_point(X, radius)):
-        pairs.extend((a, b) for b in near if b > a)
-    if not pairs:
+    points = [rec.points[p] for p in pids.tolist()]
+    X = np.stack([pt.xyz for pt in points])
+    first = np.fromiter((pt.track_image_ids[0] for pt in points), dtype=np.int64, count=len(points))
+    views = np.unique(first)
+    row = np.searchsorted(views, first)
+    centers = np.stack([rec.images[i].projection_center() for i in views.tolist()])
+    focal = np.array([_focal(rec.cameras[rec.images[i].camera_id]) for i in views.tolist()])
+    radius = np.linalg.norm(X - centers[row], axis=1) * options.max_reproj_error_px / np.maximum(focal[row], 1e-12)
+    near = cKDTree(X).query_ball_point(X, radius, return_sorted=False)
+    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=len(near))
+    a = np.repeat(np.arange(len(near)), counts)
+    b = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
+    keep = b > a
+    a, b = a[keep], b[keep]
+    if a.size == 0:
         return 0
-    pairs = np.asarray(pairs, dtype=np.int64)
-    distance = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1)
+    ok = _merge_is_consistent(rec, pids, points, X, a, b, options.max_reproj_error_px ** 2)
+    a, b = a[ok], b[ok]
+    order = np.argsort(np.linalg.norm(X[a] - X[b], axis=1), kind="stable")
     merged, done = 0, set()
-    max_sq = options.max_reproj_error_px ** 2
-    for a, b in pairs[np.argsort(distance, kind="stable")].tolist():
-        pa, pb = int(pids[a]), int(pids[b])
-        if pa in done or pb in done:
+    for i, j in zip(a[order].tolist(), b[order].tolist(), strict=True):
+        if i in done or j in done:
             continue
-        A, B = rec.points[pa], rec.points[pb]
-        if np.intersect1d(A.track_image_ids, B.track_image_ids).size:
-            continue
-        na, nb = A.track_length, B.track_length
-        xyz = (na * A.xyz + nb * B.xyz) / (na + nb)
-        if not _reprojects(rec, xyz, A, max_sq) or not _reprojects(rec, xyz, B, max_sq):
-            continue
-        state.merge_points(pa, pb)
-        done.update((pa, pb))
+        state.merge_points(int(pids[i]), int(pids[j]))
+        done.update((i, j))
         merged += 1
     return merged
+
+
+def _merge_is_consistent(rec, pids: np.ndarray, points: list, X: np.ndarray, a: np.ndarray, b: np.ndarray,
+                         max_sq: float) -> np.ndarray:
+    """(K,) bool for candidate pairs (a, b) of point indices: seen in disjoint images, and their merged position
+    in front of and within sqrt(max_sq) pixels of every observation of both."""
+    used, inverse = np.unique(np.concatenate([a, b]), return_inverse=True)
+    obs = rec.observations(pids[used].tolist())
+    lengths = np.fromiter((points[k].track_length for k in used.tolist()), dtype=np.int64, count=used.size)
+    starts = np.cumsum(lengths) - lengths
+    # The observation rows of each pair, a's then b's, pair by pair.
+    ua, ub = inverse[:a.size], inverse[a.size:]
+    per_pair = lengths[ua] + lengths[ub]
+    pair = np.repeat(np.arange(a.size), per_pair)
+    within = np.arange(int(per_pair.sum())) - np.repeat(np.cumsum(per_pair) - per_pair, per_pair)
+    from_a = within < lengths[ua][pair]
+    rows = np.where(from_a, starts[ua][pair] + within, starts[ub][pair] + within - lengths[ua][pair])
+    images = obs.image_ids[rows]
+    # Disjoint images: no image twice among a pair's rows.
+    key = pair * (int(images.max()) + 1) + images
+    _, first_row, count = np.unique(key, return_index=True, return_counts=True)
+    shared = np.zeros(a.size, dtype=bool)
+    shared[pair[first_row[count > 1]]] = True
+    na, nb = lengths[ua].astype(float), lengths[ub].astype(float)
+    merged = (na[:, None] * X[a] + nb[:, None] * X[b]) / (na + nb)[:, None]
+    image_ids, image_of_row = np.unique(images, return_inverse=True)
+    ims = [rec.images[i] for i in image_ids.tolist()]
+    R = np.stack([im.cam_from_world.rotation for im in ims])[image_of_row]
+    t = np.stack([im.cam_from_world.translation for im in ims])[image_of_row]
+    general = {c: get_camera_model(cam.model).expand @ cam.params for c, cam in rec.cameras.items()}
+    G = np.stack([general[im.camera_id] for im in ims])[image_of_row]
+    pc = np.einsum("mij,mj->mi", R, merged[pair]) + t
+    err = np.sum((project_general(G, pc) - obs.xy[rows]) ** 2, axis=1)
+    bad = ~((pc[:, 2] > 0) & (err <= max_sq))
+    inconsistent = np.zeros(a.size, dtype=bool)
+    inconsistent[pair[bad]] = True
+    return ~shared & ~inconsistent
 
 
 def _focal(camera) -> float:
     """The mean focal length of a camera in pixels (1 for a model without one)."""
     at = get_camera_model(camera.model).focal_indices()
     return float(np.mean(camera.params[at])) if at else 1.0
-
-
-def _reprojects(rec, xyz: np.ndarray, point, max_sq: float) -> bool:
-    """True when ``xyz`` projects in front of, and within sqrt(max_sq) pixels in, every image observing point."""
-    for i, k in zip(point.track_image_ids.tolist(), point.track_keypoints.tolist(), strict=True):
-        im = rec.images[i]
-        pc = im.cam_from_world.apply(xyz[None])
-        if pc[0, 2] <= 0:
-            return False
-        uv = img_from_cam(rec.cameras[im.camera_id], pc).uv[0]
-        if float(np.sum((uv - im.keypoints[k]) ** 2)) > max_sq:
-            return False
-    return True
