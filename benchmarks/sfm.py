@@ -310,7 +310,7 @@ def _poses(run: dict) -> dict:
 def _pose_metrics(poses: dict, reference: dict | None) -> dict:
     if reference is None or not poses:
         return {}
-    from raybundle.geometry.epipolar import DegenerateConfigurationError
+    from raybundle.errors import DegenerateConfigurationError
     from raybundle.registration.evaluate import align_and_compare_poses
 
     try:

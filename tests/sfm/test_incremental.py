@@ -1,25 +1,34 @@
-"""The incremental mapper end to end on seeded synthetic scenes with known cameras."""
+"""The incremental mapper end to end on seeded synthetic scenes with known cameras, including how it holds a
+connected match graph together: relaxed retries, model merging, reasons for the images left out."""
 
+import re
 import time
 
 import numpy as np
 import pytest
 
 from raybundle.camera.camera import Camera
-from raybundle.geometry.rigid import Rigid3
+from raybundle.camera.projection import img_from_cam
+from raybundle.geometry.rigid import Rigid3, Sim3
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
+from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.registration.evaluate import align_and_compare_poses
 from raybundle.sfm.incremental import incremental_mapping
+from raybundle.sfm.initialize import choose_initial_pair, rank_initial_pairs
+from raybundle.sfm.merge import align_models, merge_models
 from raybundle.sfm.options import MapperOptions
-from raybundle.sfm.state import MapperImage
+from raybundle.sfm.state import MapperImage, MapperState
+from raybundle.sfm.tracks import build_tracks
+from raybundle.sfm.triangulate import merge_coincident_points, triangulate_tracks
 from raybundle.synthetic.bundle import make_problem
 
 
-def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0):
+def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0,
+                 focal=800.0):
     """A ring scene as the mapper sees it: shuffled keypoints per image and the matches between images."""
     scene = make_problem(num_cameras=num_cameras, num_points=num_points, camera_model="SIMPLE_RADIAL",
                          shared_intrinsics=True, noise_px=noise_px, min_track=3, max_track=8, seed=seed,
-                         outlier_fraction=outliers)
+                         outlier_fraction=outliers, focal=focal)
     truth = scene.ground_truth
     obs = scene.problem.observations
     rng = np.random.default_rng(seed)
@@ -123,3 +132,220 @@ def test_bad_options_raise():
 def test_rotation_helpers_round_trip():  # the test scene's poses come through rotvec_to_matrix
     R = rotvec_to_matrix(np.array([0.1, -0.2, 0.3]))
     np.testing.assert_allclose(matrix_to_rotvec(R), [0.1, -0.2, 0.3], atol=1e-12)
+
+def weak_bridge(num_cameras=12, bridge=20, seed=0):
+    """A ring cut into two arcs whose only link is ``bridge`` matches between the last image of the first arc and
+    the first of the second: too few for the strict PnP thresholds on either side."""
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=num_cameras, num_points=1500, seed=seed)
+    half = num_cameras // 2
+    cut = {p: m for p, m in matches.items() if (p[0] < half) == (p[1] < half)}
+    cut[(half - 1, half)] = matches[(half - 1, half)][:bridge]
+    return cameras, images, cut, truth, true_cam
+
+
+def test_a_weak_bridge_gives_one_model():
+    # The mapper before relaxed retries and merging made two models of six images here.
+    cameras, images, matches, truth, _ = weak_bridge()
+    lines = []
+    summary = incremental_mapping(cameras, images, matches, progress=lines.append)
+    assert len(summary.models) == 1
+    rec = summary.best
+    assert rec.num_registered_images == len(images) and summary.unregistered == []
+    cmp = align_and_compare_poses(model_poses(rec), truth)
+    assert cmp.median_rotation_error_deg < 0.1
+    assert np.max(cmp.rotation_errors_deg) < 0.3
+    assert any("(relaxed)" in line for line in lines)
+    assert any(line.startswith("merged a model") for line in lines)
+
+
+def test_without_relaxed_retries_or_merging_the_bridge_splits():
+    # The same scene with the second chances switched off: the split the new steps repair.
+    cameras, images, matches, _, _ = weak_bridge()
+    strict = MapperOptions(abs_pose_relaxed_min_num_inliers=30, abs_pose_relaxed_max_error_px=12.0,
+                           abs_pose_relaxed_min_inlier_ratio=0.25, merge_min_num_inliers=10_000)
+    summary = incremental_mapping(cameras, images, matches, options=strict)
+    assert len(summary.models) == 2
+
+
+def _state_from_truth(cameras, images, tracks, truth, members, true_cam):
+    state = MapperState({1: true_cam}, images, tracks)
+    for i in members:
+        state.rec.images[i + 1].cam_from_world = truth[images[i].name]
+    triangulate_tracks(state, np.arange(tracks.num_tracks), MapperOptions())
+    return state
+
+
+def test_merging_recovers_the_similarity_between_two_sub_models():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=12, num_points=1500, seed=1)
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    target = _state_from_truth(cameras, images, tracks, truth, range(0, 7), true_cam)
+    source = _state_from_truth(cameras, images, tracks, truth, range(5, 12), true_cam)
+    # The source lives in another frame: x_source = S⁻¹·x_target.
+    S = Sim3(2.5, rotvec_to_matrix(np.array([0.3, -0.5, 1.1])), np.array([4.0, -2.0, 7.0]))
+    source.rec.transform(S.inverse())
+    alignment = align_models(target, source, MapperOptions())
+    assert alignment is not None
+    assert alignment.num_common_images == 2
+    assert alignment.num_inliers >= 0.9 * alignment.num_common_points > 50
+    T = alignment.target_from_source
+    assert T.scale == pytest.approx(S.scale, rel=1e-3)
+    angle = np.degrees(np.arccos(np.clip((np.trace(T.rotation.T @ S.rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.05
+    np.testing.assert_allclose(T.translation, S.translation, atol=0.02 * np.linalg.norm(S.translation))
+    added = merge_models(target, source, T)
+    assert sorted(added) == list(range(7, 12))
+    assert target.rec.num_registered_images == 12
+    cmp = align_and_compare_poses(model_poses(target.rec), truth)
+    assert cmp.median_rotation_error_deg < 0.05
+    # Tracks seen only by the source's images became target points.
+    only_source = [t for t in range(tracks.num_tracks) if source.track_point[t] >= 0
+                   and set(tracks.members(t)[0].tolist()) <= set(range(7, 12))]
+    assert only_source and all(target.track_point[t] >= 0 for t in only_source)
+
+
+def test_models_that_do_not_fit_are_not_merged():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=12, num_points=1500, seed=1)
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    target = _state_from_truth(cameras, images, tracks, truth, range(0, 7), true_cam)
+    source = _state_from_truth(cameras, images, tracks, truth, range(5, 12), true_cam)
+    # Scramble the source's points: each common track now sits somewhere unrelated.
+    rng = np.random.default_rng(0)
+    ids = list(source.rec.points)
+    for p, q in zip(ids, rng.permutation(ids), strict=True):
+        source.rec.points[p].xyz = source.rec.points[q].xyz.copy() if p != q else source.rec.points[p].xyz + 5
+    assert align_models(target, source, MapperOptions()) is None
+
+
+def test_unregistered_images_carry_a_reason():
+    cameras, images, matches, _, _ = mapper_input(num_cameras=8, num_points=1000)
+    isolated, weak = 7, 6
+    kept = {p: m for p, m in matches.items() if isolated not in p and weak not in p}
+    kept[(5, weak)] = matches[(5, weak)][:8]  # eight matches: far too few 2D–3D correspondences
+    summary = incremental_mapping(cameras, images, kept)
+    assert sorted(summary.unregistered) == [weak, isolated]
+    reasons = summary.unregistered_reasons
+    assert set(reasons) == {weak, isolated}
+    assert reasons[isolated].startswith("not connected in the match graph")
+    assert reasons[weak].startswith("too few 2D–3D correspondences")
+    assert summary.best.num_registered_images == 6
+
+
+def _shifted(images, shift):
+    """The keypoints as a camera whose principal point lies ``shift`` pixels off the centre would see them."""
+    return [MapperImage(im.name, im.camera_id, im.keypoints + shift) for im in images]
+
+
+def test_final_adjustment_finds_an_off_centre_principal_point():
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=10, num_points=1500, focal_prior=1.05)
+    shift = np.array([12.0, -9.0])  # 1.5 % of the 1024-pixel width; the field of view is 65°
+    lines = []
+    summary = incremental_mapping(cameras, _shifted(images, shift), matches, progress=lines.append)
+    cam = summary.best.cameras[1]
+    np.testing.assert_allclose(cam.params[1:3], true_cam.params[1:3] + shift, atol=1.5)
+    assert any("principal point refined" in line for line in lines)
+    refined = align_and_compare_poses(model_poses(summary.best), truth).median_rotation_error_deg
+    held = incremental_mapping(cameras, _shifted(images, shift), matches,
+                               options=MapperOptions(final_principal_point=False)).best
+    np.testing.assert_array_equal(held.cameras[1].params[1:3], cameras[1].params[1:3])
+    # Held at the centre, the 12-pixel offset tilts every camera by about atan(15 / 800) ≈ 1°.
+    assert refined < 0.1 < 0.5 < align_and_compare_poses(model_poses(held), truth).median_rotation_error_deg
+
+
+def test_a_narrow_field_of_view_keeps_the_principal_point():
+    # f = 3000 px for 1024 px: a 19° field of view, where a principal point shift looks like a rotation.
+    cameras, images, matches, _, _ = mapper_input(num_cameras=8, num_points=1200, focal=3000.0, focal_prior=1.0)
+    summary = incremental_mapping(cameras, _shifted(images, np.array([12.0, -9.0])), matches)
+    assert summary.best.num_registered_images == 8
+    np.testing.assert_array_equal(summary.best.cameras[1].params[1:3], cameras[1].params[1:3])
+
+
+def test_points_of_one_scene_point_on_two_tracks_are_merged():
+    scene = make_problem(num_cameras=8, num_points=800, camera_model="SIMPLE_RADIAL", shared_intrinsics=True,
+                         noise_px=0.3, min_track=4, max_track=6, seed=5)
+    truth, obs = scene.ground_truth, scene.problem.observations
+    images = [MapperImage(f"view{i}.png", 1, obs.xy[obs.image == i]) for i in range(truth.num_images)]
+    keypoint = [{int(p): k for k, p in enumerate(obs.point[obs.image == i].tolist())} for i in range(len(images))]
+    views = [sorted(i for i in range(len(images)) if p in keypoint[i]) for p in range(truth.num_points)]
+    # Every third scene point is matched only within the first half and within the second half of its views:
+    # two tracks, with no match between them.
+    split = {p for p in range(truth.num_points) if p % 3 == 0}
+    rows: dict[tuple[int, int], list] = {}
+    for p, seen in enumerate(views):
+        groups = [seen[:len(seen) // 2], seen[len(seen) // 2:]] if p in split else [seen]
+        for group in groups:
+            for a in range(len(group)):
+                for b in range(a + 1, len(group)):
+                    i, j = group[a], group[b]
+                    rows.setdefault((i, j), []).append([keypoint[i][p], keypoint[j][p]])
+    matches = {pair: np.array(r) for pair, r in rows.items()}
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    state = MapperState({1: truth.cameras[0]}, images, tracks)
+    for i in range(len(images)):
+        state.rec.images[i + 1].cam_from_world = Rigid3(rotvec_to_matrix(truth.cam_from_world[i, :3]),
+                                                        truth.cam_from_world[i, 3:])
+    triangulate_tracks(state, np.arange(tracks.num_tracks), MapperOptions())
+    track_of = [{tracks.of_image(i)[keypoint[i][p]] for i in views[p]} for p in range(truth.num_points)]
+    both = [p for p in split if len(track_of[p]) == 2 and all(state.track_point[t] >= 0 for t in track_of[p])]
+    before = state.rec.num_points
+    merged = merge_coincident_points(state, MapperOptions())
+    together = [p for p in both if len({int(state.track_point[t]) for t in track_of[p]}) == 1]
+    assert len(together) >= 0.9 * len(both) > 100
+    assert merged == len(together) == before - state.rec.num_points  # no other point was merged
+    for p in together:
+        pid = int(state.track_point[next(iter(track_of[p]))])
+        assert sorted(state.rec.points[pid].track_image_ids.tolist()) == [i + 1 for i in views[p]]
+        assert sorted(state.point_tracks[pid]) == sorted(track_of[p])
+
+
+def _look_at_origin(center):
+    """cam_from_world of a camera at ``center`` looking at (0, 0, 3) with y down."""
+    z = np.array([0.0, 0.0, 3.0]) - center
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return Rigid3(R, -R @ center)
+
+
+def test_the_initial_pair_needs_parallax_not_only_inliers():
+    # Pair (0, 1) sees 400 points of one plane and 40 off it, pair (0, 2) 200 points spread in depth; both
+    # baselines are wide. The mapper before this ranking took (0, 1): the most inliers in the widest angle tier.
+    rng = np.random.default_rng(3)
+    camera = Camera("SIMPLE_RADIAL", np.array([800.0, 511.5, 383.5, 0.0]), 1024, 768)
+    plane = np.vstack([np.column_stack([rng.uniform(-1, 1, (400, 2)), np.full(400, 3.0)]),
+                       np.column_stack([rng.uniform(-1, 1, (40, 2)), rng.uniform(2.0, 4.5, 40)])])
+    solid = np.column_stack([rng.uniform(-1, 1, (200, 2)), rng.uniform(2.0, 4.5, 200)])
+    poses = [_look_at_origin(np.zeros(3)), _look_at_origin(np.array([1.0, 0.0, 0.0])),
+             _look_at_origin(np.array([-1.1, 0.2, 0.0]))]
+
+    def project(pose, X):
+        return img_from_cam(camera, pose.apply(X)).uv + rng.normal(0, 0.3, (len(X), 2))
+
+    images = [MapperImage("a.png", 1, np.vstack([project(poses[0], plane), project(poses[0], solid)])),
+              MapperImage("b.png", 1, project(poses[1], plane)), MapperImage("c.png", 1, project(poses[2], solid))]
+    matches = {(0, 1): np.column_stack([np.arange(440), np.arange(440)]),
+               (0, 2): np.column_stack([440 + np.arange(200), np.arange(200)])}
+    calibrated = dict.fromkeys(matches, TwoViewConfiguration.CALIBRATED)
+    ranked = rank_initial_pairs({1: camera}, images, matches, calibrated, set(), MapperOptions(), count=2)
+    assert [(p.image1, p.image2) for p in ranked] == [(0, 2), (0, 1)]
+    assert ranked[1].num_inliers > ranked[0].num_inliers  # the plane has more inliers ...
+    assert ranked[1].homography_ratio > 0.85 > 0.3 > ranked[0].homography_ratio  # ... a homography explains
+    assert min(p.median_angle_deg for p in ranked) >= MapperOptions().init_tri_angles_deg[0]
+    chosen = choose_initial_pair({1: camera}, images, matches, calibrated, set(), MapperOptions())
+    assert (chosen.image1, chosen.image2) == (0, 2)
+    assert choose_initial_pair({1: camera}, images, matches, calibrated, {2}, MapperOptions()).image2 == 1
+
+
+def test_a_poor_first_model_makes_the_mapper_try_other_initial_pairs():
+    cameras, images, matches, truth, _ = weak_bridge()
+    lines = []
+    eager = MapperOptions(init_accept_fraction=1.0, init_trial_time_factor=100.0, init_num_trials=20)
+    summary = incremental_mapping(cameras, images, matches, options=eager, progress=lines.append)
+    tried = [line for line in lines if re.match(r"initial pair \d+: the model reached only 7 of 12", line)]
+    assert len(tried) >= 2
+    assert len(summary.models) == 1 and summary.best.num_registered_images == 12
+    assert align_and_compare_poses(model_poses(summary.best), truth).median_rotation_error_deg < 0.1
+    lines.clear()
+    hurried = MapperOptions(init_accept_fraction=1.0, init_trial_time_factor=0.0, init_num_trials=20)
+    incremental_mapping(cameras, images, matches, options=hurried, progress=lines.append)
+    assert not any(re.match(r"initial pair \d+:", line) for line in lines)
