@@ -98,15 +98,17 @@ def project_points(g, expand, points_cam, uv, j_pc, j_params):
                 j_params[n, r, k] = s
 
 
-@nb.njit(cache=True, parallel=True)
+# Serial: its callers (unprojection, reprojection errors of a model) pass at most a few thousand points, where
+# numba's parallel start-up costs more than it saves, and a parallel kernel compiles several times slower.
+@nb.njit(cache=True)
 def project_batch(general, points_cam, uv, j_xy):
     """Project N points (N, 3), each with its own general parameters (N, 8); fill uv (N, 2) and j_xy (N, 2, 2).
 
     j_xy is d uv / d (x, y) at z = 1 (the normalised-coordinate Jacobian that unprojection needs).
     """
-    for n in nb.prange(points_cam.shape[0]):
-        j_pc = np.empty((2, 3))
-        j_g = np.empty((2, 8))
+    j_pc = np.empty((2, 3))
+    j_g = np.empty((2, 8))
+    for n in range(points_cam.shape[0]):
         if not project_general(general[n], points_cam[n], uv[n], j_pc, j_g):
             uv[n, :] = np.nan
             j_xy[n, :, :] = np.nan

@@ -13,6 +13,8 @@ import math
 import numba as nb
 import numpy as np
 
+from raybundle._jit import threaded_kernel
+
 
 @nb.njit(cache=True)
 def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
@@ -53,7 +55,7 @@ def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
     return key[:k], pos_e[:k], pos_f[:k], side[:k]
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n):
     """diag(Jcᵀ·Jc) (n,) and the gradient Jcᵀ·r (n,) of the reduced camera system."""
     diag = np.zeros(n)
@@ -68,7 +70,7 @@ def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n)
     return diag, grad
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def point_diagonal_and_gradient(jp, r, pt_ptr, pt_obs, point_var):
     """diag(Jpᵀ·Jp) (P, 3) and Jpᵀ·r (P, 3) per point; zero for constant points."""
     diag = np.zeros((pt_ptr.shape[0] - 1, 3))
@@ -84,7 +86,7 @@ def point_diagonal_and_gradient(jp, r, pt_ptr, pt_obs, point_var):
     return diag, grad
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp):
     """Per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p, and
     y (M, 3, NC) holding Y_eᵀ.
@@ -95,38 +97,49 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
     nc = jc.shape[2]
     ok = np.ones(num_points, dtype=np.bool_)
     for p in nb.prange(num_points):
-        v = np.zeros((3, 3))
-        g = np.zeros(3)
+        # V_p's lower triangle and g_p as scalars: no scratch arrays per point.
+        v00 = v10 = v11 = v20 = v21 = v22 = 0.0
+        g0 = g1 = g2 = 0.0
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
-            for a in range(3):
-                g[a] += jp[e, 0, a] * r[e, 0] + jp[e, 1, a] * r[e, 1]
-                for b in range(a + 1):
-                    v[a, b] += jp[e, 0, a] * jp[e, 0, b] + jp[e, 1, a] * jp[e, 1, b]
-        gp[p] = g
+            a0, a1, a2 = jp[e, 0, 0], jp[e, 0, 1], jp[e, 0, 2]
+            b0, b1, b2 = jp[e, 1, 0], jp[e, 1, 1], jp[e, 1, 2]
+            g0 += a0 * r[e, 0] + b0 * r[e, 1]
+            v00 += a0 * a0 + b0 * b0
+            g1 += a1 * r[e, 0] + b1 * r[e, 1]
+            v10 += a1 * a0 + b1 * b0
+            v11 += a1 * a1 + b1 * b1
+            g2 += a2 * r[e, 0] + b2 * r[e, 1]
+            v20 += a2 * a0 + b2 * b0
+            v21 += a2 * a1 + b2 * b1
+            v22 += a2 * a2 + b2 * b2
+        gp[p, 0] = g0
+        gp[p, 1] = g1
+        gp[p, 2] = g2
         if not point_var[p]:
             linv[p] = 0.0
             z[p] = 0.0
             for i in range(pt_ptr[p], pt_ptr[p + 1]):
                 y[i] = 0.0
             continue
-        for a in range(3):
-            v[a, a] += point_damp[p, a]
+        v00 += point_damp[p, 0]
+        v11 += point_damp[p, 1]
+        v22 += point_damp[p, 2]
         # 3×3 Cholesky V = L·Lᵀ, then Li = L⁻¹ (lower triangular).
-        l00 = v[0, 0]
+        l00 = v00
         if not l00 > 0.0:
             ok[p] = False
             continue
         l00 = math.sqrt(l00)
-        l10 = v[1, 0] / l00
-        l20 = v[2, 0] / l00
-        l11 = v[1, 1] - l10 * l10
+        l10 = v10 / l00
+        l20 = v20 / l00
+        l11 = v11 - l10 * l10
         if not l11 > 0.0:
             ok[p] = False
             continue
         l11 = math.sqrt(l11)
-        l21 = (v[2, 1] - l20 * l10) / l11
-        l22 = v[2, 2] - l20 * l20 - l21 * l21
+        l21 = (v21 - l20 * l10) / l11
+        l22 = v22 - l20 * l20 - l21 * l21
         if not l22 > 0.0:
             ok[p] = False
             continue
@@ -142,7 +155,7 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
         li[0, 2] = 0.0
         li[1, 2] = 0.0
         for a in range(3):
-            z[p, a] = li[a, 0] * g[0] + li[a, 1] * g[1] + li[a, 2] * g[2]
+            z[p, a] = li[a, 0] * g0 + li[a, 1] * g1 + li[a, 2] * g2
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             # Y_e = Jcᵀ·Jp·L⁻ᵀ: row c of Jcᵀ·Jp, times Liᵀ.
@@ -152,10 +165,13 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
                 q1 = jp[e, 1, 0] * li[a, 0] + jp[e, 1, 1] * li[a, 1] + jp[e, 1, 2] * li[a, 2]
                 for c in range(nc):
                     y[i, a, c] = q0 * jc[e, 0, c] + q1 * jc[e, 1, c]
-    return ok.all()
+    for p in range(num_points):
+        if not ok[p]:
+            return False
+    return True
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot,
                   row_order, pair_ptr, pair_e, pair_f, pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
     """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient.
@@ -165,6 +181,9 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
     which interleaves heavy (early) and light (late) block rows so that the upper-triangular work splits
     evenly between threads.
     """
+    max_size = 0
+    for a in range(bsize.shape[0]):
+        max_size = max(max_size, bsize[a])
     for q in nb.prange(row_order.shape[0]):
         a = row_order[q]
         na = bsize[a]
@@ -181,7 +200,7 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
                 g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
                 gc[oa + i] += g
                 rhs[oa + i] += y[pe, 0, ca + i] * z[p, 0] + y[pe, 1, ca + i] * z[p, 1] + y[pe, 2, ca + i] * z[p, 2] - g
-        acc = np.empty(na * np.max(bsize))
+        acc = np.empty(na * max_size)
         for k in range(row_ptr[a], row_ptr[a + 1]):
             nbk = bsize[col[k]]
             acc[: na * nbk] = 0.0
@@ -212,15 +231,14 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
                 data[s0 + i] = acc[i]
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp):
     """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc."""
     for p in nb.prange(pt_ptr.shape[0] - 1):
         if not point_var[p]:
             dp[p] = 0.0
             continue
-        t = np.empty(3)
-        t[:] = z[p]
+        t0, t1, t2 = z[p, 0], z[p, 1], z[p, 2]
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             for s in range(2):
@@ -230,14 +248,15 @@ def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
                 c0 = 0 if s == 0 else 6
                 for k in range(bsize[b]):
                     d = dc[boff[b] + k]
-                    for a in range(3):
-                        t[a] += y[i, a, c0 + k] * d
+                    t0 += y[i, 0, c0 + k] * d
+                    t1 += y[i, 1, c0 + k] * d
+                    t2 += y[i, 2, c0 + k] * d
         li = linv[p]
         for a in range(3):
-            dp[p, a] = -(li[0, a] * t[0] + li[1, a] * t[1] + li[2, a] * t[2])
+            dp[p, a] = -(li[0, a] * t0 + li[1, a] * t1 + li[2, a] * t2)
 
 
-@nb.njit(cache=True, parallel=True)
+@threaded_kernel
 def linearized_cost(jc, jp, r, dc, dp, obs_blocks, obs_pt, boff, bsize):
     """0.5·Σ‖r + J·δ‖², the cost predicted by the linear model for step (dc, dp)."""
     m = r.shape[0]
@@ -259,7 +278,11 @@ def linearized_cost(jc, jp, r, dc, dp, obs_blocks, obs_pt, boff, bsize):
                 v0 += jc[e, 0, c0 + k] * d
                 v1 += jc[e, 1, c0 + k] * d
         terms[e] = 0.5 * (v0 * v0 + v1 * v1)
-    return terms.sum()
+    # Summed in order, after the loop: the result does not depend on the thread count.
+    cost = 0.0
+    for e in range(m):
+        cost += terms[e]
+    return cost
 
 
 @nb.njit(cache=True)
