@@ -7,6 +7,8 @@ The ``_batch`` variants run the same kernels over many RANSAC samples or models 
 ``homography.py``.
 """
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -48,11 +50,24 @@ def homography_4point(p, q, T1, T2_inv, min_area, H):
     for k in range(8):
         Hn[k // 3, k % 3] = b[k, 0]
     Hn[2, 2] = 1.0
-    M = T2_inv @ Hn @ T1
-    if not np.all(np.isfinite(M)):
-        return False
-    scale = M[2, 2] if abs(M[2, 2]) > 1e-10 * np.sqrt(np.sum(M * M)) else np.sqrt(np.sum(M * M))
-    H[:, :] = M / scale
+    # M = T2⁻¹·Hn·T1 by loops: numba's matrix product and array expressions cost seconds to compile.
+    P = np.empty((3, 3))
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = T2_inv[i, 0] * Hn[0, j] + T2_inv[i, 1] * Hn[1, j] + T2_inv[i, 2] * Hn[2, j]
+    norm_sq = 0.0
+    for i in range(3):
+        for j in range(3):
+            m = P[i, 0] * T1[0, j] + P[i, 1] * T1[1, j] + P[i, 2] * T1[2, j]
+            if not math.isfinite(m):
+                return False
+            M[i, j] = m
+            norm_sq += m * m
+    scale = M[2, 2] if abs(M[2, 2]) > 1e-10 * math.sqrt(norm_sq) else math.sqrt(norm_sq)
+    for i in range(3):
+        for j in range(3):
+            H[i, j] = M[i, j] / scale
     return True
 
 

@@ -87,9 +87,13 @@ def _normal_equations(g, focal_ratio, n_params, R, t, X, uv, H, grad):
 
 
 @nb.njit(cache=True)
-def _rotate_left(w, R, out):
-    """out = exp([w]×)·R (Rodrigues, Taylor series below a small angle)."""
-    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+def _rotate_left(w0, w1, w2, R, out):
+    """out = exp([w]×)·R (Rodrigues, Taylor series below a small angle); out must not alias R.
+
+    The rotation vector comes as three scalars and the products as loops: one signature for every caller, and
+    none of numba's matrix-product or array-assignment machinery to compile.
+    """
+    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     t2 = theta * theta
     if theta < _SMALL_ANGLE:
         a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
@@ -98,9 +102,18 @@ def _rotate_left(w, R, out):
         a = math.sin(theta) / theta
         h = math.sin(0.5 * theta) / (0.5 * theta)
         b = 0.5 * h * h
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    E = np.eye(3) + a * K + b * (K @ K)
-    out[:, :] = E @ R
+    K = np.empty((3, 3))
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -w2, w1
+    K[1, 0], K[1, 1], K[1, 2] = w2, 0.0, -w0
+    K[2, 0], K[2, 1], K[2, 2] = -w1, w0, 0.0
+    E = np.empty((3, 3))  # I + a·K + b·K²
+    for i in range(3):
+        for j in range(3):
+            kk = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            E[i, j] = (1.0 if i == j else 0.0) + a * K[i, j] + b * kk
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = E[i, 0] * R[0, j] + E[i, 1] * R[1, j] + E[i, 2] * R[2, j]
 
 
 @nb.njit(cache=True)
@@ -116,7 +129,9 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
     n = 7 if refine_focal else 6
     max_iter = int(options[0])
     ftol, gtol, ptol, lam, min_decrease = options[1], options[2], options[3], options[4], options[5]
-    g = g0.copy()
+    g = np.empty(8)
+    for k in range(8):
+        g[k] = g0[k]
     f = g0[0] / focal_ratio[0] if refine_focal else 0.0
     H = np.empty((7, 7))
     grad = np.empty(7)
@@ -128,7 +143,7 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
     t_new = np.empty(3)
     cost = _normal_equations(g, focal_ratio, n, R, t, X, uv, H, grad)
     info[1] = cost
-    if not np.isfinite(cost):
+    if not math.isfinite(cost):
         info[0], info[2], info[3], info[4] = f, cost, 0, BAD_START
         return
     nu = 2.0
@@ -160,7 +175,7 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
         if math.sqrt(step_sq) <= ptol * (math.sqrt(x_sq) + ptol):
             status = PARAMETER_TOLERANCE
             break
-        _rotate_left(step[:3, 0], R, R_new)
+        _rotate_left(step[0, 0], step[1, 0], step[2, 0], R, R_new)
         for k in range(3):
             t_new[k] = t[k] + step[3 + k, 0]
         f_new = f + step[6, 0] if refine_focal else f
@@ -178,11 +193,13 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
                 predicted += step[a, 0] * (lam * d * step[a, 0] - grad[a])
             predicted *= 0.5
             rho = (cost - cost_new) / predicted if predicted > 0.0 else -np.inf
-            accepted = np.isfinite(cost_new) and rho > min_decrease
+            accepted = math.isfinite(cost_new) and rho > min_decrease
         if accepted:
             decrease = cost - cost_new
-            R[:, :] = R_new
-            t[:] = t_new
+            for k in range(3):
+                t[k] = t_new[k]
+                for c in range(3):
+                    R[k, c] = R_new[k, c]
             f = f_new
             cost = cost_new
             H, H_new = H_new, H
@@ -224,8 +241,9 @@ def p3p_fourth_batch(X, bearings, uv, usable, samples, g, R_out, t_out, ok):
         if not (usable[s[0]] and usable[s[1]] and usable[s[2]] and usable[s[3]]):
             continue
         for r in range(3):
-            Xs[r] = X[s[r]]
-            ys[r] = bearings[s[r]]
+            for k in range(3):
+                Xs[r, k] = X[s[r], k]
+                ys[r, k] = bearings[s[r], k]
         status, _, count = p3p(Xs, ys, R, t)
         if status != 0 or count == 0:
             continue
@@ -234,6 +252,8 @@ def p3p_fourth_batch(X, bearings, uv, usable, samples, g, R_out, t_out, ok):
             pose_squared_errors(g, R[c], t[c], X[s[3]:s[3] + 1], uv[s[3]:s[3] + 1], err)
             if err[0] < best:
                 best = err[0]
-                R_out[b] = R[c]
-                t_out[b] = t[c]
-        ok[b] = np.isfinite(best)
+                for r in range(3):
+                    t_out[b, r] = t[c, r]
+                    for k in range(3):
+                        R_out[b, r, k] = R[c, r, k]
+        ok[b] = math.isfinite(best)
