@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from raybundle.cli import align, ba, calibrate, factorize, sfm
+from raybundle.cli import align, ba, calibrate, factorize, sfm, warmup
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, Callable] = {
     "align": align.add_parser,
     "factorize": factorize.add_parser,
     "calibrate": calibrate.add_parser,
+    "warmup": warmup.add_parser,
 }
 
 

@@ -47,6 +47,7 @@ def _progress_factory(enabled: bool):
 
 
 def run_sfm(args) -> int:
+    from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
     from raybundle.io.images import list_images
@@ -76,6 +77,8 @@ def run_sfm(args) -> int:
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     workspace = args.workspace or os.path.join(args.output, "workspace")
+    # A first run compiles the numba kernels, several processes at once (later runs find them in the cache).
+    compile_kernels(["sfm"], jobs=args.threads or os.cpu_count() or 1, say=say)
     try:
         if args.matches:
             result = reconstruct_from_matches(args.matches, paths, options, calibration, say)

@@ -58,10 +58,9 @@ class Linearized:
         st = evaluator.structure
         self.lin = lin
         self.model_base = 0.5 * float(np.sum(lin.r**2))
-        dc, self.gradient_cameras = schur_kernels.camera_diagonal_and_gradient(
-            lin.jc, lin.r, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.n)
-        dp, self.gradient_points = schur_kernels.point_diagonal_and_gradient(
-            lin.jp, lin.r, st.pt_ptr, st.pt_obs, st.point_var)
+        dc, self.gradient_cameras, dp, self.gradient_points = schur_kernels.diagonals_and_gradients(
+            lin.jc, lin.jp, lin.r, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff, st.n, st.pt_ptr, st.pt_obs,
+            st.point_var)
         self.gradient_max_norm = max(float(np.max(np.abs(self.gradient_cameras), initial=0.0)),
                                      float(np.max(np.abs(self.gradient_points), initial=0.0)))
         self.damping_cameras = _lm_diagonal(dc, options)
@@ -91,9 +90,7 @@ def compute_step(evaluator: BundleEvaluator, lz: Linearized, mu: float, solver: 
     if not solution.ok:
         return None
     dc = solution.step
-    dp = back_substitute(system, dc)
-    lin_cost = schur_kernels.linearized_cost(lin.jc, lin.jp, lin.r, dc, dp, st.obs_blocks, st.obs_pt, st.boff,
-                                             st.bsize)
+    dp, lin_cost = back_substitute(system, dc, lin.jc, lin.jp, lin.r)
     directional = float(lz.gradient_cameras @ dc + np.sum(lz.gradient_points * dp))
     timer.add("schur", t0)
     if not np.all(np.isfinite(dc)) or not np.all(np.isfinite(dp)):

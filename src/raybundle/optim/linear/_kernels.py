@@ -56,8 +56,10 @@ def observation_pairs(obs_blocks, pt_ptr, pt_obs, point_var, num_blocks):
 
 
 @threaded_kernel
-def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n):
-    """diag(Jcᵀ·Jc) (n,) and the gradient Jcᵀ·r (n,) of the reduced camera system."""
+def diagonals_and_gradients(jc, jp, r, bo_ptr, bo_obs, bo_side, bsize, boff, n, pt_ptr, pt_obs, point_var):
+    """diag(Jcᵀ·Jc) (n,) and the gradient Jcᵀ·r (n,) of the reduced camera system, then diag(Jpᵀ·Jp) (P, 3) and
+    Jpᵀ·r (P, 3) per point (zero for constant points). One kernel for both: each kernel costs a cache load
+    (~10 ms) in a fresh process."""
     diag = np.zeros(n)
     grad = np.zeros(n)
     for a in nb.prange(bsize.shape[0]):
@@ -67,31 +69,32 @@ def camera_diagonal_and_gradient(jc, r, bo_ptr, bo_obs, bo_side, bsize, boff, n)
             for i in range(bsize[a]):
                 diag[boff[a] + i] += jc[e, 0, c0 + i] ** 2 + jc[e, 1, c0 + i] ** 2
                 grad[boff[a] + i] += jc[e, 0, c0 + i] * r[e, 0] + jc[e, 1, c0 + i] * r[e, 1]
-    return diag, grad
-
-
-@threaded_kernel
-def point_diagonal_and_gradient(jp, r, pt_ptr, pt_obs, point_var):
-    """diag(Jpᵀ·Jp) (P, 3) and Jpᵀ·r (P, 3) per point; zero for constant points."""
-    diag = np.zeros((pt_ptr.shape[0] - 1, 3))
-    grad = np.zeros((pt_ptr.shape[0] - 1, 3))
+    point_diag = np.zeros((pt_ptr.shape[0] - 1, 3))
+    point_grad = np.zeros((pt_ptr.shape[0] - 1, 3))
     for p in nb.prange(pt_ptr.shape[0] - 1):
         if not point_var[p]:
             continue
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             for a in range(3):
-                diag[p, a] += jp[e, 0, a] ** 2 + jp[e, 1, a] ** 2
-                grad[p, a] += jp[e, 0, a] * r[e, 0] + jp[e, 1, a] * r[e, 1]
-    return diag, grad
+                point_diag[p, a] += jp[e, 0, a] ** 2 + jp[e, 1, a] ** 2
+                point_grad[p, a] += jp[e, 0, a] * r[e, 0] + jp[e, 1, a] * r[e, 1]
+    return diag, grad, point_diag, point_grad
 
 
 @threaded_kernel
-def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp):
-    """Per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p, and
-    y (M, 3, NC) holding Y_eᵀ.
+def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp, obs_pt, obs_pos, bo_ptr,
+                         bo_obs, bo_side, bsize, boff, row_ptr, col, slot, row_order, pair_ptr, pair_e, pair_f,
+                         pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
+    """Eliminate the points, then build the reduced camera system; False (and S unset) if some damped point block
+    is not positive definite.
 
-    Returns False if some V_p is not positive definite.
+    First, per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p,
+    and y (M, 3, NC) holding Y_eᵀ. Then the reduced camera matrix S (block storage ``data``), its right-hand
+    side and the camera gradient: each block S_ab is accumulated in a local array, −Y_e·Y_fᵀ over the
+    observation pairs that couple a and b and Jc_eᵀ·Jc_e over the observations that touch both, then stored
+    once. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block rows so that
+    the upper-triangular work splits evenly between threads.
     """
     num_points = pt_ptr.shape[0] - 1
     nc = jc.shape[2]
@@ -168,19 +171,6 @@ def eliminate_points(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, lin
     for p in range(num_points):
         if not ok[p]:
             return False
-    return True
-
-
-@threaded_kernel
-def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side, bsize, boff, row_ptr, col, slot,
-                  row_order, pair_ptr, pair_e, pair_f, pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
-    """Fill the reduced camera matrix S (block storage ``data``), its right-hand side and the camera gradient.
-
-    Each block S_ab is accumulated in a local array, −Y_e·Y_fᵀ over the observation pairs that couple a and b
-    and Jc_eᵀ·Jc_e over the observations that touch both, then stored once. Rows are visited in ``row_order``,
-    which interleaves heavy (early) and light (late) block rows so that the upper-triangular work splits
-    evenly between threads.
-    """
     max_size = 0
     for a in range(bsize.shape[0]):
         max_size = max(max_size, bsize[a])
@@ -229,11 +219,13 @@ def build_reduced(jc, r, y, z, obs_pt, obs_pos, pt_obs, bo_ptr, bo_obs, bo_side,
             s0 = slot[k]
             for i in range(na * nbk):
                 data[s0 + i] = acc[i]
+    return True
 
 
 @threaded_kernel
-def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp):
-    """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc."""
+def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp, jc, jp, r, obs_pt):
+    """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc; returns 0.5·Σ‖r + J·δ‖², the
+    cost predicted by the linear model for the step (dc, dp)."""
     for p in nb.prange(pt_ptr.shape[0] - 1):
         if not point_var[p]:
             dp[p] = 0.0
@@ -254,11 +246,6 @@ def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
         li = linv[p]
         for a in range(3):
             dp[p, a] = -(li[0, a] * t0 + li[1, a] * t1 + li[2, a] * t2)
-
-
-@threaded_kernel
-def linearized_cost(jc, jp, r, dc, dp, obs_blocks, obs_pt, boff, bsize):
-    """0.5·Σ‖r + J·δ‖², the cost predicted by the linear model for step (dc, dp)."""
     m = r.shape[0]
     terms = np.empty(m)
     for e in nb.prange(m):

@@ -202,22 +202,24 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     z = np.empty((num_points, 3))
     linv = np.empty((num_points, 3, 3))
     gp = np.empty((num_points, 3))
-    if not _kernels.eliminate_points(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, y, z, linv, gp):
-        return None
     data = np.empty(st.storage_size)
     rhs = np.empty(st.n)
     gc = np.empty(st.n)
-    _kernels.build_reduced(jc, r, y, z, st.obs_pt, st.obs_pos, st.pt_obs, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize,
-                           st.boff, st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e, st.pair_f,
-                           st.pair_side, st.self_ptr, st.self_pos, st.self_side, data, rhs, gc)
+    if not _kernels.eliminate_and_reduce(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, y, z, linv, gp,
+                                         st.obs_pt, st.obs_pos, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff,
+                                         st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e,
+                                         st.pair_f, st.pair_side, st.self_ptr, st.self_pos, st.self_side, data, rhs,
+                                         gc):
+        return None
     data[st.diag_index] += camera_damping
     return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
 
 
-def back_substitute(system: ReducedSystem, dc: np.ndarray) -> np.ndarray:
-    """Point steps (P, 3) for camera step dc (n,)."""
+def back_substitute(system: ReducedSystem, dc: np.ndarray, jc, jp, r) -> tuple[np.ndarray, float]:
+    """Point steps (P, 3) for camera step dc (n,), and the cost 0.5·Σ‖r + J·δ‖² that the linearisation (jc, jp, r)
+    predicts for the whole step."""
     st = system.structure
     dp = np.empty((st.pt_ptr.shape[0] - 1, 3))
-    _kernels.back_substitute(dc, system.y, system.z, system.linv, st.obs_blocks, st.pt_ptr, st.pt_obs,
-                             st.point_var, st.boff, st.bsize, dp)
-    return dp
+    model_cost = _kernels.back_substitute(dc, system.y, system.z, system.linv, st.obs_blocks, st.pt_ptr, st.pt_obs,
+                                          st.point_var, st.boff, st.bsize, dp, jc, jp, r, st.obs_pt)
+    return dp, float(model_cost)

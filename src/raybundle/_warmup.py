@@ -1,0 +1,356 @@
+"""Compile raybundle's numba kernels ahead of their first use, in several processes at once.
+
+numba compiles a kernel the first time it is called and keeps the machine code in its cache, ``__pycache__``
+beside each source file, from which later processes load it in milliseconds. On a fresh install the first
+``raybundle sfm`` therefore spent most of its time compiling, one kernel after another on one core. Compilation is
+single-threaded, so ``compile_kernels`` shares the kernels out between ``jobs`` processes (the calling process
+and ``jobs − 1`` children of ``python -m raybundle._warmup``) and compiles them side by side.
+
+``GROUPS`` lists every kernel that Python code calls, with the exact argument types its callers pass (numba
+compiles one machine code per argument types and keys its cache by them, so a kernel compiled for other types
+would be compiled again when called); the kernels they call compile with them. A group is compiled by one
+process. Two processes must never compile one function for *different* argument types at once: numba's cache
+index is not safe against that (both add an entry and one overwrites the other's data file), so the callees that
+are called with several argument types (``_cross`` with a contiguous and a strided vector) stay inside one group.
+``tests/test_warmup.py`` checks that the table matches what the callers pass.
+
+Only stale groups are compiled: a group whose every kernel has an entry in numba's cache index for these argument
+types (and for this source file, machine and numba version) is skipped, at the cost of reading the index files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+_G = "raybundle.geometry._kernels"
+_POSE = "raybundle.geometry._pose_kernels"
+_ESS = "raybundle.geometry._essential_kernels"
+_HOM = "raybundle.geometry._homography_kernels"
+_CAM = "raybundle.camera._kernels"
+_RES = "raybundle.optim._kernels"
+_LIN = "raybundle.optim.linear._kernels"
+_CHOL = "raybundle.optim.linear.cholesky._kernels"
+
+# Argument types, in numba's notation: f8[:, ::1] is a C-contiguous 2-D float64 array, b1 a boolean.
+_RESIDUALS = ("(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], "
+              "i8, f8, f8[:, ::1])")
+_JACOBIANS = ("(f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], "
+              "f8[:, ::1], f8[::1], i8, f8, f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1])")
+_CAMERA_DIAGONAL = "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8)"
+_POINT_DIAGONAL = "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], b1[::1])"
+_ELIMINATE = ("(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], b1[::1], f8[:, ::1], f8[:, :, ::1], "
+              "f8[:, ::1], f8[:, :, ::1], f8[:, ::1])")
+_BUILD = ("(f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], " + ", ".join(["i8[::1]"] * 13)
+          + ", i4[::1], i4[::1], i1[::1], i8[::1], i4[::1], i1[::1], f8[::1], f8[::1], f8[::1])")
+_BACK = ("(f8[::1], f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], i8[:, ::1], i8[::1], i8[::1], b1[::1], i8[::1], "
+         "i8[::1], f8[:, ::1])")
+_MODEL_COST = "(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8[:, ::1], i8[:, ::1], i8[::1], i8[::1], i8[::1])"
+
+
+def _threaded(flavour: str) -> tuple:
+    """The prange kernels of one bundle-adjustment iteration, in one flavour of ``raybundle._jit``."""
+    return (
+        (_RES, f"residuals.{flavour}", _RESIDUALS),
+        (_RES, f"jacobians.{flavour}", _JACOBIANS),
+        (_LIN, f"camera_diagonal_and_gradient.{flavour}", _CAMERA_DIAGONAL),
+        (_LIN, f"point_diagonal_and_gradient.{flavour}", _POINT_DIAGONAL),
+        (_LIN, f"eliminate_points.{flavour}", _ELIMINATE),
+        (_LIN, f"build_reduced.{flavour}", _BUILD),
+        (_LIN, f"back_substitute.{flavour}", _BACK),
+        (_LIN, f"linearized_cost.{flavour}", _MODEL_COST),
+    )
+
+
+@dataclass(frozen=True)
+class Group:
+    """Kernels (module, attribute, argument types) that one process compiles, the CPU seconds that took in a
+    fresh process with only ``shared`` in the cache (2-core machine under load; for sharing the groups out), and whether they call the ``shared`` kernels (compiled first,
+    so that every process loads them instead of compiling them again)."""
+
+    seconds: float
+    kernels: tuple
+    after_shared: bool = True
+
+
+GROUPS: dict[str, Group] = {
+    # Small dense linear algebra that the minimal solvers, the pose solvers and the refinements all call.
+    "shared": Group(11.7, (
+        (_G, "solve_in_place", "(f8[:, ::1], f8[:, ::1])"),
+        (_G, "polynomial_real_roots", "(f8[::1], f8[::1])"),
+        (_G, "jacobi_svd", "(f8[:, ::1],)"),
+        (_G, "sampson_signed", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
+    ), after_shared=False),
+    # Two-view verification.
+    "fundamental": Group(22.6, (
+        (_G, "fundamental_7point_batch", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, f8, f8[:, :, :, ::1], i8[::1])"),
+        (_G, "sampson_sq_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, ::1])"),
+    )),
+    "essential": Group(30.6, (
+        (_G, "essential_5point_samples", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, i8[:, ::1], i8[:, ::1], "
+                                         "i8[:, ::1], i8[:, ::1], f8[:, :, :, ::1], i8[::1])"),
+        (_G, "essential_5point", "(f8[:, ::1], f8[:, ::1], f8, i8[:, ::1], i8[:, ::1], i8[:, ::1], i8[:, ::1], "
+                                 "f8[:, :, ::1])"),
+        (_G, "collinear", "(f8[:, ::1], f8)"),
+    )),
+    "homography": Group(7.2, (
+        (_HOM, "homography_4point_batch", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8, "
+                                          "f8[:, :, ::1], b1[::1])"),
+        (_HOM, "transfer_errors_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], b1, f8[:, ::1])"),
+        (_HOM, "transfer_errors", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1, f8[::1])"),
+    )),
+    # Non-linear refinement of two-view and absolute poses.
+    "refine": Group(11.2, (
+        (_ESS, "refine_essential", "(f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, f8, f8[:, ::1])"),
+        (_POSE, "refine_pose_lm", "(f8[::1], f8[::1], b1, f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], "
+                                  "f8[::1])"),
+    )),
+    # Absolute pose (registration of new images).
+    "p3p": Group(38.8, (
+        (_POSE, "p3p_fourth_batch", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1[::1], i8[:, ::1], f8[::1], "
+                                    "f8[:, :, ::1], f8[:, ::1], b1[::1])"),
+        (_POSE, "pose_squared_errors_batch", "(f8[::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
+                                             "f8[:, ::1])"),
+        (_POSE, "pose_squared_errors", "(f8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
+    )),
+    # Bundle adjustment on one thread (the mapper's adjustments), with the dense solver, and projection.
+    "bundle": Group(17.4, (
+        (_LIN, "observation_pairs", "(i8[:, ::1], i8[::1], i8[::1], b1[::1], i8)"),
+        *_threaded("serial"),
+        (_LIN, "scatter_dense_upper", "(i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1], f8[:, ::1])"),
+        (_CAM, "project_points", "(f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1])"),
+        (_CAM, "project_batch", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1])"),
+    ), after_shared=False),
+    # Bundle adjustment on several threads (``raybundle ba``, large global adjustments).
+    "bundle-parallel": Group(33.3, _threaded("parallel"), after_shared=False),
+    # The sparse solver (reduced camera systems of more than 1000 unknowns).
+    "cholesky": Group(19.1, (
+        (_CHOL, "minimum_degree", "(i8[::1], i8[::1], i8[::1])"),
+        (_CHOL, "elimination_tree", "(i8[::1], i8[::1], i8[::1])"),
+        (_CHOL, "postorder", "(i8[::1],)"),
+        (_CHOL, "column_structure", "(i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8)"),
+        (_CHOL, "workspace_size", "(i8[::1], i8[::1], i8[::1], i8[::1])"),
+        (_CHOL, "amalgamate", "(i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1])"),
+        (_CHOL, "supernode_layout", "(i8[::1], i8[::1], i8[::1], i8[::1], i8[::1])"),
+        (_CHOL, "assembly_map", "(" + ", ".join(["i8[::1]"] * 10) + ")"),
+        (_CHOL, "scatter", "(f8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], b1[::1], f8[::1])"),
+        (_CHOL, "factorize", "(f8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1])"),
+        (_CHOL, "solve", "(f8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1])"),
+    ), after_shared=False),
+}
+
+# What each command needs on its usual inputs: the sample reconstruction (two-view verification, registration,
+# one-thread adjustments with the dense solver) and a BAL problem adjusted on every core.
+SETS: dict[str, tuple[str, ...]] = {
+    "all": tuple(GROUPS),
+    "sfm": ("shared", "fundamental", "essential", "homography", "refine", "p3p", "bundle"),
+    "ba": ("bundle", "bundle-parallel", "cholesky"),
+}
+
+
+def _resolve(module: str, attribute: str):
+    obj = importlib.import_module(module)
+    for part in attribute.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _argument_types(signature: str) -> tuple:
+    """The tuple of numba types that a call with such arguments compiles for (and that keys numba's cache)."""
+    from numba.core import sigutils
+
+    args, _ = sigutils.normalize_signature(signature)
+    return tuple(args)
+
+
+def kernels(group: str) -> list[tuple[object, tuple]]:
+    """(dispatcher, argument types) of each kernel in ``group``."""
+    return [(_resolve(m, a), _argument_types(s)) for m, a, s in GROUPS[group].kernels]
+
+
+def is_cached(dispatcher, types: tuple) -> bool:
+    """Whether numba's cache holds ``dispatcher`` compiled for ``types`` (already in memory counts too).
+
+    Reads the cache index the way numba does before loading (same key: argument types, machine, bytecode; the
+    index is void when its source file changed). Any surprise in numba's internals answers False.
+    """
+    if types in dispatcher.overloads:
+        return True
+    try:
+        cache = dispatcher._cache
+        key = cache._index_key(types, dispatcher.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # private numba API: when it changes, compile rather than guess
+        return False
+
+
+def stale_groups(groups: Iterable[str]) -> list[str]:
+    """The groups with a kernel that numba's cache does not hold."""
+    return [g for g in groups if not all(is_cached(d, t) for d, t in kernels(g))]
+
+
+def compile_groups(groups: Iterable[str], done: Callable[[str, float], None] | None = None) -> dict[str, float]:
+    """Compile (or load) every kernel of ``groups`` in this process; CPU seconds per group."""
+    seconds = {}
+    for g in groups:
+        start = _cpu_seconds()
+        for dispatcher, types in kernels(g):
+            dispatcher.compile(types)
+        seconds[g] = _cpu_seconds() - start
+        if done is not None:
+            done(g, seconds[g])
+    return seconds
+
+
+def share(groups: list[str], jobs: int) -> list[list[str]]:
+    """Deal ``groups`` to at most ``jobs`` processes so that the last one finishes early (greedy, longest first).
+
+    ``shared`` goes first to the first process. The others start with the groups that do not need it and take the
+    rest once it is in the cache, so a group that needs it cannot start anywhere before it is done.
+    """
+    rest = sorted((g for g in groups if g != "shared"), key=lambda g: -GROUPS[g].seconds)
+    shares: list[list[str]] = [[] for _ in range(max(1, min(jobs, len(rest))))]
+    if "shared" in groups:
+        shares[0].append("shared")
+    ready = GROUPS["shared"].seconds if "shared" in groups else 0.0
+
+    def order(s: list[str]) -> list[str]:
+        return s if s is shares[0] else sorted(s, key=lambda g: GROUPS[g].after_shared)
+
+    def finish(s: list[str]) -> float:
+        t = 0.0
+        for g in order(s):
+            if GROUPS[g].after_shared and g != "shared":
+                t = max(t, ready)
+            t += GROUPS[g].seconds
+        return t
+
+    for g in rest:
+        k = min(range(len(shares)), key=lambda k: (finish([*shares[k], g]), k))
+        shares[k].append(g)
+    return [order(s) for s in shares if s]
+
+
+@dataclass
+class WarmupReport:
+    """What ``compile_kernels`` did: the groups compiled, CPU seconds per group, wall seconds, and failures."""
+
+    compiled: list[str] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+    errors: list[str] = field(default_factory=list)
+
+
+def compile_kernels(which: Iterable[str] = ("all",), jobs: int | None = None, force: bool = False,
+                    say: Callable[[str], None] | None = None) -> WarmupReport:
+    """Compile the stale kernel groups of ``which`` (names in ``SETS`` or ``GROUPS``) in up to ``jobs``
+    processes (default: the CPU count): this process takes the first share, children the rest.
+
+    ``force`` compiles even the groups the cache holds (it then loads them). Failures are reported, not raised:
+    a kernel that did not compile here compiles on its first call.
+    """
+    start = time.perf_counter()
+    say = say or (lambda line: None)
+    wanted = list(dict.fromkeys(g for name in which for g in SETS.get(name, (name,))))
+    unknown = [g for g in wanted if g not in GROUPS]
+    if unknown:
+        raise ValueError(f"unknown kernel group(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join([*SETS, *GROUPS])}")
+    report = WarmupReport()
+    todo = wanted if force else stale_groups(wanted)
+    if not todo:
+        report.wall_seconds = time.perf_counter() - start
+        return report
+    shares = share(todo, jobs or os.cpu_count() or 1)
+    say(f"compiling numba kernels ({', '.join(todo)}) in {len(shares)} process(es); later runs load them from "
+        f"the cache")
+    children = [_start_worker(s) for s in shares[1:]]
+    if "shared" not in shares[0]:
+        _release(children)
+
+    def done(group: str, seconds: float) -> None:
+        report.compiled.append(group)
+        report.seconds[group] = seconds
+        say(f"  compiled {group} in {seconds:.1f} s (CPU)")
+
+    def done_here(group: str, seconds: float) -> None:
+        done(group, seconds)
+        if group == "shared":
+            _release(children)
+
+    try:
+        compile_groups(shares[0], done_here)
+    except Exception as exc:  # a kernel that fails here fails again, with context, when called
+        report.errors.append(f"{', '.join(shares[0])}: {exc}")
+    _release(children)
+    for proc, groups in children:
+        out, err = proc.communicate()
+        for line in out.splitlines():
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == "compiled":
+                done(parts[1], float(parts[2]))
+        if proc.returncode != 0:
+            tail = " / ".join(err.strip().splitlines()[-3:])
+            report.errors.append(f"{', '.join(groups)}: worker exited with status {proc.returncode}: {tail}")
+    for line in report.errors:
+        say(f"  warning: {line}")
+    report.wall_seconds = time.perf_counter() - start
+    return report
+
+
+def _start_worker(groups: list[str]) -> tuple[subprocess.Popen, list[str]]:
+    """A child ``python -m raybundle._warmup --worker`` compiling ``groups``, with this process's raybundle.
+
+    It compiles the groups that do not call the ``shared`` kernels at once, the others once ``_release`` tells it
+    that ``shared`` is in the cache (a line on its standard input, or its end).
+    """
+    env = dict(os.environ)
+    package_root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([package_root, *filter(None, [env.get("PYTHONPATH")])])
+    cmd = [sys.executable, "-m", "raybundle._warmup", "--worker", ",".join(groups)]
+    proc = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    return proc, groups
+
+
+def _release(children: list[tuple[subprocess.Popen, list[str]]]) -> None:
+    """Let the children go on to the groups that need ``shared`` (once; closing stdin is the signal)."""
+    for proc, _ in children:
+        if proc.stdin is not None and not proc.stdin.closed:
+            with contextlib.suppress(OSError):
+                proc.stdin.close()
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m raybundle._warmup", description=__doc__.splitlines()[0])
+    parser.add_argument("--worker", required=True, help="comma-separated groups to compile in this process")
+    args = parser.parse_args(argv)
+    waiting = [True]
+
+    def done(group: str, seconds: float) -> None:
+        print(f"compiled {group} {seconds:.3f}", flush=True)
+
+    for group in args.worker.split(","):
+        if GROUPS[group].after_shared and waiting[0]:
+            sys.stdin.read()  # until the parent closes it: ``shared`` is in the cache
+            waiting[0] = False
+        compile_groups([group], done)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

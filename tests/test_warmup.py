@@ -1,0 +1,92 @@
+"""raybundle._warmup: the kernel table matches what the callers pass, the sharing, and the CLI.
+
+The table test runs the sample reconstruction and adjustments in a child process, then compares the argument
+types each kernel was compiled (or loaded) for with the table: a kernel called with types the table lacks would
+be compiled on its first call even after ``raybundle warmup``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from numba.core.registry import CPUDispatcher
+
+from raybundle import _warmup
+from raybundle.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO / "data"
+
+
+def test_every_kernel_resolves_to_a_dispatcher_with_parsable_types():
+    for name in _warmup.GROUPS:
+        for dispatcher, types in _warmup.kernels(name):
+            assert isinstance(dispatcher, CPUDispatcher), name
+            assert isinstance(types, tuple) and types, name
+    for name, groups in _warmup.SETS.items():
+        assert set(groups) <= set(_warmup.GROUPS), name
+
+
+def test_share_starts_with_shared_and_uses_every_group_once():
+    groups = list(_warmup.SETS["all"])
+    for jobs in (1, 2, 3, 8):
+        shares = _warmup.share(groups, jobs)
+        assert len(shares) <= jobs
+        assert shares[0][0] == "shared"
+        assert sorted(g for s in shares for g in s) == sorted(groups)
+        for s in shares[1:]:  # the groups that need ``shared`` come last in a child
+            flags = [_warmup.GROUPS[g].after_shared for g in s]
+            assert flags == sorted(flags)
+
+
+def test_unknown_group_is_an_error():
+    with pytest.raises(ValueError, match="unknown kernel group"):
+        _warmup.compile_kernels(["no-such-group"])
+
+
+_CHILD = r"""
+import json, sys
+from raybundle.cli import main
+out = sys.argv[1]
+assert main(["sfm", sys.argv[2] + "/unityhall", "-o", out + "/sfm", "--calibration",
+             sys.argv[2] + "/unityhall/calibration.txt", "--quiet", "--no-plot"]) == 0
+for extra in (["--threads", "1"], ["--threads", "2"], ["--threads", "2", "--linear-solver", "sparse_schur"]):
+    assert main(["ba", sys.argv[2] + "/ladybug-49.txt.bz2", "--quiet", "--max-iterations", "2", *extra]) == 0
+from raybundle import _warmup
+used = {}
+for name in _warmup.GROUPS:
+    for (module, attribute, _), (dispatcher, _) in zip(_warmup.GROUPS[name].kernels, _warmup.kernels(name)):
+        used[f"{module}:{attribute}"] = [str(s) for s in dispatcher.signatures]
+print(json.dumps(used))
+"""
+
+
+@pytest.mark.skipif(not (DATA / "unityhall").is_dir(), reason="the sample images are not in data/")
+def test_table_holds_the_types_the_callers_pass(tmp_path):
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path), str(DATA)], capture_output=True, text=True,
+                          env=env, timeout=1800, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    used = json.loads(proc.stdout.strip().splitlines()[-1])
+    table = {f"{m}:{a}": str(_warmup._argument_types(s)) for g in _warmup.GROUPS.values() for m, a, s in g.kernels}
+    for kernel, signatures in used.items():
+        for sig in signatures:
+            assert sig == table[kernel], f"{kernel} was called with {sig}, the table has {table[kernel]}"
+    # These runs call every kernel of the table from Python, but for the callees in ``shared``.
+    callees = {f"{m}:{a}" for m, a, _ in _warmup.GROUPS["shared"].kernels}
+    assert [k for k, v in used.items() if not v and k not in callees] == []
+
+
+def test_cli_reports_a_warm_cache(capsys):
+    # The suite has compiled (or loaded) every kernel by now, or compiles what is missing.
+    assert main(["warmup", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["errors"] == []
+    assert main(["warmup", "--quiet"]) == 0
+    assert main(["warmup", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["compiled"] == []
