@@ -27,6 +27,7 @@ import os
 import resource
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -46,15 +47,13 @@ _RESIDUALS = ("(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[:
               "i8, f8, f8[:, ::1])")
 _JACOBIANS = ("(f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], "
               "f8[:, ::1], f8[::1], i8, f8, f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1])")
-_CAMERA_DIAGONAL = "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8)"
-_POINT_DIAGONAL = "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], b1[::1])"
-_ELIMINATE = ("(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], b1[::1], f8[:, ::1], f8[:, :, ::1], "
-              "f8[:, ::1], f8[:, :, ::1], f8[:, ::1])")
-_BUILD = ("(f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], " + ", ".join(["i8[::1]"] * 13)
-          + ", i4[::1], i4[::1], i1[::1], i8[::1], i4[::1], i1[::1], f8[::1], f8[::1], f8[::1])")
+_DIAGONALS = ("(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8, i8[::1], "
+              "i8[::1], b1[::1])")
+_REDUCE = ("(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], b1[::1], f8[:, ::1], f8[:, :, ::1], "
+           "f8[:, ::1], f8[:, :, ::1], f8[:, ::1], " + ", ".join(["i8[::1]"] * 12)
+           + ", i4[::1], i4[::1], i1[::1], i8[::1], i4[::1], i1[::1], f8[::1], f8[::1], f8[::1])")
 _BACK = ("(f8[::1], f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], i8[:, ::1], i8[::1], i8[::1], b1[::1], i8[::1], "
-         "i8[::1], f8[:, ::1])")
-_MODEL_COST = "(f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8[:, ::1], i8[:, ::1], i8[::1], i8[::1], i8[::1])"
+         "i8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], i8[::1])")
 
 
 def _threaded(flavour: str) -> tuple:
@@ -62,20 +61,18 @@ def _threaded(flavour: str) -> tuple:
     return (
         (_RES, f"residuals.{flavour}", _RESIDUALS),
         (_RES, f"jacobians.{flavour}", _JACOBIANS),
-        (_LIN, f"camera_diagonal_and_gradient.{flavour}", _CAMERA_DIAGONAL),
-        (_LIN, f"point_diagonal_and_gradient.{flavour}", _POINT_DIAGONAL),
-        (_LIN, f"eliminate_points.{flavour}", _ELIMINATE),
-        (_LIN, f"build_reduced.{flavour}", _BUILD),
+        (_LIN, f"diagonals_and_gradients.{flavour}", _DIAGONALS),
+        (_LIN, f"eliminate_and_reduce.{flavour}", _REDUCE),
         (_LIN, f"back_substitute.{flavour}", _BACK),
-        (_LIN, f"linearized_cost.{flavour}", _MODEL_COST),
     )
 
 
 @dataclass(frozen=True)
 class Group:
-    """Kernels (module, attribute, argument types) that one process compiles, the CPU seconds that took in a
-    fresh process with only ``shared`` in the cache (2-core machine under load; for sharing the groups out), and whether they call the ``shared`` kernels (compiled first,
-    so that every process loads them instead of compiling them again)."""
+    """Kernels (module, attribute, argument types) that one process compiles; the CPU seconds they took in a
+    fresh process with only ``shared`` in the cache (2-core machine under load; for sharing the groups out); and
+    whether they call the ``shared`` kernels, which are compiled first so that every process loads them instead
+    of compiling them again."""
 
     seconds: float
     kernels: tuple
@@ -84,38 +81,38 @@ class Group:
 
 GROUPS: dict[str, Group] = {
     # Small dense linear algebra that the minimal solvers, the pose solvers and the refinements all call.
-    "shared": Group(11.7, (
+    "shared": Group(11.0, (
         (_G, "solve_in_place", "(f8[:, ::1], f8[:, ::1])"),
         (_G, "polynomial_real_roots", "(f8[::1], f8[::1])"),
         (_G, "jacobi_svd", "(f8[:, ::1],)"),
         (_G, "sampson_signed", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
     ), after_shared=False),
     # Two-view verification.
-    "fundamental": Group(22.6, (
+    "fundamental": Group(21.0, (
         (_G, "fundamental_7point_batch", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, f8, f8[:, :, :, ::1], i8[::1])"),
         (_G, "sampson_sq_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, ::1])"),
     )),
-    "essential": Group(30.6, (
+    "essential": Group(31.0, (
         (_G, "essential_5point_samples", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, i8[:, ::1], i8[:, ::1], "
                                          "i8[:, ::1], i8[:, ::1], f8[:, :, :, ::1], i8[::1])"),
         (_G, "essential_5point", "(f8[:, ::1], f8[:, ::1], f8, i8[:, ::1], i8[:, ::1], i8[:, ::1], i8[:, ::1], "
                                  "f8[:, :, ::1])"),
         (_G, "collinear", "(f8[:, ::1], f8)"),
     )),
-    "homography": Group(7.2, (
+    "homography": Group(6.0, (
         (_HOM, "homography_4point_batch", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8, "
                                           "f8[:, :, ::1], b1[::1])"),
         (_HOM, "transfer_errors_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], b1, f8[:, ::1])"),
         (_HOM, "transfer_errors", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1, f8[::1])"),
     )),
     # Non-linear refinement of two-view and absolute poses.
-    "refine": Group(11.2, (
+    "refine": Group(11.0, (
         (_ESS, "refine_essential", "(f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, f8, f8[:, ::1])"),
         (_POSE, "refine_pose_lm", "(f8[::1], f8[::1], b1, f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], "
                                   "f8[::1])"),
     )),
     # Absolute pose (registration of new images).
-    "p3p": Group(38.8, (
+    "p3p": Group(44.0, (
         (_POSE, "p3p_fourth_batch", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1[::1], i8[:, ::1], f8[::1], "
                                     "f8[:, :, ::1], f8[:, ::1], b1[::1])"),
         (_POSE, "pose_squared_errors_batch", "(f8[::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
@@ -123,7 +120,7 @@ GROUPS: dict[str, Group] = {
         (_POSE, "pose_squared_errors", "(f8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
     )),
     # Bundle adjustment on one thread (the mapper's adjustments), with the dense solver, and projection.
-    "bundle": Group(17.4, (
+    "bundle": Group(19.0, (
         (_LIN, "observation_pairs", "(i8[:, ::1], i8[::1], i8[::1], b1[::1], i8)"),
         *_threaded("serial"),
         (_LIN, "scatter_dense_upper", "(i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1], f8[:, ::1])"),
@@ -240,6 +237,39 @@ def share(groups: list[str], jobs: int) -> list[list[str]]:
     return [order(s) for s in shares if s]
 
 
+def bundle_adjustment_kernels(parallel: bool) -> list[tuple[object, tuple]]:
+    """(dispatcher, argument types) of what a bundle adjustment with the dense solver calls, in the parallel or
+    the serial flavour."""
+    flavour = "parallel" if parallel else "serial"
+    names = {a for _, a, _ in _threaded(flavour)} | {"observation_pairs", "scatter_dense_upper"}
+    return [pair for g in ("bundle", "bundle-parallel")
+            for (_, a, _), pair in zip(GROUPS[g].kernels, kernels(g), strict=True) if a in names]
+
+
+def load_in_background(pairs: list[tuple[object, tuple]], parallel: bool = False) -> threading.Thread:
+    """Load the kernels of ``pairs`` that numba's cache holds, in a daemon thread; join it before they run.
+
+    A fresh process pays ~0.2 s for numba's first cache load (it builds its typing and target registries) and
+    ~10 ms per further kernel; loaded while the caller reads its input, that cost overlaps the reading where the
+    reading leaves the interpreter lock free (decompression, file reads) and the loading does (LLVM's linking).
+    With ``parallel`` the thread also starts numba's thread pool. Kernels that are not cached are left to compile
+    when they are first called.
+    """
+
+    def run() -> None:
+        if parallel:
+            import numba
+
+            numba.get_num_threads()  # starts the threading layer
+        for dispatcher, types in pairs:
+            if is_cached(dispatcher, types):
+                dispatcher.compile(types)
+
+    thread = threading.Thread(target=run, name="raybundle-kernel-loading", daemon=True)
+    thread.start()
+    return thread
+
+
 @dataclass
 class WarmupReport:
     """What ``compile_kernels`` did: the groups compiled, CPU seconds per group, wall seconds, and failures."""
@@ -325,9 +355,10 @@ def _start_worker(groups: list[str]) -> tuple[subprocess.Popen, list[str]]:
 def _release(children: list[tuple[subprocess.Popen, list[str]]]) -> None:
     """Let the children go on to the groups that need ``shared`` (once; closing stdin is the signal)."""
     for proc, _ in children:
-        if proc.stdin is not None and not proc.stdin.closed:
+        if proc.stdin is not None:
             with contextlib.suppress(OSError):
                 proc.stdin.close()
+            proc.stdin = None  # so that communicate() does not flush it
 
 
 def _cpu_seconds() -> float:
