@@ -36,6 +36,9 @@ def add_parser(sub) -> None:
 
 
 def run_ba(args) -> int:
+    import numba
+
+    from raybundle._warmup import bundle_adjustment_kernels, load_in_background
     from raybundle.errors import InputError
     from raybundle.io.bal import read_bal, write_bal
     from raybundle.optim.bundle import bundle_adjust
@@ -52,6 +55,9 @@ def run_ba(args) -> int:
     for flag, path in (("-o", args.output), ("--report", args.report)):
         if path and (problem_with_path := prepare_output(flag, path)):
             return fail(problem_with_path, EXIT_BAD_INPUT)
+    # Load the cached kernels (numba's start-up, then one kernel after another) while the file is read.
+    parallel = (args.threads or numba.config.NUMBA_NUM_THREADS) > 1
+    loading = load_in_background(bundle_adjustment_kernels(parallel), parallel)
     try:
         problem = read_bal(args.input)
     except InputError as exc:
@@ -69,6 +75,7 @@ def run_ba(args) -> int:
                             max_num_iterations=args.max_iterations, function_tolerance=args.function_tolerance,
                             num_threads=args.threads, callbacks=[show])
     say(TABLE_HEADER)
+    loading.join()
     summary = bundle_adjust(problem, options=options)
     say(summary.full_report())
     report = {
