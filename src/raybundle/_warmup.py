@@ -33,6 +33,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba
+
 _G = "raybundle.geometry._kernels"
 _POSE = "raybundle.geometry._pose_kernels"
 _ESS = "raybundle.geometry._essential_kernels"
@@ -258,8 +260,6 @@ def load_in_background(pairs: list[tuple[object, tuple]], parallel: bool = False
 
     def run() -> None:
         if parallel:
-            import numba
-
             numba.get_num_threads()  # starts the threading layer
         for dispatcher, types in pairs:
             if is_cached(dispatcher, types):
@@ -296,6 +296,8 @@ def compile_kernels(which: Iterable[str] = ("all",), jobs: int | None = None, fo
         raise ValueError(f"unknown kernel group(s) {', '.join(unknown)}; choose from "
                          f"{', '.join([*SETS, *GROUPS])}")
     report = WarmupReport()
+    if numba.config.DISABLE_JIT:  # plain Python: nothing to compile
+        return report
     todo = wanted if force else stale_groups(wanted)
     if not todo:
         report.wall_seconds = time.perf_counter() - start
@@ -321,9 +323,18 @@ def compile_kernels(which: Iterable[str] = ("all",), jobs: int | None = None, fo
         compile_groups(shares[0], done_here)
     except Exception as exc:  # a kernel that fails here fails again, with context, when called
         report.errors.append(f"{', '.join(shares[0])}: {exc}")
+    except BaseException:  # interrupted: take the children down too
+        for proc, _ in children:
+            proc.kill()
+        raise
     _release(children)
     for proc, groups in children:
-        out, err = proc.communicate()
+        try:
+            out, err = proc.communicate()
+        except BaseException:
+            for p, _ in children:
+                p.kill()
+            raise
         for line in out.splitlines():
             parts = line.split()
             if len(parts) == 3 and parts[0] == "compiled":
