@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Callable
 
 from raybundle._version import __version__
-from raybundle.cli import align, ba, calibrate, factorize, sfm
+from raybundle.cli import align, ba, calibrate, factorize, sfm, warmup
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, Callable] = {
     "align": align.add_parser,
     "factorize": factorize.add_parser,
     "calibrate": calibrate.add_parser,
+    "warmup": warmup.add_parser,
 }
 
 
