@@ -5,7 +5,15 @@ from __future__ import annotations
 import json
 import sys
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, prepare_output, write_json
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    fail,
+    positive_float,
+    prepare_output,
+    write_json,
+)
 
 
 def _board(text: str):
@@ -21,14 +29,6 @@ def _board(text: str):
     return pattern
 
 
-def _positive_float(text: str) -> float:
-    import argparse
-
-    value = float(text)
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser("calibrate", help="calibrate a camera from chessboard images",
@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
                                    "planar chessboard: Zhang's closed form, then bundle adjustment.")
     p.add_argument("images", nargs="+", help="image files showing the board")
     p.add_argument("--board", type=_board, default=(9, 6), help="inner corners per row x per column (default 9x6)")
-    p.add_argument("--square", type=_positive_float, default=1.0,
+    p.add_argument("--square", type=positive_float, default=1.0,
                    help="side of one square, in the unit wanted for the poses (default 1)")
     p.add_argument("--fix", default="",
                    help="comma-separated parameters held at their start value, e.g. p1,p2 (start values are 0 for "

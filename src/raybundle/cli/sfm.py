@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -13,6 +12,8 @@ from raybundle.cli._common import (
     EXIT_OK,
     fail,
     nonnegative_float,
+    nonnegative_int,
+    positive_float,
     positive_int,
     write_json,
 )
@@ -40,11 +41,11 @@ def add_parser(sub) -> None:
                         "it")
     p.add_argument("--max-features", type=positive_int, default=None,
                    help="SIFT keypoints kept per image, the strongest (default 8192)")
-    p.add_argument("--max-image-size", type=_nonnegative_int, default=None, metavar="N",
+    p.add_argument("--max-image-size", type=nonnegative_int, default=None, metavar="N",
                    help="detect features on a copy at most N px wide or high (default 3200; 0: full size)")
     p.add_argument("--sift-peak-threshold", type=nonnegative_float, default=None, metavar="T",
                    help="SIFT contrast threshold in OpenCV's units (default 0.02, COLMAP's 0.02/3 per layer)")
-    p.add_argument("--sift-edge-threshold", type=_positive_float, default=None, metavar="R",
+    p.add_argument("--sift-edge-threshold", type=positive_float, default=None, metavar="R",
                    help="reject edge-like SIFT extrema above this curvature ratio (default 10)")
     p.add_argument("--sift-octave-layers", type=positive_int, default=None, metavar="N",
                    help="SIFT scale-space layers per octave (default 3)")
@@ -67,18 +68,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run_sfm)
 
 
-def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
 
 
 def sfm_options(args):
