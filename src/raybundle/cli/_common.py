@@ -8,6 +8,32 @@ import sys
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
 
 
+def message_channel(quiet: bool):
+    """The one channel for a subcommand's progress messages: ``logging``'s "raybundle" logger, printed to standard
+    output as plain lines (nothing but warnings when quiet). Returns the logger's ``info``, which the stages take
+    as their ``say`` callback, so the library's own log records and the CLI's lines come out the same way."""
+    import logging
+
+    class _Stdout(logging.StreamHandler):
+        # Looked up at each record, so that a replaced sys.stdout (a test's capture, a redirect) gets the lines.
+        @property
+        def stream(self):
+            return sys.stdout
+
+        @stream.setter
+        def stream(self, value):
+            pass
+
+    logger = logging.getLogger("raybundle")
+    if not any(isinstance(h, logging.StreamHandler) and type(h).__name__ == "_Stdout" for h in logger.handlers):
+        handler = _Stdout()
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.propagate = False
+    logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    return logging.getLogger("raybundle.cli").info
+
+
 def positive_int(text: str) -> int:
     value = int(text)
     if value < 1:

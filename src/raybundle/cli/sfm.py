@@ -11,6 +11,7 @@ from raybundle.cli._common import (
     EXIT_FAILURE,
     EXIT_OK,
     fail,
+    message_channel,
     nonnegative_float,
     nonnegative_int,
     positive_float,
@@ -112,7 +113,7 @@ def run_sfm(args) -> int:
     from raybundle.io.images import list_images
     from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
 
-    say = (lambda *a: None) if args.quiet or args.json else (lambda line: print(line, flush=True))
+    say = message_channel(args.quiet or args.json)
     try:
         paths = list_images(args.images)
         calibration = read_calibration(args.calibration) if args.calibration else None

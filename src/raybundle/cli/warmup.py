@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int
+from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, message_channel, positive_int
 
 
 def add_parser(sub) -> None:
@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
 def run_warmup(args) -> int:
     from raybundle._warmup import compile_kernels
 
-    say = (lambda line: None) if args.quiet or args.json else (lambda line: print(line, flush=True))
+    say = message_channel(args.quiet or args.json)
     try:
         report = compile_kernels(args.what, jobs=args.jobs or os.cpu_count() or 1, force=args.force, say=say)
     except ValueError as exc:

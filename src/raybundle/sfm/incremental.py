@@ -120,7 +120,7 @@ def incremental_mapping(cameras: Mapping[int, Camera], images: list[MapperImage]
 
 def _mapping(cameras, images, matches, configurations, options: MapperOptions, fixed_intrinsics: bool,
              progress, known_poses) -> MappingSummary:
-    run = _Run(options, fixed_intrinsics, _Clock(), progress or (lambda line: None))
+    run = _Run(options, fixed_intrinsics, _Clock(), progress or log.info)
     start = time.perf_counter()
     tracks = build_tracks([len(im.keypoints) for im in images], matches)
     run.clock.add("tracks", start)

@@ -243,7 +243,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
 
     options = options or SfmOptions()
     options.check()
-    say = say or (lambda line: None)
+    say = say or log.info  # messages go to logging unless the caller takes them
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     progress = progress_factory("features", len(image_paths)) if progress_factory else None
@@ -319,7 +319,7 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
 
     options = options or SfmOptions()
     options.check()
-    say = say or (lambda line: None)
+    say = say or log.info  # messages go to logging unless the caller takes them
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     pair_matches = read_matching_folder(matches_dir)
