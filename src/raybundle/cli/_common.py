@@ -31,6 +31,9 @@ def message_channel(quiet: bool):
         logger.addHandler(handler)
         logger.propagate = False
     logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    # One line per adjustment (the mapper runs hundreds) would bury the stage messages; the solver's records stay
+    # available to whoever lowers this level.
+    logging.getLogger("raybundle.optim").setLevel(logging.WARNING)
     return logging.getLogger("raybundle.cli").info
 
 
