@@ -9,10 +9,12 @@ and ``jobs − 1`` children of ``python -m raybundle._warmup``) and compiles the
 ``GROUPS`` lists every kernel that Python code calls, with the exact argument types its callers pass (numba
 compiles one machine code per argument types and keys its cache by them, so a kernel compiled for other types
 would be compiled again when called); the kernels they call compile with them. A group is compiled by one
-process. Two processes must never compile one function for *different* argument types at once: numba's cache
-index is not safe against that (both add an entry and one overwrites the other's data file), so the callees that
-are called with several argument types (``_cross`` with a contiguous and a strided vector) stay inside one group.
-``tests/test_warmup.py`` checks that the table matches what the callers pass.
+process. The small linear algebra that several groups call is the ``shared`` group, compiled first, so that the
+other processes load it instead of compiling it again. Two processes must never compile one function for
+*different* argument types at once: numba's cache index is not safe against that (both add an entry and one
+overwrites the other's data file), so a callee called with several argument types (``_cross`` with a contiguous
+and a strided vector) stays inside one group. ``tests/test_warmup.py`` checks that the table matches what the
+callers pass. (The module paths of ``raybundle.geometry._kernels`` change when that file is split.)
 
 Only stale groups are compiled: a group whose every kernel has an entry in numba's cache index for these argument
 types (and for this source file, machine and numba version) is skipped, at the cost of reading the index files.
