@@ -127,7 +127,7 @@ def refine_pose_lm(g0, focal_ratio, refine_focal, X, uv, R, t, options, info):
     diagonal, as in ``raybundle.geometry.triangulation.refine_points``.
     """
     n = 7 if refine_focal else 6
-    max_iter = int(options[0])
+    max_iter = math.floor(options[0])  # int() would compile numba's generic int() (~0.6 s); equal for counts ≥ 0
     ftol, gtol, ptol, lam, min_decrease = options[1], options[2], options[3], options[4], options[5]
     g = np.empty(8)
     for k in range(8):
