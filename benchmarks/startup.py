@@ -302,11 +302,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=HERE / "results")
     p.add_argument("--timeout", type=float, default=1800.0)
     args = p.parse_args(argv)
-    report = {"environment": base_environment(["numpy", "numba", "llvmlite", "pycolmap"]), "src": str(args.src)}
+    src = args.src.resolve()
+    shown = str(src.relative_to(REPO)) if src.is_relative_to(REPO) else str(src)
+    report = {"environment": base_environment(["numpy", "numba", "llvmlite", "pycolmap"]), "src": shown}
     if args.part in ("a", "all"):
-        report["a"] = part_a(args.src.resolve(), args.timeout)
+        report["a"] = part_a(src, args.timeout)
     if args.part in ("b", "all"):
-        report["b"] = part_b(args.src.resolve(), args.runs, args.timeout)
+        report["b"] = part_b(src, args.runs, args.timeout)
     args.out.mkdir(parents=True, exist_ok=True)
     _atomic_write_text(args.out / "startup.json", json.dumps(report, indent=1) + "\n")
     _atomic_write_text(args.out / "startup.md", markdown(report) + "\n")
