@@ -39,9 +39,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _common import REPO, _atomic_write_text, base_environment  # noqa: E402
+from _common import REPO, _atomic_write_text, base_environment, datasets_dir  # noqa: E402
 
-DATASETS = Path(os.environ.get("RAYBUNDLE_DATASETS", HERE.parent.parent / "shared" / "datasets"))
+DATASETS = datasets_dir()  # $RAYBUNDLE_DATASETS; exits with a message when it is unset
 SETS = {
     "unityhall": REPO / "data" / "unityhall",
     "temple": DATASETS / "middlebury_templeSparseRing",
@@ -251,9 +251,9 @@ def bench_matching(repeats: int) -> dict:
 def _matching_stage(descriptors, repeats: int) -> dict:
     """Wall time of exhaustive matching (no verification) over Herz-Jesus-P8: the old matcher pair by pair, and
     ``match_images`` in one thread and in one thread per core."""
-    from raybundle.features.detect import Keypoints
     from raybundle.features.pairs import exhaustive_pairs
     from raybundle.features.verify import MatchImagesOptions, match_images
+    from raybundle.scene.keypoints import Keypoints
 
     folder = "strecha_Herz-Jesus-P8"
     descs = [descriptors(folder, k) for k in range(8)]
