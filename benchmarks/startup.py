@@ -111,8 +111,8 @@ def _front_problem(path: Path) -> None:
     """ladybug-49's front observations as a plain BAL file (what both solvers read)."""
     import bz2
 
-    import bundle_adjustment as ba
     import numpy as np
+    from _bundle_adjustment import problems as ba
 
     raw = path.with_suffix(".raw.txt")
     raw.write_bytes(bz2.decompress((REPO / LADYBUG).read_bytes()))
