@@ -39,7 +39,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _common import REPO, _atomic_write_text, base_environment, datasets_dir  # noqa: E402
+from _common import REPO, base_environment, datasets_dir, write_report  # noqa: E402
 
 DATASETS = datasets_dir()  # $RAYBUNDLE_DATASETS; exits with a message when it is unset
 SETS = {
@@ -350,9 +350,8 @@ def main(argv=None) -> int:
     if not args.skip_matching:
         report["matching"] = bench_matching(args.repeats)
     args.out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(args.out / "features.json", json.dumps(report, indent=2, default=float))
-    _atomic_write_text(args.out / "features.md", markdown(report))
-    print(markdown(report))
+    _, md = write_report(args.out, "features", report, markdown, dump=lambda r: json.dumps(r, indent=2, default=float))
+    print(md)
     return 0
 
 

@@ -103,15 +103,10 @@ def _fail(message: str) -> SystemExit:
 
 
 def datasets_root() -> Path:
-    """The folder RAYBUNDLE_DATASETS names; SystemExit(2) with a message when it is unset or not a folder."""
-    value = os.environ.get(ENV_VAR)
-    if not value:
-        raise _fail(f"set {ENV_VAR} to the folder that holds the image sets "
-                    f"({', '.join(s.folder.split('/')[0] for s in SETS.values())})")
-    root = Path(value)
-    if not root.is_dir():
-        raise _fail(f"{ENV_VAR}={value} is not a folder")
-    return root
+    """The folder RAYBUNDLE_DATASETS names (``_common.datasets_dir``: it exits with a message when unset)."""
+    from _common import datasets_dir
+
+    return datasets_dir()
 
 
 def _copy_images(src: Path, dst: Path, rgba: bool) -> list[str]:
@@ -538,7 +533,7 @@ def main(argv=None) -> int:
     import pycolmap
 
     sys.path.insert(0, str(HERE))
-    from _common import _atomic_write_text, base_environment
+    from _common import base_environment, write_report
 
     packages = ["raybundle", "numpy", "scipy", "numba", "opencv-python-headless", "pycolmap"]
     environment = base_environment(packages, {"pycolmap": pycolmap.__version__, "cv2": cv2.__version__})
@@ -557,9 +552,8 @@ def main(argv=None) -> int:
               flush=True)
     report["scaling"] = scaling(report)
     args.out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(args.out / "sfm.json", json.dumps(report, indent=2, default=float))
-    _atomic_write_text(args.out / "sfm.md", markdown(report))
-    print(markdown(report))
+    _, md = write_report(args.out, "sfm", report, markdown, dump=lambda r: json.dumps(r, indent=2, default=float))
+    print(md)
     return 0
 
 
