@@ -29,6 +29,8 @@ LAYERS = [
     {"optim", "io", "registration", "factorization", "progress"},
     {"features", "calibration", "synthetic"},
     {"sfm", "_warmup"},  # _warmup compiles the kernels of every layer (it names them, imports them by string)
+    {"dense", "mesh", "nerf"},  # the stages that stand on a sparse model: MVS, surfaces, radiance fields
+    {"report", "viewer"},  # read what every stage wrote
     {"cli"},
 ]
 LAYER_OF = {unit: k for k, layer in enumerate(LAYERS) for unit in layer}
