@@ -1,7 +1,8 @@
 """raybundle: photogrammetry in Python — cameras and 3D structure from photographs.
 
 The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
-``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``). They load on first
+``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``dense``). They load
+on first
 use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
 """
 
@@ -17,10 +18,13 @@ _EXPORTS = {
     "BundleProblem": "raybundle.scene.bundle_problem",
     "BundleSummary": "raybundle.optim.summary",
     "Camera": "raybundle.camera.camera",
+    "FusionOptions": "raybundle.dense.fusion",
     "Gauge": "raybundle.optim.config",
     "IterationRecord": "raybundle.optim.summary",
     "Loss": "raybundle.robust.loss",
+    "MvsOptions": "raybundle.dense.pipeline",
     "Observations": "raybundle.scene.bundle_problem",
+    "PatchMatchOptions": "raybundle.dense.patch_match",
     "Reconstruction": "raybundle.scene.reconstruction",
     "SfmOptions": "raybundle.sfm.pipeline",
     "SolverOptions": "raybundle.optim.options",
@@ -32,9 +36,12 @@ _EXPORTS = {
     "estimate_fundamental": "raybundle.geometry.two_view",
     "estimate_homography": "raybundle.geometry.two_view",
     "estimate_similarity": "raybundle.registration.umeyama",
+    "fuse": "raybundle.dense.fusion",
     "icp": "raybundle.registration.icp",
+    "patch_match": "raybundle.dense.patch_match",
     "read_bal": "raybundle.io.bal",
     "read_model": "raybundle.io.colmap",
+    "reconstruct_dense": "raybundle.dense.pipeline",
     "reconstruct_images": "raybundle.sfm.pipeline",
     "triangulate_points": "raybundle.geometry.triangulation",
     "umeyama": "raybundle.registration.umeyama",

@@ -64,6 +64,7 @@ def add_parser(sub) -> None:
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
+    p.add_argument("--dense", action="store_true", help="then run `raybundle mvs` on the best model into OUTPUT/dense")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run_sfm)
@@ -160,6 +161,13 @@ def run_sfm(args) -> int:
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
     for path in [*written, os.path.join(args.output, "report.json")]:
         say(f"wrote {path}")
+    if getattr(args, "dense", False):
+        from raybundle.cli.mvs import default_dense_args, run_dense
+
+        dense_args = default_dense_args(threads=args.threads, no_pictures=args.no_plot, quiet=args.quiet or args.json)
+        code, _ = run_dense(mapping.models[0], args.images, os.path.join(args.output, "dense"), dense_args, say)
+        if code != EXIT_OK:
+            return code
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK
