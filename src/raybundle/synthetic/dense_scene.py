@@ -114,9 +114,9 @@ class DenseScene:
         out[ys, xs] = count >= min_views
         return out
 
-    def sample_surface(self, n: int, seed: int = 0) -> np.ndarray:
-        """Points (M, 3), M ≤ n: uniform samples of the surfaces that at least one image sees (back-projected
-        from the true depth maps)."""
+    def sample_surface(self, n: int, seed: int = 0, min_views: int = 1) -> np.ndarray:
+        """Points (M, 3), M ≤ n: uniform samples of the surfaces that at least ``min_views`` images see (drawn
+        from the pixels of the true depth maps; min_views > 1 uses ``covisible``)."""
         rng = np.random.default_rng(seed)
         rec = self.reconstruction
         ids = rec.registered_image_ids()
@@ -124,7 +124,7 @@ class DenseScene:
         out = []
         for iid in ids:
             depth = self.depths[iid]
-            ys, xs = np.nonzero(depth > 0)
+            ys, xs = np.nonzero(self.covisible(iid, min_views - 1) if min_views > 1 else depth > 0)
             pick = rng.choice(ys.size, size=min(per, ys.size), replace=False)
             out.append(_backproject(rec, iid, xs[pick], ys[pick], depth[ys[pick], xs[pick]]))
         return np.vstack(out)[:n]
