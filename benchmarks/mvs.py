@@ -4,9 +4,9 @@ on raybundle's own depth maps.
 
 Cameras: the ground truth (templeSR_par.txt through ``raybundle triangulate``) and raybundle's own sparse model
 (``raybundle sfm``). The background is black, so each image gives the object's silhouette (grey value above
-``SILHOUETTE_THRESHOLD``, holes closed). Precision: the fraction of fused points that project inside the silhouette
-of every image that sees them (their ``fused.ply.vis`` entry) — and, stricter, of every image whose frame they fall
-in. Completeness: the fraction of silhouette pixels covered when the fused points are splatted with radius 2 px into
+``SILHOUETTE_THRESHOLD``, the largest connected region, holes closed). Precision: the fraction of fused points
+that project inside the silhouette of every image that sees them (their ``fused.ply.vis`` entry) — and, stricter,
+of every image whose frame they fall in. Completeness: the fraction of silhouette pixels covered when the fused points are splatted with radius 2 px into
 each image, averaged over the images. pycolmap's patch_match_stereo needs CUDA; it runs only where a GPU is lent.
 
 Usage: RAYBUNDLE_DATASETS=... python benchmarks/mvs.py [--quick] [--skip-sfm] [--render-only]
@@ -31,7 +31,7 @@ from _common import base_environment, datasets_dir, fmt, render_only, write_repo
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-SILHOUETTE_THRESHOLD = 30
+SILHOUETTE_THRESHOLD = 40  # grey level; the dark cloth behind the temple stays below it (its 90th percentile)
 SPLAT_RADIUS = 2
 TARGETS = {"precision": 0.97, "completeness": 0.85, "seconds": 120.0, "stretch_seconds": 60.0}
 
@@ -54,6 +54,9 @@ def silhouettes(images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         mask = (gray > SILHOUETTE_THRESHOLD).astype(np.uint8)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask)
+        if count > 1:  # the temple is the largest bright region; specks of lit cloth are not
+            mask = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
         out[name] = mask.astype(bool)
     return out
 
@@ -160,21 +163,32 @@ def scaling(dense: Path) -> list[dict]:
 def run(args) -> dict:
     data = datasets_dir("middlebury_templeSparseRing")
     work = Path(args.work)
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
+    if not args.reuse:
+        shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True, exist_ok=True)
     threads = 2
     report = {"environment": base_environment(["numpy", "numba", "opencv-python", "pycolmap"]), "runs": {},
               "targets": TARGETS, "threads": threads}
     models = {"ground-truth cameras": None, "raybundle sfm": None}
     seconds = {}
+    previous = json.loads((RESULTS / "mvs.json").read_text()) if args.reuse and (RESULTS / "mvs.json").is_file() \
+        else {"runs": {}}
     # Ground-truth cameras: triangulate the points for the fixed cameras, then MVS.
-    wall, code, tail, load = _cli(["triangulate", str(data / "templeSR_par.txt"), "--images", str(data), "-o",
-                                   str(work / "gt_sparse"), "--threads", str(threads), "--quiet"], threads)
-    seconds["ground-truth cameras"] = {"triangulate": wall, "triangulate_load": load}
+    if args.reuse and (work / "gt_sparse").is_dir():
+        code, seconds["ground-truth cameras"] = 0, {k: v for k, v in previous["runs"].get(
+            "ground-truth cameras", {}).items() if k.startswith("triangulate")}
+    else:
+        wall, code, tail, load = _cli(["triangulate", str(data / "templeSR_par.txt"), "--images", str(data), "-o",
+                                       str(work / "gt_sparse"), "--threads", str(threads), "--quiet"], threads)
+        seconds["ground-truth cameras"] = {"triangulate": wall, "triangulate_load": load}
     if code != 0:
         raise SystemExit(f"triangulate failed ({code}):\n{tail}")
     models["ground-truth cameras"] = work / "gt_sparse"
-    if not args.skip_sfm:
+    if not args.skip_sfm and args.reuse and (work / "sfm" / "sparse" / "0").is_dir():
+        models["raybundle sfm"] = work / "sfm" / "sparse" / "0"
+        seconds["raybundle sfm"] = {k: v for k, v in previous["runs"].get("raybundle sfm", {}).items()
+                                    if k.startswith("sfm")}
+    elif not args.skip_sfm:
         wall, code, tail, load = _cli(["sfm", str(data), "-o", str(work / "sfm"), "--threads", str(threads),
                                        "--quiet", "--no-plot"], threads)
         seconds["raybundle sfm"] = {"sfm": wall, "sfm_load": load}
@@ -186,14 +200,20 @@ def run(args) -> dict:
             continue
         dense = work / ("dense_gt" if label.startswith("ground") else "dense_sfm")
         extra = ["--max-image-size", "320"] if args.quick else []
-        wall, code, tail, load = _cli(["mvs", str(sparse), "--images", str(data), "-o", str(dense), "--threads",
-                                       str(threads), "--quiet", *extra], threads)
-        run_report = {"mvs_wall_seconds": wall, "mvs_load_before": load, "exit": code, **seconds.get(label, {})}
+        old = previous["runs"].get(label, {})
+        if args.reuse and (dense / "report.json").is_file():
+            # Score an earlier run's workspace again (e.g. after a change of the scoring), keeping its timings.
+            wall, code, load = old.get("mvs_wall_seconds"), 0, old.get("mvs_load_before")
+        else:
+            wall, code, tail, load = _cli(["mvs", str(sparse), "--images", str(data), "-o", str(dense), "--threads",
+                                           str(threads), "--quiet", *extra], threads)
+        run_report = {"mvs_wall_seconds": wall, "mvs_load_before": load, "exit": code, **seconds.get(label, {}),
+                      "max_image_size": 320 if args.quick else None}
         if code == 0:
             rep = json.loads((dense / "report.json").read_text())
             run_report["stage_seconds"] = rep["seconds"]
             run_report["valid_fraction"] = {n: s.get("valid_fraction_geometric") for n, s in rep["images"].items()}
-            run_report["load_after"] = os.getloadavg()
+            run_report["load_after"] = old.get("load_after") if args.reuse else os.getloadavg()
             run_report["raybundle"] = evaluate(dense, data)
             fused = pycolmap_fusion(dense)
             if "error" not in fused:
@@ -233,7 +253,8 @@ def render(report: dict) -> str:
                      f"{fmt(r.get('mvs_wall_seconds'), '.1f')} | {fmt(load[0] if load else None, '.1f')} |")
     lines += ["", "Targets: precision ≥ 0.97, completeness ≥ 0.85, all 16 depth maps (both passes) and fusion "
                   "≤ 120 s on 2 cores (stretch 60 s).", ""]
-    lines += ["## Seconds per stage (raybundle, from report.json)", "", "| cameras | stage | seconds |", "|---|---|---|"]
+    lines += ["## Seconds per stage (raybundle, from report.json)", "", "| cameras | stage | seconds |",
+              "|---|---|---|"]
     for label, r in report["runs"].items():
         for stage, s in (r.get("stage_seconds") or {}).items():
             lines.append(f"| {label} | {stage} | {fmt(s, '.1f')} |")
@@ -270,6 +291,7 @@ def main() -> int:
     p.add_argument("--skip-sfm", action="store_true", help="only the ground-truth cameras")
     p.add_argument("--work", default=os.path.join(os.environ.get("TMPDIR", "/tmp"), "raybundle_mvs_bench"))
     p.add_argument("--render-only", action="store_true")
+    p.add_argument("--reuse", action="store_true", help="score the workspaces an earlier run left in --work again")
     args = p.parse_args()
     if args.render_only:
         return render_only(RESULTS, "mvs", render)

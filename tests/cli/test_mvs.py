@@ -29,7 +29,7 @@ def small(tmp_path_factory):
 
 
 def test_mvs_writes_the_workspace_report_and_pictures_then_resumes(small, capsys):
-    root, scene = small
+    root, _ = small
     args = ["mvs", str(root / "sparse"), "--images", str(root / "images"), "-o", str(root / "dense"),
             "--iterations", "2", "--num-sources", "3", "--quiet"]
     assert main(args) == 0
@@ -50,7 +50,7 @@ def test_mvs_writes_the_workspace_report_and_pictures_then_resumes(small, capsys
 
 
 def test_mvs_bad_input_exits_2_with_a_message(small, tmp_path, capsys):
-    root, scene = small
+    root, _ = small
     rec = read_model(root / "sparse")
     for pid in list(rec.points):
         rec.delete_point(pid)

@@ -24,6 +24,9 @@ def fuse_reference(ref, depths, normals, colours, ks, kinvs, rs, ts, sizes, used
     max_depth_err, max_reproj, min_cos = fparams[0], fparams[1], fparams[2]
     kr, kir, rr, tr = ks[ref], kinvs[ref], rs[ref], ts[ref]
     count = 0
+    # The pixel each other image contributes to the current cluster (−1: none); marked used only if it is kept.
+    member_u = np.full(num, -1, dtype=np.int64)
+    member_v = np.full(num, -1, dtype=np.int64)
     for y in range(h):
         for x in range(w):
             d = depths[ref, y, x]
@@ -47,8 +50,7 @@ def fuse_reference(ref, depths, normals, colours, ks, kinvs, rs, ts, sizes, used
             c1 = float(colours[ref, y, x, 1])
             c2 = float(colours[ref, y, x, 2])
             for j in range(num):
-                visible[count, j] = False
-            visible[count, ref] = True
+                member_u[j] = -1
             n_pix = 1
             for j in range(num):
                 if j == ref:
@@ -91,8 +93,8 @@ def fuse_reference(ref, depths, normals, colours, ks, kinvs, rs, ts, sizes, used
                 mz = r[0, 2] * m0 + r[1, 2] * m1 + r[2, 2] * m2
                 if mx * nx + my * ny + mz * nz < min_cos:
                     continue
-                used[j, iv, iu] = True
-                visible[count, j] = True
+                member_u[j] = iu
+                member_v[j] = iv
                 n_pix += 1
                 sx += ox
                 sy += oy
@@ -105,6 +107,11 @@ def fuse_reference(ref, depths, normals, colours, ks, kinvs, rs, ts, sizes, used
                 c2 += colours[j, iv, iu, 2]
             if n_pix < min_num_pixels:
                 continue
+            for j in range(num):
+                visible[count, j] = member_u[j] >= 0
+                if member_u[j] >= 0:
+                    used[j, member_v[j], member_u[j]] = True
+            visible[count, ref] = True
             points[count, 0], points[count, 1], points[count, 2] = sx / n_pix, sy / n_pix, sz / n_pix
             nn = math.sqrt(snx * snx + sny * sny + snz * snz)
             point_normals[count, 0], point_normals[count, 1], point_normals[count, 2] = snx / nn, sny / nn, snz / nn
