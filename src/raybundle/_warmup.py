@@ -12,8 +12,8 @@ would be compiled again when called); the kernels they call compile with them. A
 process. The small linear algebra that several groups call is the ``shared`` group, compiled first, so that the
 other processes load it instead of compiling it again. Two processes must never compile one function for
 *different* argument types at once: numba's cache index is not safe against that (both add an entry and one
-overwrites the other's data file), so a callee called with several argument types (``_cross`` with a contiguous
-and a strided vector) stays inside one group. ``tests/test_warmup.py`` checks that the table matches what the
+overwrites the other's data file), so a callee called with several argument types (a contiguous and a strided
+vector, say) stays inside one group. ``tests/test_warmup.py`` checks that the table matches what the
 callers pass. (The module paths of ``raybundle.geometry._kernels`` change when that file is split.)
 
 Only stale groups are compiled: a group whose every kernel has an entry in numba's cache index for these argument
@@ -100,7 +100,7 @@ GROUPS: dict[str, Group] = {
          "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, f8, f8[:, :, :, ::1], i8[::1])"),
         (_SAMPSON, "sampson_sq_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, ::1])"),
     )),
-    "essential": Group(31.0, (
+    "essential": Group(17.0, (
         (_FIVE, "essential_5point_samples", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, i8[:, ::1], i8[:, ::1], "
                                          "i8[:, ::1], i8[:, ::1], f8[:, :, :, ::1], i8[::1])"),
         (_FIVE, "essential_5point", "(f8[:, ::1], f8[:, ::1], f8, i8[:, ::1], i8[:, ::1], i8[:, ::1], i8[:, ::1], "
@@ -119,7 +119,7 @@ GROUPS: dict[str, Group] = {
                                   "f8[::1])"),
     )),
     # Absolute pose (registration of new images).
-    "p3p": Group(44.0, (
+    "p3p": Group(21.0, (
         (_POSE, "p3p_fourth_batch", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1[::1], i8[:, ::1], f8[::1], "
                                     "f8[:, :, ::1], f8[:, ::1], b1[::1])"),
         (_POSE, "pose_squared_errors_batch", "(f8[::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "

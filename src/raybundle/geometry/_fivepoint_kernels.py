@@ -47,8 +47,11 @@ def _constraint_matrix(L, ll, lq):
                     for b in range(4):
                         EEt[i, k, ll[a, b]] += la * L[k, j, b]
             if k != i:
-                EEt[k, i, :] = EEt[i, k, :]
-    trace = EEt[0, 0] + EEt[1, 1] + EEt[2, 2]
+                for q in range(10):
+                    EEt[k, i, q] = EEt[i, k, q]
+    trace = np.empty(10)
+    for q in range(10):
+        trace[q] = EEt[0, 0, q] + EEt[1, 1, q] + EEt[2, 2, q]
     M = np.zeros((10, 20))
     for i in range(3):
         for col in range(3):
@@ -109,10 +112,19 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
             for j in range(3):
                 L[i, j, a] = V[3 * i + j, 5 + a]
     M = _constraint_matrix(L, ll, lq)
-    lead = np.ascontiguousarray(M[:, :10])
-    B = np.ascontiguousarray(M[:, 10:])
-    if not solve_in_place(lead, B) or not np.all(np.isfinite(B)):
+    # Loops rather than slices and np.all / np.max: they compile several times faster in numba.
+    lead = np.empty((10, 10))
+    B = np.empty((10, 10))
+    for i in range(10):
+        for j in range(10):
+            lead[i, j] = M[i, j]
+            B[i, j] = M[i, 10 + j]
+    if not solve_in_place(lead, B):
         return SINGULAR_TEMPLATE, ratio, 0
+    for i in range(10):
+        for j in range(10):
+            if not math.isfinite(B[i, j]):
+                return SINGULAR_TEMPLATE, ratio, 0
     # Row i of the action matrix expresses x·b_i in the quotient-ring basis b: a basis monomial, or a leading cubic
     # m reduced by its eliminated row, m = −B[m]·b. Then action·b(p) = x(p)·b(p) at each solution p.
     action = np.zeros((10, 10))
@@ -121,7 +133,10 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
             action[reduced[r, 0], j] = -B[reduced[r, 1], j]
     for r in range(unit.shape[0]):
         action[unit[r, 0], unit[r, 1]] = 1.0
-    H = action.copy()
+    H = np.empty((10, 10))
+    for i in range(10):
+        for j in range(10):
+            H[i, j] = action[i, j]
     hessenberg_in_place(H)
     wr = np.empty(10)
     wi = np.empty(10)
@@ -133,7 +148,12 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
         if abs(wi[e]) > _REAL_EIG_TOL * (1.0 + abs(wr[e])):
             continue
         null_vector(action, wr[e], v)
-        if not abs(v[9]) > _INFINITY_TOL * np.max(np.abs(v)):
+        largest = 0.0
+        finite = True
+        for i in range(10):
+            finite = finite and math.isfinite(v[i])
+            largest = max(largest, abs(v[i]))
+        if not (finite and abs(v[9]) > _INFINITY_TOL * largest):
             continue  # a solution at infinity
         xyz1 = (v[6] / v[9], v[7] / v[9], v[8] / v[9], 1.0)
         E = out[count]

@@ -71,8 +71,12 @@ def jacobi_svd(A):
 def householder_qr(A):
     """A (m, n), m ≥ n, as Q·R by Householder reflections: Q (m, m) orthogonal, R (n, n) upper triangular."""
     m, n = A.shape
-    R = A.copy()
-    Q = np.eye(m)
+    R = np.empty((m, n))
+    Q = np.zeros((m, m))
+    for i in range(m):
+        Q[i, i] = 1.0
+        for j in range(n):
+            R[i, j] = A[i, j]
     v = np.empty(m)
     for k in range(n):
         alpha = 0.0
@@ -122,10 +126,20 @@ def right_singular_vectors(A):
     if n >= m:
         s, V, _ = jacobi_svd(A)
         return s, V
-    Q, R = householder_qr(np.ascontiguousarray(A.T))
-    sr, Vr, _ = jacobi_svd(np.ascontiguousarray(R.T))
+    # Transposes by explicit loops: numba compiles them several times faster than A.T + ascontiguousarray.
+    At = np.empty((m, n))
+    for i in range(n):
+        for j in range(m):
+            At[j, i] = A[i, j]
+    Q, R = householder_qr(At)
+    Rt = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Rt[j, i] = R[i, j]
+    sr, Vr, _ = jacobi_svd(Rt)
     s = np.zeros(m)
-    s[:n] = sr
+    for j in range(n):
+        s[j] = sr[j]
     V = np.zeros((m, m))
     for i in range(m):
         for j in range(n):

@@ -108,12 +108,17 @@ def _homogeneous_quadratic_roots(A, B, C, out):
 
 
 @nb.njit(cache=True)
+def _pair(k):
+    """The indices (i, j) of the k-th pair of (0, 1), (0, 2), (1, 2)."""
+    return (0 if k < 2 else 1), (1 if k == 0 else 2)
+
+
+@nb.njit(cache=True)
 def _refine_depths(lam, cosines, a):
     """Gauss–Newton on the distance constraints λi² + λj² − 2·c_ij·λi·λj = a_ij, keeping only improving steps."""
-    pairs = ((0, 1), (0, 2), (1, 2))
     r = np.empty(3)
     for k in range(3):
-        i, j = pairs[k]
+        i, j = _pair(k)
         r[k] = lam[i] * lam[i] + lam[j] * lam[j] - 2.0 * cosines[k] * lam[i] * lam[j] - a[k]
     cost = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
     J = np.empty((3, 3))
@@ -121,9 +126,10 @@ def _refine_depths(lam, cosines, a):
     cand = np.empty(3)
     r_cand = np.empty(3)
     for _ in range(_P3P_REFINE_ITERATIONS):
-        J[:] = 0.0
         for k in range(3):
-            i, j = pairs[k]
+            i, j = _pair(k)
+            for c in range(3):
+                J[k, c] = 0.0
             J[k, i] = 2.0 * (lam[i] - cosines[k] * lam[j])
             J[k, j] = 2.0 * (lam[j] - cosines[k] * lam[i])
             step[k, 0] = r[k]
@@ -132,29 +138,38 @@ def _refine_depths(lam, cosines, a):
         for i in range(3):
             cand[i] = lam[i] - step[i, 0]
         for k in range(3):
-            i, j = pairs[k]
+            i, j = _pair(k)
             r_cand[k] = cand[i] * cand[i] + cand[j] * cand[j] - 2.0 * cosines[k] * cand[i] * cand[j] - a[k]
         cost_cand = r_cand[0] * r_cand[0] + r_cand[1] * r_cand[1] + r_cand[2] * r_cand[2]
         if not cost_cand < cost:
             break
-        lam[:] = cand
-        r[:] = r_cand
+        for i in range(3):
+            lam[i] = cand[i]
+            r[i] = r_cand[i]
         cost = cost_cand
 
 
+# The kernels below are written with explicit loops over the tiny fixed sizes rather than numpy array expressions:
+# numba types and lowers each array expression as a loop nest of its own, which made this file's kernels take
+# about 35 CPU seconds to compile on first use; the loops compile several times faster and run no slower.
+
+
 @nb.njit(cache=True)
-def _cross(a, b):
-    """a × b of two (3,) vectors."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _cross_rows(A, p, q, B, r, out, o):
+    """out[o] = A[p] × B[r] for rows of (·, 3) arrays."""
+    out[o, 0] = A[p, 1] * B[r, 2] - A[p, 2] * B[r, 1]
+    out[o, 1] = A[p, 2] * B[r, 0] - A[p, 0] * B[r, 2]
+    out[o, 2] = A[p, 0] * B[r, 1] - A[p, 1] * B[r, 0]
 
 
 @nb.njit(cache=True)
 def _adjugate_trace(A, B):
     """tr(adj(A)·B) for 3 × 3 A, B: adj(A) has columns r1 × r2, r2 × r0, r0 × r1 of A's rows r0, r1, r2."""
     acc = 0.0
+    col = np.empty((1, 3))
     for c in range(3):
-        col = _cross(A[(c + 1) % 3], A[(c + 2) % 3])
-        acc += col[0] * B[c, 0] + col[1] * B[c, 1] + col[2] * B[c, 2]
+        _cross_rows(A, (c + 1) % 3, 0, A, (c + 2) % 3, col, 0)
+        acc += col[0, 0] * B[c, 0] + col[0, 1] * B[c, 1] + col[0, 2] * B[c, 2]
     return acc
 
 
@@ -162,10 +177,17 @@ def _adjugate_trace(A, B):
 def _pencil_members(D1, D2, members):
     """Degenerate members D1 + γ·D2 (real γ, plus D2 itself when det D2 ≈ 0) into members (4, 3, 3); how many."""
     # det(D1 + γ·D2) = det D1 + γ·tr(adj(D1)·D2) + γ²·tr(adj(D2)·D1) + γ³·det D2 for 3 × 3 matrices.
-    c = np.array([det3(D2), _adjugate_trace(D2, D1), _adjugate_trace(D1, D2), det3(D1)])
+    c = np.empty(4)
+    c[0] = det3(D2)
+    c[1] = _adjugate_trace(D2, D1)
+    c[2] = _adjugate_trace(D1, D2)
+    c[3] = det3(D1)
+    largest = max(max(abs(c[0]), abs(c[1])), max(abs(c[2]), abs(c[3])))
     count = 0
-    if abs(c[0]) <= 1e-12 * np.max(np.abs(c)):
-        members[0] = D2
+    if abs(c[0]) <= 1e-12 * largest:
+        for i in range(3):
+            for j in range(3):
+                members[0, i, j] = D2[i, j]
         count = 1
     roots = np.empty(3)
     for e in range(polynomial_real_roots(c, roots)):
@@ -175,7 +197,9 @@ def _pencil_members(D1, D2, members):
             if dp == 0.0:
                 break
             g -= (((c[0] * g + c[1]) * g + c[2]) * g + c[3]) / dp
-        members[count] = D1 + g * D2
+        for i in range(3):
+            for j in range(3):
+                members[count, i, j] = D1[i, j] + g * D2[i, j]
         count += 1
     return count
 
@@ -187,11 +211,21 @@ def _split_planes(members, count, bases):
     best_score = -1.0
     w = np.empty(3)
     Ev = np.empty((3, 3))
+    D = np.empty((3, 3))
+    vec = np.empty((2, 3))  # row 0: e0; row 1: the combination of the other two eigenvectors
+    m = np.empty((1, 3))
     for e in range(count):
-        nrm = math.sqrt(np.sum(members[e] * members[e]))
+        nrm = 0.0
+        for i in range(3):
+            for j in range(3):
+                nrm += members[e, i, j] * members[e, i, j]
+        nrm = math.sqrt(nrm)
         if not nrm > 0.0:
             continue
-        _symmetric_eig3(members[e] / nrm, w, Ev)
+        for i in range(3):
+            for j in range(3):
+                D[i, j] = members[e, i, j] / nrm
+        _symmetric_eig3(D, w, Ev)
         k = 0
         for i in range(1, 3):
             if abs(w[i]) < abs(w[k]):
@@ -204,12 +238,17 @@ def _split_planes(members, count, bases):
         if not score > best_score:
             continue
         best_score = score
-        e0 = Ev[:, k]
+        for i in range(3):
+            vec[0, i] = Ev[i, k]
         for plane in range(2):
             sign = 1.0 if plane == 0 else -1.0
-            m = _cross(e0, math.sqrt(w[sp]) * Ev[:, sp] - sign * math.sqrt(-w[sn]) * Ev[:, sn])
-            bases[plane, 0] = e0
-            bases[plane, 1] = m / math.sqrt(np.sum(m * m))
+            for i in range(3):
+                vec[1, i] = math.sqrt(w[sp]) * Ev[i, sp] - sign * math.sqrt(-w[sn]) * Ev[i, sn]
+            _cross_rows(vec, 0, 0, vec, 1, m, 0)
+            m_norm = math.sqrt(m[0, 0] * m[0, 0] + m[0, 1] * m[0, 1] + m[0, 2] * m[0, 2])
+            for i in range(3):
+                bases[plane, 0, i] = vec[0, i]
+                bases[plane, 1, i] = m[0, i] / m_norm
     return best_score >= 0.0
 
 
@@ -248,7 +287,8 @@ def _plane_depths(bases, D2, M_sum, cosines, a, depths):
                         same = False
                 duplicate = duplicate or same
             if not duplicate:
-                depths[count] = lam
+                for i in range(3):
+                    depths[count, i] = lam[i]
                 count += 1
     return count
 
@@ -264,18 +304,23 @@ def _pose_from_depths(X, y, lam, R_out, t_out):
             P[i, k] = lam[i] * y[i, k]
     Xt = np.empty((3, 3))  # rows d12, d13, d12 × d13
     Pt = np.empty((3, 3))  # the same rows in the camera frame
-    Xt[0] = X[0] - X[1]
-    Xt[1] = X[0] - X[2]
-    Xt[2] = _cross(Xt[0], Xt[1])
-    Pt[0] = P[0] - P[1]
-    Pt[1] = P[0] - P[2]
-    Pt[2] = _cross(Pt[0], Pt[1])
+    for k in range(3):
+        Xt[0, k] = X[0, k] - X[1, k]
+        Xt[1, k] = X[0, k] - X[2, k]
+        Pt[0, k] = P[0, k] - P[1, k]
+        Pt[1, k] = P[0, k] - P[2, k]
+    _cross_rows(Xt, 0, 0, Xt, 1, Xt, 2)
+    _cross_rows(Pt, 0, 0, Pt, 1, Pt, 2)
     solve_in_place(Xt, Pt)  # Xtᵀ·Rᵀ = Ptᵀ; the caller has checked that X is not collinear
-    R = nearest_rotation(np.ascontiguousarray(Pt.T))
-    R_out[:, :] = R
+    Rt = np.empty((3, 3))
+    for i in range(3):
+        for k in range(3):
+            Rt[i, k] = Pt[k, i]
+    R = nearest_rotation(Rt)
     for i in range(3):
         acc = 0.0
         for k in range(3):
+            R_out[i, k] = R[i, k]
             acc += P[k, i] - R[i, 0] * X[k, 0] - R[i, 1] * X[k, 1] - R[i, 2] * X[k, 2]
         t_out[i] = acc / 3.0
 
@@ -294,17 +339,23 @@ def p3p(X, bearings, R_out, t_out):
             return ZERO_BEARING, i, 0
         for k in range(3):
             y[i, k] = bearings[i, k] / nrm
-    d12 = X[0] - X[1]
-    d13 = X[0] - X[2]
-    cn = math.sqrt(np.sum(_cross(d12, d13) ** 2))
-    if cn <= 1e-12 * math.sqrt(np.sum(d12 * d12)) * math.sqrt(np.sum(d13 * d13)) or cn == 0.0:
+    d = np.empty((3, 3))  # rows d12, d13, d12 × d13
+    for k in range(3):
+        d[0, k] = X[0, k] - X[1, k]
+        d[1, k] = X[0, k] - X[2, k]
+    _cross_rows(d, 0, 0, d, 1, d, 2)
+    sq = np.zeros(3)
+    for r in range(3):
+        for k in range(3):
+            sq[r] += d[r, k] * d[r, k]
+    cn = math.sqrt(sq[2])
+    if cn <= 1e-12 * math.sqrt(sq[0]) * math.sqrt(sq[1]) or cn == 0.0:
         return COLLINEAR, 0, 0
     cosines = np.empty(3)
     a = np.empty(3)
-    pairs = ((0, 1), (0, 2), (1, 2))
     Ms = np.zeros((3, 3, 3))  # Λᵀ·M_ij·Λ = λi² + λj² − 2·cos_ij·λi·λj = a_ij
     for k in range(3):
-        i, j = pairs[k]
+        i, j = _pair(k)
         cosines[k] = y[i, 0] * y[j, 0] + y[i, 1] * y[j, 1] + y[i, 2] * y[j, 2]
         a[k] = (X[i, 0] - X[j, 0]) ** 2 + (X[i, 1] - X[j, 1]) ** 2 + (X[i, 2] - X[j, 2]) ** 2
         if abs(cosines[k]) >= 1.0 - 1e-15:
@@ -313,16 +364,30 @@ def p3p(X, bearings, R_out, t_out):
         Ms[k, j, j] = 1.0
         Ms[k, i, j] = -cosines[k]
         Ms[k, j, i] = -cosines[k]
-    D1 = a[2] * Ms[0] - a[0] * Ms[2]
-    D2 = a[2] * Ms[1] - a[1] * Ms[2]
-    D1 /= math.sqrt(np.sum(D1 * D1))
-    D2 /= math.sqrt(np.sum(D2 * D2))
+    D1 = np.empty((3, 3))
+    D2 = np.empty((3, 3))
+    M_sum = np.empty((3, 3))
+    n1 = 0.0
+    n2 = 0.0
+    for i in range(3):
+        for j in range(3):
+            D1[i, j] = a[2] * Ms[0, i, j] - a[0] * Ms[2, i, j]
+            D2[i, j] = a[2] * Ms[1, i, j] - a[1] * Ms[2, i, j]
+            M_sum[i, j] = Ms[0, i, j] + Ms[1, i, j] + Ms[2, i, j]
+            n1 += D1[i, j] * D1[i, j]
+            n2 += D2[i, j] * D2[i, j]
+    n1 = math.sqrt(n1)
+    n2 = math.sqrt(n2)
+    for i in range(3):
+        for j in range(3):
+            D1[i, j] /= n1
+            D2[i, j] /= n2
     members = np.empty((4, 3, 3))
     bases = np.empty((2, 2, 3))
     if not _split_planes(members, _pencil_members(D1, D2, members), bases):
         return OK, 0, 0
     depths = np.empty((4, 3))
-    count = _plane_depths(bases, D2, Ms[0] + Ms[1] + Ms[2], cosines, a, depths)
+    count = _plane_depths(bases, D2, M_sum, cosines, a, depths)
     for o in range(count):
         _pose_from_depths(X, y, depths[o], R_out[o], t_out[o])
     return OK, 0, count
