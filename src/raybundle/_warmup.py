@@ -95,7 +95,7 @@ GROUPS: dict[str, Group] = {
         (_SAMPSON, "sampson_signed", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
     ), after_shared=False),
     # Two-view verification.
-    "fundamental": Group(21.0, (
+    "fundamental": Group(10.0, (
         (_SEVEN, "fundamental_7point_batch",
          "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, f8, f8[:, :, :, ::1], i8[::1])"),
         (_SAMPSON, "sampson_sq_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, ::1])"),

@@ -60,7 +60,10 @@ def _null_space_7x9(A, rank_tol, F1, F2):
         x[free] = 1.0
         for k in range(7):
             x[cols[k]] = -A[k, free] / A[k, cols[k]]
-        norm = math.sqrt(np.sum(x * x))
+        norm = 0.0
+        for q in range(9):
+            norm += x[q] * x[q]
+        norm = math.sqrt(norm)
         for q in range(9):
             out[q // 3, q % 3] = x[q] / norm
     return True
@@ -91,48 +94,80 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
     F2 = np.empty((3, 3))
     if not _null_space_7x9(A, rank_tol, F1, F2):
         return F7_RANK_DEFICIENT, 0
-    # The cubic det(α·F1 + (1 − α)·F2) through four samples; coefficients highest degree first.
-    alphas = np.array([0.0, 1.0, -1.0, 2.0])
+    # The cubic det(α·F1 + (1 − α)·F2) through four samples; coefficients highest degree first. Written with
+    # loops rather than array expressions and @, which numba compiles several times slower.
     vander = np.empty((4, 4))
     dets = np.empty((4, 1))
+    G = np.empty((3, 3))
     for r in range(4):
-        al = alphas[r]
+        al = 0.0 if r == 0 else (1.0 if r == 1 else (-1.0 if r == 2 else 2.0))
         for p in range(4):
             vander[r, p] = al ** (3 - p)
-        dets[r, 0] = det3(al * F1 + (1.0 - al) * F2)
+        _pencil_member(F1, F2, al, G)
+        dets[r, 0] = det3(G)
     solve_in_place(vander, dets)
-    coeffs = dets[:, 0].copy()
-    scale = np.max(np.abs(coeffs))
-    if not scale > 0.0:
+    coeffs = np.empty(4)
+    scale = 0.0
+    finite = True
+    for p in range(4):
+        coeffs[p] = dets[p, 0]
+        finite = finite and math.isfinite(coeffs[p])
+        scale = max(scale, abs(coeffs[p]))
+    if not (finite and scale > 0.0):
         return F7_ALL_SINGULAR, 0
     candidates = np.empty((4, 3, 3))
     count = 0
     if abs(coeffs[0]) <= rank_tol * scale:  # a root at α = ∞: F1 − F2 is singular
-        candidates[0] = F1 - F2
+        for i in range(3):
+            for j in range(3):
+                candidates[0, i, j] = F1[i, j] - F2[i, j]
         count = 1
         coeffs[0] = 0.0
     roots = np.empty(3)
     nroots = polynomial_real_roots(coeffs, roots)
     for r in range(nroots):
         if count < 4:
-            candidates[count] = roots[r] * F1 + (1.0 - roots[r]) * F2
+            _pencil_member(F1, F2, roots[r], candidates[count])
             count += 1
     written = 0
+    tmp = np.empty((3, 3))
+    F = np.empty((3, 3))
     for k in range(min(count, 3)):
-        F = T2.T @ candidates[k] @ T1
-        norm = math.sqrt(np.sum(F * F))
+        # F = T2ᵀ · candidate · T1
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for q in range(3):
+                    acc += candidates[k, i, q] * T1[q, j]
+                tmp[i, j] = acc
+        norm = 0.0
+        big = 0.0
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for q in range(3):
+                    acc += T2[q, i] * tmp[q, j]
+                F[i, j] = acc
+                norm += acc * acc
+                if abs(acc) > abs(big):
+                    big = acc
+        norm = math.sqrt(norm)
         if not norm > 0.0:
             continue
-        F /= norm
-        big = 0
-        for q in range(1, 9):
-            if abs(F.flat[q]) > abs(F.flat[big]):
-                big = q
-        if F.flat[big] < 0.0:
-            F = -F
-        out[written] = F
+        sign = -1.0 if big < 0.0 else 1.0
+        for i in range(3):
+            for j in range(3):
+                out[written, i, j] = sign * F[i, j] / norm
         written += 1
     return OK, written
+
+
+@nb.njit(cache=True)
+def _pencil_member(F1, F2, alpha, out):
+    """out = α·F1 + (1 − α)·F2 for 3 × 3 F1, F2."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = alpha * F1[i, j] + (1.0 - alpha) * F2[i, j]
 
 
 @nb.njit(cache=True)
