@@ -7,8 +7,7 @@ use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib un
 
 from __future__ import annotations
 
-import importlib
-
+from raybundle._lazy import lazy_namespace
 from raybundle._version import __version__ as __version__
 
 # name -> the module that defines it.
@@ -45,14 +44,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS, key=lambda name: (not name[0].isupper(), name))
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'raybundle' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip __getattr__
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_namespace(__name__, _EXPORTS)

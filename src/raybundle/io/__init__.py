@@ -1,19 +1,44 @@
 """File formats: BAL problems, COLMAP models, nerfstudio transforms, PLY point clouds (and camera frustums), pose
 and point lists, image files, calibrations, matches, track matrices and Middlebury cameras; ``atomic_write``."""
 
-from raybundle.io.atomic import atomic_write
-from raybundle.io.bal import read_bal, write_bal
-from raybundle.io.calibration import read_calibration
-from raybundle.io.colmap import COLMAP_MODEL_NAMES, detect_model_format, read_model, write_model
-from raybundle.io.export import to_bal_problem
-from raybundle.io.images import IMAGE_EXTENSIONS, exif_focal_length_px, list_images, read_image
-from raybundle.io.matching_txt import PairMatches, read_matching_folder, read_matching_txt
-from raybundle.io.middlebury import MiddleburyCamera, read_middlebury_par
-from raybundle.io.nerf import NERF_CAMERA_MODELS, camera_to_nerf, write_transforms_json
-from raybundle.io.ply import PointCloud, Wireframe, camera_frustum_wireframe, read_ply, write_ply
-from raybundle.io.pose_txt import read_pose_txt, write_pose_txt
-from raybundle.io.tracks import ONE_BASED_FORMATS, TrackMatrix, read_tracks
-from raybundle.io.xyz import read_npy_points, read_xyz
+from raybundle._lazy import lazy_namespace
+
+# name -> the module that defines it; imported on first use (see raybundle._lazy).
+_EXPORTS = {
+    "COLMAP_MODEL_NAMES": "raybundle.io.colmap",
+    "IMAGE_EXTENSIONS": "raybundle.io.images",
+    "MiddleburyCamera": "raybundle.io.middlebury",
+    "NERF_CAMERA_MODELS": "raybundle.io.nerf",
+    "ONE_BASED_FORMATS": "raybundle.io.tracks",
+    "PairMatches": "raybundle.io.matching_txt",
+    "PointCloud": "raybundle.io.ply",
+    "TrackMatrix": "raybundle.io.tracks",
+    "Wireframe": "raybundle.io.ply",
+    "atomic_write": "raybundle.io.atomic",
+    "camera_frustum_wireframe": "raybundle.io.ply",
+    "camera_to_nerf": "raybundle.io.nerf",
+    "detect_model_format": "raybundle.io.colmap",
+    "exif_focal_length_px": "raybundle.io.images",
+    "list_images": "raybundle.io.images",
+    "read_bal": "raybundle.io.bal",
+    "read_calibration": "raybundle.io.calibration",
+    "read_image": "raybundle.io.images",
+    "read_matching_folder": "raybundle.io.matching_txt",
+    "read_matching_txt": "raybundle.io.matching_txt",
+    "read_middlebury_par": "raybundle.io.middlebury",
+    "read_model": "raybundle.io.colmap",
+    "read_npy_points": "raybundle.io.xyz",
+    "read_ply": "raybundle.io.ply",
+    "read_pose_txt": "raybundle.io.pose_txt",
+    "read_tracks": "raybundle.io.tracks",
+    "read_xyz": "raybundle.io.xyz",
+    "to_bal_problem": "raybundle.io.export",
+    "write_bal": "raybundle.io.bal",
+    "write_model": "raybundle.io.colmap",
+    "write_ply": "raybundle.io.ply",
+    "write_pose_txt": "raybundle.io.pose_txt",
+    "write_transforms_json": "raybundle.io.nerf",
+}
 
 __all__ = [
     "COLMAP_MODEL_NAMES",
@@ -50,3 +75,5 @@ __all__ = [
     "write_pose_txt",
     "write_transforms_json",
 ]
+
+__getattr__, __dir__ = lazy_namespace(__name__, _EXPORTS)
