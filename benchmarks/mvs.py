@@ -6,8 +6,8 @@ Cameras: the ground truth (templeSR_par.txt through ``raybundle triangulate``) a
 (``raybundle sfm``). The background is black, so each image gives the object's silhouette (grey value above
 ``SILHOUETTE_THRESHOLD``, the largest connected region, holes closed). Precision: the fraction of fused points
 that project inside the silhouette of every image that sees them (their ``fused.ply.vis`` entry) — and, stricter,
-of every image whose frame they fall in. Completeness: the fraction of silhouette pixels covered when the fused points are splatted with radius 2 px into
-each image, averaged over the images. pycolmap's patch_match_stereo needs CUDA; it runs only where a GPU is lent.
+of every image whose frame they fall in. Completeness: the fraction of silhouette pixels covered when the fused
+points are splatted with radius 2 px into each image, averaged over the images. pycolmap's patch_match_stereo needs CUDA; it runs only where a GPU is lent.
 
 Usage: RAYBUNDLE_DATASETS=... python benchmarks/mvs.py [--quick] [--skip-sfm] [--render-only]
 Writes benchmarks/results/mvs.md and mvs.json.
@@ -123,7 +123,7 @@ def pycolmap_fusion(dense: Path) -> dict:
     load = os.getloadavg()
     t0 = time.perf_counter()
     try:
-        rec = pycolmap.stereo_fusion(str(out), str(dense), input_type="geometric")
+        rec = pycolmap.stereo_fusion(str(out), str(dense), input_type="geometric", output_type="PLY")
     except Exception as exc:  # report, do not hide: a format disagreement shows here
         return {"error": f"{type(exc).__name__}: {exc}"}
     seconds = time.perf_counter() - t0

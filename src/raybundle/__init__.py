@@ -2,8 +2,7 @@
 
 The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
 ``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``dense``). They load
-on first
-use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
+on first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
 """
 
 from __future__ import annotations

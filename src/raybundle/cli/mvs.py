@@ -100,30 +100,46 @@ def run_dense(rec, images: str, output: str, args, say) -> tuple[int, dict | Non
         os.makedirs(output, exist_ok=True)
     except OSError as exc:
         return fail(f"-o {output}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT), None
+    from raybundle.io.transaction import RunTransaction
+
     quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
     say(f"dense: {rec.num_registered_images} images, {rec.num_points} sparse points -> {output}")
     try:
-        with thread_limits(numba_threads=args.threads), \
-                Progress(0, "depth maps", enabled=not quiet, stream=sys.stderr) as bar:
-            result = reconstruct_dense(rec, images, output, options, bar)
+        # The workspace is written in place, so that an interrupted run keeps its finished depth maps (and the next
+        # resumes from them); the transaction locks the folder against a second run and puts report.json in place
+        # only when everything is done.
+        with RunTransaction(output, keep=_WORKSPACE_ENTRIES) as txn:
+            with thread_limits(numba_threads=args.threads), \
+                    Progress(0, "depth maps", enabled=not quiet, stream=sys.stderr) as bar:
+                result = reconstruct_dense(rec, images, output, options, bar)
+            report = result.report()
+            code = _finish(result, report, txn, say)
+            if code == EXIT_OK:
+                txn.commit()
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT), None
     except OSError as exc:
         return fail(f"could not write the dense workspace: {exc}", EXIT_FAILURE), None
-    report = result.report()
+    if code == EXIT_OK:
+        say(f"wrote {os.path.join(output, 'report.json')}")
+    return code, report
+
+
+# What ``reconstruct_dense`` writes in place: kept by the run transaction, which stages only report.json.
+_WORKSPACE_ENTRIES = ("images", "sparse", "stereo", "fused.ply", "fused.ply.vis", "depth_overview.png")
+
+
+def _finish(result, report: dict, txn, say) -> int:
     skipped = {n: s["skipped"] for n, s in report["images"].items() if s.get("skipped")}
     for name, why in skipped.items():
         say(f"skipped {name}: {why}")
     secs = report["seconds"]
     say("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in secs.items()))
     say(f"fused {result.fusion.num_points} points -> {result.fusion.ply_path}")
-    try:
-        write_json(os.path.join(output, "report.json"), report, say)
-    except OSError as exc:
-        return fail(f"could not write the report: {exc}", EXIT_FAILURE), None
     if result.fusion.num_points == 0:
-        return fail("fusion produced no points: no depth map agreed with another", EXIT_FAILURE), report
-    return EXIT_OK, report
+        return fail("fusion produced no points: no depth map agreed with another", EXIT_FAILURE)
+    write_json(txn.path("report.json"), report)
+    return EXIT_OK
 
 
 def run_mvs(args) -> int:
