@@ -227,7 +227,7 @@ def run(args) -> dict:
                 fused.update(score(pts, None, rec, masks))
             run_report["pycolmap_stereo_fusion"] = fused
             if label.startswith("ground"):
-                if not args.quick:
+                if not args.quick or args.scaling:
                     run_report["scaling"] = scaling(dense)
         else:
             run_report["error"] = tail
@@ -289,6 +289,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="images at most 320 px, no scaling runs")
     p.add_argument("--skip-sfm", action="store_true", help="only the ground-truth cameras")
+    p.add_argument("--scaling", action="store_true", help="run the cost-scaling variants even with --quick")
     p.add_argument("--work", default=os.path.join(os.environ.get("TMPDIR", "/tmp"), "raybundle_mvs_bench"))
     p.add_argument("--render-only", action="store_true")
     p.add_argument("--reuse", action="store_true", help="score the workspaces an earlier run left in --work again")

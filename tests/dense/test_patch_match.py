@@ -146,3 +146,21 @@ def test_bad_workspaces_are_named(tmp_path, caplog):
         summary = undistort(rec, tmp_path / "images", tmp_path / "dense")
     assert list(summary.skipped) == [rec.images[2].name]
     assert rec.images[2].name in caplog.text
+
+
+def test_multi_scale_starts_from_half_resolution_and_stays_accurate(tmp_path):
+    import dataclasses
+
+    scene = make_dense_scene(width=96, height=72, num_cameras=3, num_points=400)
+    _write_images(scene, tmp_path / "images")
+    undistort(scene.reconstruction, tmp_path / "images", tmp_path / "dense")
+    options = dataclasses.replace(OPTIONS, multi_scale=True, geom_consistency=False,
+                                  view_selection=ViewSelectionOptions(num_sources=2))
+    summary = patch_match(tmp_path / "dense", options)
+    ws = Workspace(tmp_path / "dense")
+    iid = scene.reconstruction.registered_image_ids()[1]
+    name = scene.reconstruction.images[iid].name
+    depth, truth = read_array(ws.depth_map_path(name, "photometric")), scene.depths[iid]
+    valid = (depth > 0) & scene.covisible(iid)
+    assert summary.images[name].valid_fraction_photometric > 0.5
+    assert np.median(np.abs(depth[valid] - truth[valid]) / truth[valid]) < 0.01
