@@ -7,7 +7,8 @@ Cameras: the ground truth (templeSR_par.txt through ``raybundle triangulate``) a
 ``SILHOUETTE_THRESHOLD``, the largest connected region, holes closed). Precision: the fraction of fused points
 that project inside the silhouette of every image that sees them (their ``fused.ply.vis`` entry) — and, stricter,
 of every image whose frame they fall in. Completeness: the fraction of silhouette pixels covered when the fused
-points are splatted with radius 2 px into each image, averaged over the images. pycolmap's patch_match_stereo needs CUDA; it runs only where a GPU is lent.
+points are splatted with radius 2 px into each image, averaged over the images. pycolmap's patch_match_stereo
+needs CUDA; it runs only where a GPU is lent.
 
 Usage: RAYBUNDLE_DATASETS=... python benchmarks/mvs.py [--quick] [--skip-sfm] [--render-only]
 Writes benchmarks/results/mvs.md and mvs.json.
