@@ -102,13 +102,15 @@ def _visibility_sets(vis: list[np.ndarray]) -> list[set]:
     return [set(v.tolist()) for v in vis]
 
 
-def evaluate(dense: Path, images_dir: Path, masks_from: Path | None = None) -> dict:
+def evaluate(dense: Path) -> dict:
+    """Score the fused cloud of a dense workspace against the silhouettes of its own (undistorted, possibly
+    shrunk) images, with its own cameras."""
     from raybundle.io.colmap import read_model
     from raybundle.io.colmap_dense import read_fused_ply, read_visibility
     from raybundle.io.images import read_image
 
     rec = read_model(dense / "sparse")
-    images = {rec.images[i].name: read_image(images_dir / rec.images[i].name, grayscale=False)
+    images = {rec.images[i].name: read_image(dense / "images" / rec.images[i].name, grayscale=False)
               for i in rec.registered_image_ids()}
     masks = silhouettes(images)
     points, _, _ = read_fused_ply(dense / "fused.ply")
@@ -215,14 +217,15 @@ def run(args) -> dict:
             run_report["stage_seconds"] = rep["seconds"]
             run_report["valid_fraction"] = {n: s.get("valid_fraction_geometric") for n, s in rep["images"].items()}
             run_report["load_after"] = old.get("load_after") if args.reuse else os.getloadavg()
-            run_report["raybundle"] = evaluate(dense, data)
+            run_report["raybundle"] = evaluate(dense)
             fused = pycolmap_fusion(dense)
             if "error" not in fused:
                 from raybundle.io.colmap import read_model
                 from raybundle.io.images import read_image
 
                 rec = read_model(dense / "sparse")
-                masks = silhouettes({rec.images[i].name: read_image(data / rec.images[i].name, grayscale=False)
+                masks = silhouettes({rec.images[i].name: read_image(dense / "images" / rec.images[i].name,
+                                                                    grayscale=False)
                                      for i in rec.registered_image_ids()})
                 pts = fused.pop("points_xyz")
                 fused.update(score(pts, None, rec, masks))
@@ -238,7 +241,9 @@ def run(args) -> dict:
 
 
 def render(report: dict) -> str:
-    lines = ["# Dense MVS: Middlebury templeSparseRing (16 images, 640x480)", ""]
+    sizes = {r.get("max_image_size") for r in report["runs"].values()}
+    size = "640x480" if sizes == {None} else f"640x480 images shrunk to at most {max(s or 0 for s in sizes)} px"
+    lines = [f"# Dense MVS: Middlebury templeSparseRing (16 images, {size})", ""]
     env = report.get("environment", {})
     lines.append(f"Machine: {env.get('cpu', '?')}, {report.get('threads')} numba threads; raybundle in fresh "
                  "processes.")
@@ -283,6 +288,8 @@ def render(report: dict) -> str:
                              f"{fmt(row.get('sweeps'), '.2f')} | {fmt(row.get('filter'), '.2f')} | "
                              f"{fmt(row['load'][0], '.1f')} |")
     lines += ["", f"GPU: {report.get('gpu')}.", ""]
+    if report.get("notes"):
+        lines += ["## Notes", "", *[f"- {n}" for n in report["notes"]], ""]
     return "\n".join(lines)
 
 
