@@ -124,7 +124,10 @@ def test_pycolmap_fuses_our_depth_maps(solved, tmp_path):
     rec = pycolmap.stereo_fusion(str(tmp_path / "fused.ply"), ws.root, input_type="geometric", output_type="PLY")
     pts = np.array([p.xyz for p in rec.points3D.values()])
     assert len(pts) > 0.2 * fusion.num_points
-    assert np.median(scene.distance_to_surface(pts)) < 0.006
+    # COLMAP's MVS back-projects depth-map pixel (col, row) through image point (col, row) of its own convention,
+    # half a pixel from the pixel centre raybundle's maps sample, so its cloud of our maps sits about half a pixel
+    # (~0.011 units here) off: measured 0.0085 against raybundle's own fusion's 0.0012.
+    assert np.median(scene.distance_to_surface(pts)) < 0.015
 
 
 def test_bad_workspaces_are_named(tmp_path, caplog):

@@ -16,9 +16,10 @@ def add_parser(sub) -> None:
                                    "COLMAP's layout (images/, sparse/, stereo/, fused.ply, fused.ply.vis), "
                                    "DENSE_DIR/depth_overview.png and DENSE_DIR/report.json. A second run on the "
                                    "same DENSE_DIR keeps the depth maps already finished.")
-    p.add_argument("sparse", help="folder of a COLMAP sparse model (cameras, images, points3D; .bin or .txt)")
-    p.add_argument("--images", required=True, help="folder of the model's images")
-    p.add_argument("-o", "--output", required=True, help="dense workspace folder")
+    p.add_argument("sparse", metavar="SPARSE_DIR",
+                   help="folder of a COLMAP sparse model (cameras, images, points3D; .bin or .txt)")
+    p.add_argument("--images", required=True, metavar="IMAGES_DIR", help="folder of the model's images")
+    p.add_argument("-o", "--output", required=True, metavar="DENSE_DIR", help="dense workspace folder")
     add_dense_arguments(p)
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")

@@ -6,6 +6,11 @@ Array format (COLMAP ``src/colmap/mvs/mat.h``, ``scripts/python/read_write_dense
 each channel row by row (x fastest). A depth map has one channel (depth along the optical axis, 0 where unknown);
 a normal map has three (the unit normal in the camera frame, pointing towards the camera).
 
+Pixel convention: raybundle's maps hold at index (row, col) the depth of the ray through the pixel centre (col, row)
+(raybundle's convention). COLMAP's MVS (``fusion.cc``, its PatchMatch) back-projects index (row, col) through the
+image point (col, row) of COLMAP's convention, in which the centre lies at (col + 0.5, row + 0.5): the two read the
+same file half a pixel apart. The arrays are exchanged as they are; the shift is not resampled.
+
 Fused PLY (COLMAP ``WriteBinaryPlyPoints``): binary little-endian vertices with float x, y, z, float nx, ny, nz and
 uchar red, green, blue. Visibility (COLMAP ``WritePointsVisibility``): uint64 point count, then per point a uint32
 count and that many uint32 image indices (the position of the image in the workspace's image list).
