@@ -12,9 +12,10 @@ Every command that writes into an output folder does it through one :class:`RunT
   lock of a process that dies, so a stale lock file is simply taken over.
 * **Swap.** ``commit`` writes a journal (``OUT/.commit.json``, atomically) naming the top-level entries to put in
   place and those of the previous run to remove, then renames: old entries into a trash folder, staged entries
-  into ``OUT``. SIGINT and SIGTERM wait until the renames are done. A crash (SIGKILL, power) between the journal and
-  its removal is rolled forward by the next transaction on the folder, before it does anything else; a crash
-  before the journal leaves the old outputs and a staging folder, which the next transaction discards.
+  into ``OUT``. SIGINT and SIGTERM wait until the renames are done (``deferred_signals``). A crash (SIGKILL,
+  power) between the journal and its removal is rolled forward by the next transaction on the folder, before it
+  does anything else; a crash before the journal leaves the old outputs and a staging folder, which the next
+  transaction discards.
 * **What the previous run left.** ``OUT/.outputs.json`` lists the top-level entries the last run wrote; those this
   run does not write are removed (old ``sparse/``, old pictures). Entries no run wrote (a user's own files) and the
   ``keep`` entries (the feature cache ``workspace``, which must survive an interrupted run) are never touched.
@@ -69,17 +70,30 @@ class OutputLockedError(InputError):
 
 @contextlib.contextmanager
 def deferred_signals() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back for the duration of the block (main thread, POSIX); they are delivered, and
-    Ctrl-C raises KeyboardInterrupt, as soon as it ends. Elsewhere the block runs unprotected."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """Hold SIGINT and SIGTERM back for the duration of the block (main thread only): their handlers are replaced
+    by ones that note the signal, and the original handlers run, Ctrl-C raising KeyboardInterrupt, as soon as the
+    block ends. (Masking the signals would not do: another thread, numba's or BLAS's, would take them.) Outside
+    the main thread the block runs unprotected."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    received: list[int] = []
+
+    def hold(signum, frame) -> None:
+        received.append(signum)
+
+    previous = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(received):
+            handler = previous[s]
+            if callable(handler):
+                handler(s, None)  # default_int_handler raises KeyboardInterrupt
+            elif handler in (signal.SIG_DFL, None):
+                os.kill(os.getpid(), s)  # the default action (termination), now that the block is done
 
 
 def check_output_paths(paths: Mapping[str, str | os.PathLike | None]) -> dict[str, str]:
