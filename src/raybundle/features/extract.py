@@ -190,6 +190,10 @@ class _Outcome:
     error: str | None
 
 
+# SIFT's first octave needs a few dozen pixels; smaller images (thumbnails, 1 × 1 placeholders) give no features.
+MIN_IMAGE_SIDE = 16
+
+
 def _extract_one(path: str, options: FeatureOptions, workspace: str | None, known: Fingerprint | None) -> _Outcome:
     """One image: from the cache when its fingerprint and the options match, else decoded, detected and stored."""
     cache = FeatureCache(workspace) if workspace is not None else None
@@ -207,6 +211,9 @@ def _extract_one(path: str, options: FeatureOptions, workspace: str | None, know
                                               from_cache=True), fingerprint, None)
         image = read_image(path)
         height, width = image.shape
+        if min(height, width) < MIN_IMAGE_SIDE:
+            raise InputError(path, f"is {width} × {height} px, below the minimum of {MIN_IMAGE_SIDE} px on a side; "
+                                   "skipped")
         keypoints = detect_features(image, options)
         focal = exif_focal_length_px(path, width, height)
     except _IMAGE_ERRORS as exc:

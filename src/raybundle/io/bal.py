@@ -13,7 +13,6 @@ projection of every point is then unchanged, so residuals are the same in both c
 
 from __future__ import annotations
 
-import bz2
 import os
 import re
 from itertools import chain
@@ -23,6 +22,7 @@ import numpy as np
 from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
+from raybundle.io._text import compression_of, decompress_bounded
 from raybundle.io.atomic import atomic_write
 from raybundle.scene.bundle_problem import BundleProblem, Observations
 
@@ -89,12 +89,25 @@ def _read_text(path: str) -> str:
         raise InputError(path, "is a directory, expected a BAL file") from None
     except OSError as e:
         raise InputError(path, f"cannot read: {e.strerror or e}") from e
-    if raw.startswith(_BZ2_MAGIC) or path.endswith(".bz2"):
-        try:
-            raw = bz2.decompress(raw)
-        except (OSError, ValueError, EOFError) as e:
-            raise InputError(path, f"not a valid bz2 file ({e})") from None
+    if compression_of(path, raw):
+        raw = decompress_bounded(path, raw, _implied_size)
     return raw.decode("utf-8", errors="replace")
+
+
+# No BAL value needs more than this many characters with its separator (a %.17g double takes 24).
+_MAX_VALUE_CHARS = 40
+
+
+def _implied_size(head: bytes) -> int | None:
+    """The most bytes a BAL file whose text begins with ``head`` can hold, from its header; None without one."""
+    words = head[:4096].split(None, 3)
+    try:
+        C, P, M = (int(w) for w in words[:3])
+    except ValueError:
+        return len(head)  # no header: the first MiB is enough for the parser to say so
+    if min(C, P, M) < 0:
+        return len(head)
+    return _MAX_VALUE_CHARS * (3 + 4 * M + 9 * C + 3 * P) + 4096
 
 
 def _parse_header(tok: _Tokens) -> _Layout:
@@ -211,6 +224,27 @@ def _check_all_observed(tok: _Tokens, lay: _Layout, cam_idx: np.ndarray, pt_idx:
         raise tok.error(lay.pt0 + 3 * p, f"point {p} has no observation")
 
 
+def _check_duplicates(tok: _Tokens, lay: _Layout, cam_idx, pt_idx, values) -> None:
+    """Two observations of one point in one camera at different pixels contradict each other: an error at the line
+    of the second. Exact repeats are let through (they only weigh the measurement twice)."""
+    if lay.M < 2:
+        return
+    key = cam_idx * np.int64(lay.P) + pt_idx
+    order = np.argsort(key, kind="stable")
+    same = np.flatnonzero(key[order][1:] == key[order][:-1])
+    if same.size == 0:
+        return
+    xy = values[: 4 * lay.M].reshape(lay.M, 4)[:, 2:4]
+    first, second = order[same], order[same + 1]
+    conflict = np.flatnonzero(np.any(xy[first] != xy[second], axis=1))
+    if conflict.size:
+        a, b = int(first[conflict[0]]), int(second[conflict[0]])
+        a, b = min(a, b), max(a, b)
+        raise tok.error(lay.obs0 + 4 * b, f"observation {b} repeats camera {int(cam_idx[b])} and point "
+                        f"{int(pt_idx[b])} of observation {a} (line {int(tok.line[lay.obs0 + 4 * a])}) at another "
+                        f"pixel ({xy[b, 0]:g}, {xy[b, 1]:g} against {xy[a, 0]:g}, {xy[a, 1]:g})")
+
+
 def read_bal(path: str | os.PathLike) -> BundleProblem:
     """Read a BAL problem file (``.txt``, or bz2-compressed by ``.bz2`` suffix or content).
 
@@ -218,8 +252,9 @@ def read_bal(path: str | os.PathLike) -> BundleProblem:
     one image per camera (``image_camera = arange(C)``), ``cam_from_world (C, 6)``, ``points (P, 3)`` and
     M observations with ``xy (M, 2)`` (origin at the image centre, +y down).
 
-    Raises InputError ("{path}:{line}: {what}") for a malformed file, and MissingInputError (an InputError
-    and a FileNotFoundError) for a missing one.
+    Raises InputError ("{path}:{line}: {what}") for a malformed file (conflicting duplicate observations
+    included), and MissingInputError (an InputError and a FileNotFoundError) for a missing one. Compressed input
+    is decompressed in a stream, refused past what its header implies (a decompression bomb fails fast).
     """
     path = os.fspath(path)
     tok = _Tokens(path, _read_text(path))
@@ -230,6 +265,7 @@ def read_bal(path: str | os.PathLike) -> BundleProblem:
     pt_idx = _parse_indices(tok, lay, 1, lay.P)
     values = _parse_values(tok, lay)
     _check_all_observed(tok, lay, cam_idx, pt_idx)
+    _check_duplicates(tok, lay, cam_idx, pt_idx, values)
 
     n_obs = 4 * lay.M
     xy = values[:n_obs].reshape(lay.M, 4)[:, 2:4] * np.array([1.0, -1.0])

@@ -294,13 +294,19 @@ class _Reader:
         return out
 
     def array(self, dtype: np.dtype, count: int, what: str, record) -> np.ndarray:
-        self.need(dtype.itemsize * count, what, record)
+        self.need(dtype.itemsize * count, what, record)  # Python ints: no overflow for a corrupt count
         out = np.frombuffer(self.data, dtype=dtype, count=count, offset=self.pos)
         self.pos += dtype.itemsize * count
         return out
 
-    def count(self, what: str) -> int:
+    def count(self, what: str, record_size: int = 1) -> int:
+        """A record count, checked against the bytes left: each record takes at least ``record_size`` bytes, so a
+        corrupt count fails here instead of allocating for billions of records."""
+        start = self.pos
         (n,) = self.unpack(_COUNT, f"the number of {what}")
+        if n * record_size > len(self.data) - self.pos:
+            raise InputError(self.path, f"header at byte {start}: {n} {what} need at least {n * record_size} bytes, "
+                                        f"but only {len(self.data) - self.pos} remain")
         return n
 
     def string(self, what: str, record) -> str:
@@ -321,7 +327,7 @@ class _Reader:
 def _read_cameras_binary(path: Path) -> dict[int, Camera]:
     r = _Reader(path)
     cameras: dict[int, Camera] = {}
-    for rec in range(r.count("cameras")):
+    for rec in range(r.count("cameras", _CAMERA_HEAD.size)):
         start = r.pos
         cid, model_id, width, height = r.unpack(_CAMERA_HEAD, "camera id, model, width and height", rec)
         if model_id not in _SUPPORTED_BY_ID:
@@ -342,7 +348,7 @@ def _read_cameras_binary(path: Path) -> dict[int, Camera]:
 def _read_images_binary(path: Path) -> _Images:
     r = _Reader(path)
     records, locs = [], []
-    for rec in range(r.count("images")):
+    for rec in range(r.count("images", _IMAGE_HEAD.size + 1 + _COUNT.size)):
         start = r.pos
         iid, qw, qx, qy, qz, tx, ty, tz, cid = r.unpack(_IMAGE_HEAD, "image id, pose and camera id", rec)
         name = r.string("the image name", rec)
@@ -360,7 +366,7 @@ def _read_images_binary(path: Path) -> _Images:
 
 def _read_points_binary(path: Path) -> _Points:
     r = _Reader(path)
-    n = r.count("points")
+    n = r.count("points", _POINT_HEAD.size)
     ids = np.empty(n, np.int64)
     head = np.empty((n, 4))
     colors = np.empty((n, 3), np.uint8)
@@ -372,6 +378,7 @@ def _read_points_binary(path: Path) -> _Points:
         pid, x, y, z, cr, cg, cb, err, length = r.unpack(_POINT_HEAD, "point id, xyz, colour, error and length", rec)
         if pid > np.iinfo(np.int64).max:
             raise r.where.error(int(locs[rec]), f"point id {pid} does not fit in int64", rec)
+        r.need(_TRACK_DTYPE.itemsize * length, f"a track of {length} observations", rec)
         ids[rec], head[rec], colors[rec], lengths[rec] = pid, (x, y, z, err), (cr, cg, cb), length
         tracks.append(r.array(_TRACK_DTYPE, length, f"a track of {length} observations", rec))
     r.finish()

@@ -6,24 +6,58 @@ Errors name the file, so a pipeline can report a bad image and go on with the ot
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".ppm", ".pgm", ".bmp", ".tif", ".tiff", ".webp")
+# Images above this many pixels are refused before decoding: a 161 KB PNG can declare 12000 × 12000 pixels, and
+# decoding it, then building a scale space, takes gigabytes. RAYBUNDLE_MAX_IMAGE_PIXELS overrides it.
+DEFAULT_MAX_IMAGE_PIXELS = 100_000_000
 
 
-def read_image(path: str | os.PathLike, grayscale: bool = True) -> np.ndarray:
-    """Decode an image file: (H, W) uint8 when ``grayscale``, else (H, W, 3) uint8 in RGB order.
+def max_image_pixels() -> int:
+    """The pixel limit of ``read_image``: ``RAYBUNDLE_MAX_IMAGE_PIXELS`` or 100 MP."""
+    try:
+        return int(float(os.environ.get("RAYBUNDLE_MAX_IMAGE_PIXELS", DEFAULT_MAX_IMAGE_PIXELS)))
+    except ValueError:
+        return DEFAULT_MAX_IMAGE_PIXELS
 
-    Raises MissingInputError if the file does not exist and InputError if it cannot be decoded.
-    """
-    import cv2  # here, so that importing raybundle.io does not load OpenCV
+
+def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """(width, height) from the file's header, without decoding the pixels; None when Pillow cannot parse it
+    (``read_image`` then judges the file). Raises MissingInputError when the file does not exist."""
+    from PIL import Image, UnidentifiedImageError
 
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MissingInputError(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the caller judges the size
+            with Image.open(path) as img:  # reads the header only
+                return int(img.size[0]), int(img.size[1])
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError, Image.DecompressionBombError):
+        return None
+
+
+def read_image(path: str | os.PathLike, grayscale: bool = True, max_pixels: int | None = None) -> np.ndarray:
+    """Decode an image file: (H, W) uint8 when ``grayscale``, else (H, W, 3) uint8 in RGB order.
+
+    max_pixels: refuse (InputError, before decoding) an image whose header declares more pixels (default
+    ``max_image_pixels()``, 100 MP). Raises MissingInputError if the file does not exist and InputError if it
+    cannot be decoded.
+    """
+    import cv2  # here, so that importing raybundle.io does not load OpenCV
+
+    path = os.fspath(path)
+    size = image_size(path)
+    limit = max_image_pixels() if max_pixels is None else max_pixels
+    if size is not None and size[0] * size[1] > limit:
+        raise InputError(path, f"is {size[0]} × {size[1]} = {size[0] * size[1] / 1e6:.0f} MP, above the limit of "
+                               f"{limit / 1e6:.0f} MP (RAYBUNDLE_MAX_IMAGE_PIXELS raises it); skipped")
     # cv2.imread returns None for unreadable files instead of raising; imdecode on the bytes behaves the same but
     # also copes with non-ASCII paths.
     data = np.fromfile(path, dtype=np.uint8)
