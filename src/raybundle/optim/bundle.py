@@ -50,6 +50,20 @@ def bundle_adjust(problem: BundleProblem, config: BundleConfig | None = None,
         return _solve(problem, config, options)
 
 
+def _check_convergence(result) -> None:
+    """Convergence means a finite cost, and a cost that fell (or a start already at a stationary point): a stopping
+    test met without a single accepted step (a point at 1e300 whose Jacobian vanishes, a model that cannot move)
+    is NO_CONVERGENCE, and a cost that is not finite is FAILURE."""
+    if result.termination is not Termination.CONVERGENCE:
+        return
+    if not np.isfinite(result.cost):
+        result.termination = Termination.FAILURE
+        result.message = f"the cost is not finite ({result.cost}); {result.message}"
+    elif not any(r.step_is_successful for r in result.records[1:]) and not result.message.startswith("gradient"):
+        result.termination = Termination.NO_CONVERGENCE
+        result.message = f"the cost did not fall from its initial value ({result.message})"
+
+
 def _solve(problem: BundleProblem, config: BundleConfig, options: SolverOptions) -> BundleSummary:
     timer = Timer()
     evaluator = BundleEvaluator(problem, config, options.loss)
@@ -65,6 +79,7 @@ def _solve(problem: BundleProblem, config: BundleConfig, options: SolverOptions)
     # small dense factorisation stalls both (seen here: 1.4 ms solves taking 20–600 ms), so BLAS runs serially.
     with thread_limits(blas_threads=1):
         result = minimize(evaluator, state, options, solver, timer)
+    _check_convergence(result)
     if result.termination is not Termination.FAILURE or result.records:
         evaluator.write_back(result.state, problem)
     final_rms = reprojection_rms(evaluator, result.state)

@@ -193,13 +193,29 @@ def _as_sim3(initial) -> Sim3:
     raise TypeError(f"initial must be a Sim3, a Rigid3 or None, got {type(initial).__name__}")
 
 
+# A cloud whose second principal spread is below this fraction of its first (or whose first is 0) is a point or a
+# line: rotations about it are not determined, so any "convergence" would be arbitrary.
+_MIN_SPREAD_RATIO = 1e-9
+
+
+def _check_spread(name: str, points: np.ndarray) -> None:
+    """DegenerateConfigurationError when ``points`` (N, 3) are coincident or collinear."""
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if not sv[0] > 0:
+        raise DegenerateConfigurationError(f"the {name} points all coincide: ICP has nothing to align")
+    if sv[1] <= _MIN_SPREAD_RATIO * sv[0]:
+        raise DegenerateConfigurationError(f"the {name} points are collinear: ICP cannot fix the rotation about "
+                                           "their line")
+
+
 def icp(source, target, initial: Sim3 | Rigid3 | None = None, options: ICPOptions | None = None) -> ICPResult:
     """Register source to target by trimmed ICP (see the module docstring); returns target_from_source.
 
     source (N, 3), target (M, 3) points, N ≥ 6 (M ≥ normal_neighbors for point_to_plane); initial: the starting
     target_from_source transform (identity when None); options: ``ICPOptions`` (defaults when None). Returns an
     ``ICPResult`` with inlier_mask (N,); fewer than 6 pairs in some iteration stops it with converged=False and a
-    message. Raises ValueError for bad shapes, non-finite values, too few points or bad options; TypeError for
+    message. Raises ValueError for bad shapes, non-finite values, too few points or bad options;
+    DegenerateConfigurationError (a ValueError) for coincident or collinear source or target points; TypeError for
     an initial or options of the wrong type.
     """
     opts = ICPOptions() if options is None else options
@@ -212,6 +228,8 @@ def icp(source, target, initial: Sim3 | Rigid3 | None = None, options: ICPOption
     if src.shape[0] < _MIN_PAIRS or dst.shape[0] < _MIN_PAIRS:
         raise ValueError(f"icp needs at least {_MIN_PAIRS} source and target points, got {src.shape[0]} and "
                          f"{dst.shape[0]}")
+    for name, cloud in (("source", src), ("target", dst)):
+        _check_spread(name, cloud)
     method, pair = ICP_METHODS[opts.method], _Pairing(dst, opts)
     normals = estimate_normals(dst, opts.normal_neighbors) if method.needs_normals else None
     radius = float(np.sqrt(np.mean(np.sum((dst - dst.mean(axis=0)) ** 2, axis=1)))) or 1.0

@@ -93,3 +93,39 @@ class BundleProblem:
 
     def copy(self) -> BundleProblem:
         return copy.deepcopy(self)
+
+    def observation_depths(self) -> np.ndarray:
+        """Depth (M,) of each observation's point in its image's camera frame, (R·X + t)_z; a point in front of
+        the camera that sees it has a positive depth (cheirality)."""
+        from raybundle.geometry.rotation import rotvec_to_matrix
+
+        obs = self.observations
+        if len(obs) == 0:
+            return np.zeros(0)
+        R = rotvec_to_matrix(self.cam_from_world[:, :3])  # (I, 3, 3)
+        rows = R[obs.image, 2, :]  # (M, 3): the z row of each observation's rotation
+        return np.einsum("mj,mj->m", rows, self.points[obs.point]) + self.cam_from_world[obs.image, 5]
+
+    def points_behind(self) -> np.ndarray:
+        """Mask (P,) of the points that lie behind (or on the plane of) at least one camera observing them."""
+        behind = np.zeros(self.num_points, dtype=bool)
+        depths = self.observation_depths()
+        behind[self.observations.point[~(depths > 0)]] = True
+        return behind
+
+    def without_points(self, drop: np.ndarray) -> BundleProblem:
+        """A new problem without the points of mask ``drop`` (P,) and their observations; images and cameras are
+        kept, even if they lose every observation (their indices stay valid)."""
+        keep = ~np.asarray(drop, dtype=bool)
+        new_index = np.cumsum(keep) - 1
+        obs = self.observations
+        kept = keep[obs.point]
+        return BundleProblem(
+            cameras=copy.deepcopy(self.cameras),
+            image_camera=self.image_camera.copy(),
+            cam_from_world=self.cam_from_world.copy(),
+            points=self.points[keep].copy(),
+            observations=Observations(image=obs.image[kept].copy(), point=new_index[obs.point[kept]],
+                                      xy=obs.xy[kept].copy(),
+                                      sigma=None if obs.sigma is None else obs.sigma[kept].copy()),
+        )

@@ -19,6 +19,7 @@ from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import InputError
 from raybundle.features.detect import FeatureOptions
+from raybundle.progress import peak_rss_mb
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
@@ -144,6 +145,7 @@ class SfmResult:
     failed_images: dict[str, str]
     match_statistics: dict
     seconds: dict[str, float]
+    peak_rss_mb: dict[str, dict] = field(default_factory=dict)  # stage -> raybundle.progress.peak_rss_mb() after it
 
 
 def camera_from_prior(model: str, focal: float, width: int, height: int) -> Camera:
@@ -250,12 +252,15 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     features = extract_features(image_paths, options.feature_options(), workspace=workspace,
                                 num_workers=options.num_workers, progress=progress)
     seconds["features"] = time.perf_counter() - start
+    memory = {"features": peak_rss_mb()}
     for path, message in features.failed.items():
-        say(f"skipped {path}: {message}")
+        log.warning("skipped %s: %s", path, message)
     say(f"features: {len(features)} images, {sum(len(im.keypoints.xy) for im in features.images)} keypoints "
         f"({features.num_from_cache} from the cache) in {seconds['features']:.1f} s")
     if len(features) < 2:
-        raise ValueError(f"need at least two readable images, got {len(features)}")
+        folder = os.path.dirname(os.fspath(image_paths[0])) if image_paths else "."
+        raise InputError(folder, f"only {len(features)} of {len(image_paths)} images are usable (each skipped one "
+                                 "is named above); need at least two")
     sizes = [(im.width, im.height) for im in features.images]
     priors = [im.focal_length_prior_px for im in features.images]
     cameras, camera_ids = _cameras(sizes, priors, options, calibration, features.paths)
@@ -267,6 +272,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
                          progress=progress_factory("matching", len(pairs)) if progress_factory else None,
                          num_threads=options.num_workers)
     seconds["matching"] = time.perf_counter() - start
+    memory["matching"] = peak_rss_mb()
     stats = graph.statistics()
     say(f"matching: {stats.brief_report()} ({seconds['matching']:.1f} s)")
     if options.focal_from_pairs and calibration is None:
@@ -278,7 +284,8 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     configs = {p: vp.configuration for p, vp in graph.pairs.items()}
     result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
                   _calibrated_poses(graph.pairs, options))
-    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds)
+    memory["mapping"] = peak_rss_mb()
+    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds, memory)
 
 
 def _calibrated_poses(pairs, options: SfmOptions) -> dict:
@@ -314,7 +321,7 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     are verified like extracted ones.
     """
     from raybundle.features.verify import verify_pairs
-    from raybundle.io.images import read_image
+    from raybundle.io.images import image_size, read_image
     from raybundle.io.matching_txt import read_matching_folder
 
     options = options or SfmOptions()
@@ -322,7 +329,15 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     say = say or log.info  # messages go to logging unless the caller takes them
     seconds: dict[str, float] = {}
     start = time.perf_counter()
-    pair_matches = read_matching_folder(matches_dir)
+    sizes = []
+    for path in image_paths:
+        size = image_size(path)  # the header; decoded only when Pillow cannot parse it
+        if size is None:
+            h, w = read_image(path).shape[:2]
+            size = (w, h)
+        sizes.append(size)
+    # With the sizes known, an image id beyond them or a point outside its image is an error naming file and line.
+    pair_matches = read_matching_folder(matches_dir, image_sizes=sizes)
     n = len(image_paths)
     points: list[list[np.ndarray]] = [[] for _ in range(n)]
     colors: list[list[np.ndarray]] = [[] for _ in range(n)]
@@ -352,12 +367,9 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
         pair, m = ((i, j), np.column_stack([ki, kj])) if i < j else ((j, i), np.column_stack([kj, ki]))
         raw[pair] = np.concatenate([raw[pair], m]) if pair in raw else m
     raw = {p: np.unique(m, axis=0) for p, m in raw.items()}
-    sizes = []
-    for path in image_paths:
-        h, w = read_image(path).shape[:2]
-        sizes.append((w, h))
     cameras, camera_ids = _cameras(sizes, [None] * n, options, calibration, list(image_paths))
     seconds["features"] = time.perf_counter() - start
+    memory = {"features": peak_rss_mb()}
 
     from raybundle.scene.keypoints import Keypoints
 
@@ -369,6 +381,7 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
                             num_workers=_workers(options.num_workers, len(raw), _PAIRS_PER_WORKER))
     good = {p: vp for p, vp in verified.items() if vp.is_verified}
     seconds["matching"] = time.perf_counter() - start
+    memory["matching"] = peak_rss_mb()
     say(f"matches: {len(good)} of {len(raw)} pairs verified from {matches_dir}")
     images = [MapperImage(os.path.basename(p), cid, xy, rgb)
               for p, cid, xy, rgb in zip(image_paths, camera_ids, keypoints, keypoint_colors, strict=True)]
@@ -377,4 +390,5 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
                    _calibrated_poses(good, options))
     stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
              "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()]}
-    return SfmResult(mapping, list(image_paths), {}, stats, seconds)
+    memory["mapping"] = peak_rss_mb()
+    return SfmResult(mapping, list(image_paths), {}, stats, seconds, memory)
