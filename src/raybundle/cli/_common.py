@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def message_channel(quiet: bool):
@@ -66,17 +66,29 @@ def nonnegative_float(text: str) -> float:
 
 
 def prepare_output(flag: str, path: str) -> str | None:
-    """Create the folder of an output path; return an error message if the path cannot be written."""
-    import os
+    """Create the folder of an output path; return an error message if the path cannot be written (a folder, a
+    FIFO, a device, an unwritable folder; symlinks are followed)."""
+    from raybundle.errors import InputError
+    from raybundle.io.atomic import check_write_target
 
-    if os.path.isdir(path):
-        return f"{flag} {path}: is a folder, expected a file name"
     try:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    except OSError as exc:
-        return f"{flag} {path}: cannot create its folder ({exc.strerror or exc})"
-    if not os.access(os.path.dirname(os.path.abspath(path)), os.W_OK):
-        return f"{flag} {path}: its folder is not writable"
+        check_write_target(path)
+    except InputError as exc:
+        return f"{flag} {exc}"
+    return None
+
+
+def check_outputs(paths: dict) -> str | None:
+    """``prepare_output`` for every flag -> path (None ignored), and no two naming one file; an error message or
+    None."""
+    from raybundle.errors import InputError
+    from raybundle.io.transaction import check_output_paths
+
+    try:
+        check_output_paths(paths)
+    except InputError as exc:
+        flag = next((f for f, p in paths.items() if p is not None and exc.path == str(p)), "")
+        return f"{flag} {exc}".strip()
     return None
 
 
@@ -85,13 +97,42 @@ def fail(message: str, code: int) -> int:
     return code
 
 
+def strict_json(value, where: str = "", replaced: list | None = None):
+    """``value`` with every NaN or infinity replaced by None (JSON ``null``), so ``json.dump(allow_nan=False)``
+    succeeds; the JSON paths replaced are appended to ``replaced``."""
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        if replaced is not None:
+            replaced.append(where or "$")
+        return None
+    if isinstance(value, dict):
+        return {k: strict_json(v, f"{where}.{k}" if where else str(k), replaced) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v, f"{where}[{i}]", replaced) for i, v in enumerate(value)]
+    if hasattr(value, "tolist"):  # numpy scalars and arrays
+        return strict_json(value.tolist(), where, replaced)
+    return value
+
+
 def write_json(path: str, report: dict, say=None) -> None:
-    """Write a JSON report atomically (OSError propagates) and say so."""
+    """Write a JSON report atomically (OSError propagates) and say so. Strict JSON: a NaN or infinity becomes
+    ``null`` and its place is listed under ``"non_finite_values"`` with a message."""
     import json
 
     from raybundle.io.atomic import atomic_write
 
     with atomic_write(path) as fh:
-        json.dump(report, fh, indent=2)
+        json.dump(strict_report(report), fh, indent=2, allow_nan=False)
     if say is not None:
         say(f"wrote {path}")
+
+
+def strict_report(report: dict) -> dict:
+    """The report as strict JSON data (see ``strict_json``), with a note of what was not finite."""
+    replaced: list[str] = []
+    clean = strict_json(report, "", replaced)
+    if replaced:
+        clean["non_finite_values"] = {"fields": replaced,
+                                      "message": "these values were NaN or infinite and are written as null"}
+    return clean

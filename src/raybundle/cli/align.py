@@ -8,7 +8,16 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int, prepare_output, write_json
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    check_outputs,
+    fail,
+    positive_int,
+    strict_report,
+    write_json,
+)
 
 
 @dataclass
@@ -245,9 +254,8 @@ def _say_transform(say, T) -> None:
 def run_align(args) -> int:
     from raybundle.errors import DegenerateConfigurationError, InputError
 
-    for flag, path in (("-o", args.output), ("--report", args.report)):
-        if path and (problem := prepare_output(flag, path)):
-            return fail(problem, EXIT_BAD_INPUT)
+    if problem := check_outputs({"-o": args.output, "--report": args.report}):
+        return fail(problem, EXIT_BAD_INPUT)
     if not 0.0 < args.trim <= 1.0:
         return fail(f"--trim must lie in (0, 1], got {args.trim}", EXIT_BAD_INPUT)
     if not args.max_distance > 0 or (args.ransac_threshold is not None and not args.ransac_threshold > 0):
@@ -273,16 +281,21 @@ def run_align(args) -> int:
         return fail(f"{args.model} -> {args.reference}: {exc}", EXIT_BAD_INPUT)
     if report.get("failed"):
         return fail(f"{args.model} -> {args.reference}: {report['message']}", EXIT_FAILURE)
-    try:
-        if args.report:
-            write_json(args.report, report, say)
-        if args.output:
-            from raybundle.io.ply import write_ply
+    from raybundle.io.ply import write_ply
+    from raybundle.io.transaction import OutputFiles
 
-            write_ply(args.output, *aligned)
-            say(f"wrote {args.output}")
-    except OSError as exc:
+    try:
+        with OutputFiles({"-o": args.output, "--report": args.report}) as out:
+            if args.report:
+                write_json(out.path("--report"), report)
+            if args.output:
+                write_ply(out.path("-o"), *aligned)
+            out.commit()
+    except (OSError, InputError) as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    for path in (args.report, args.output):
+        if path:
+            say(f"wrote {path}")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK

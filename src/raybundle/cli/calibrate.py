@@ -9,9 +9,10 @@ from raybundle.cli._common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
     EXIT_OK,
+    check_outputs,
     fail,
     positive_float,
-    prepare_output,
+    strict_report,
     write_json,
 )
 
@@ -65,8 +66,8 @@ def run_calibrate(args) -> int:
     from raybundle.calibration import CalibrationOptions, board_points, calibrate_camera, detect_chessboard
     from raybundle.calibration.calibrate import PARAM_NAMES
     from raybundle.errors import InputError
-    from raybundle.io.atomic import atomic_write
     from raybundle.io.images import read_image
+    from raybundle.io.transaction import OutputFiles
 
     say = (lambda *a, **k: None) if args.quiet or args.json else print
     fixed = tuple(name.strip() for name in args.fix.split(",") if name.strip())
@@ -75,9 +76,8 @@ def run_calibrate(args) -> int:
         options.check()
     except ValueError as exc:
         return fail(f"--fix: {exc}", EXIT_BAD_INPUT)
-    for flag, path in (("-o", args.output), ("--report", args.report)):
-        if path and (problem_with_path := prepare_output(flag, path)):
-            return fail(problem_with_path, EXIT_BAD_INPUT)
+    if problem_with_path := check_outputs({"-o": args.output, "--report": args.report}):
+        return fail(problem_with_path, EXIT_BAD_INPUT)
 
     def skip(path: str, why: str) -> None:
         skipped.append({"image": path, "reason": why})
@@ -148,14 +148,17 @@ def run_calibrate(args) -> int:
     say("COLMAP camera line (COLMAP's pixel centres are at +0.5, so its cx, cy = ours + 0.5):")
     say(f"  {camera['colmap_camera_line']}")
     try:
-        if args.output:
-            with atomic_write(args.output) as fh:
-                json.dump(camera, fh, indent=2)
-            say(f"wrote {args.output}")
-        if args.report:
-            write_json(args.report, report, say)
-    except OSError as exc:
+        with OutputFiles({"-o": args.output, "--report": args.report}) as out:
+            if args.output:
+                write_json(out.path("-o"), camera)
+            if args.report:
+                write_json(out.path("--report"), report)
+            out.commit()
+    except (OSError, InputError) as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    for path in (args.output, args.report):
+        if path:
+            say(f"wrote {path}")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK

@@ -5,7 +5,15 @@ from __future__ import annotations
 import json
 import os
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, positive_int
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    fail,
+    positive_int,
+    strict_report,
+    write_json,
+)
 
 
 def add_parser(sub) -> None:
@@ -46,25 +54,59 @@ def _write_views(path: str, points, title: str) -> None:
 
 
 def run_factorize(args) -> int:
-    import numpy as np
-
     from raybundle.errors import InputError
-    from raybundle.factorization import FactorizationOptions, factorize, factorize_missing
-    from raybundle.io.atomic import atomic_write
-    from raybundle.io.ply import write_ply
     from raybundle.io.tracks import read_tracks
+    from raybundle.io.transaction import RunTransaction
 
-    out = args.output
-    if os.path.exists(out) and not os.path.isdir(out):
-        return fail(f"-o {out}: exists and is not a folder", EXIT_BAD_INPUT)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        return fail(f"-o {out}: cannot create the folder ({exc.strerror or exc})", EXIT_BAD_INPUT)
     try:
         tracks = read_tracks(args.tracks)
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
+    try:
+        with RunTransaction(args.output, keep=()) as txn:
+            return _run_locked(args, tracks, txn)
+    except InputError as exc:
+        return fail(f"-o {exc}", EXIT_BAD_INPUT)
+
+
+# Above this fraction of missing measurements the residual on the observed entries says little about the error.
+MOSTLY_MISSING = 0.5
+
+
+def _held_out_error(tracks, options, fraction: float = 0.1, seed: int = 0) -> float | None:
+    """RMS 2D error (px) at observed entries left out of the fit: a tenth of the observations whose point and frame
+    keep enough others; None when none can be spared or the reduced fit fails."""
+    import numpy as np
+
+    from raybundle.factorization import MIN_POINTS, factorize_missing
+
+    mask = np.asarray(tracks.mask, bool)
+    rng = np.random.default_rng(seed)
+    held = np.zeros_like(mask)
+    per_point, per_frame = mask.sum(axis=0), mask.sum(axis=1)
+    for f, p in rng.permutation(np.argwhere(mask))[: max(1, int(fraction * mask.sum()))]:
+        if per_point[p] > 2 and per_frame[f] > MIN_POINTS:
+            held[f, p] = True
+            per_point[p] -= 1
+            per_frame[f] -= 1
+    if not held.any():
+        return None
+    try:
+        fit = factorize_missing(tracks.w, mask & ~held, options)
+    except ValueError:
+        return None
+    err = (tracks.w - fit.reproject()).reshape(2, *mask.shape)
+    value = float(np.sqrt(np.mean(np.sum(err[:, held] ** 2, axis=0))))
+    return value if np.isfinite(value) else None
+
+
+def _run_locked(args, tracks, txn) -> int:
+    import numpy as np
+
+    from raybundle.factorization import FactorizationOptions, factorize, factorize_missing
+    from raybundle.io.ply import write_ply
+
+    out = args.output
     say = (lambda *a, **k: None) if args.quiet or args.json else print
     iterative = args.missing or not tracks.complete
     say(f"{args.tracks}: {tracks.num_frames} frames, {tracks.num_points} points, "
@@ -76,6 +118,15 @@ def run_factorize(args) -> int:
         return fail(f"{args.tracks}: {exc}", EXIT_BAD_INPUT)
     if not np.all(np.isfinite(res.shape)):
         return fail("the factorization produced non-finite points", EXIT_FAILURE)
+    missing = 1.0 - float(tracks.mask.mean())
+    estimated = _held_out_error(tracks, options) if missing > MOSTLY_MISSING else None
+    if missing > MOSTLY_MISSING:
+        import sys
+
+        what = f"{estimated:.3g} px" if estimated is not None else "unknown (too few observations to hold out)"
+        print(f"raybundle: warning: {args.tracks}: {100 * missing:.0f}% of the measurements are missing; the fit "
+              f"is weakly constrained: its residual RMS {res.residual_rms_px:.3g} px on the observed entries is "
+              f"optimistic, the error on held-out entries is {what}", file=sys.stderr)
     report = {
         "input": args.tracks,
         "method": "als" if iterative else "svd",
@@ -84,6 +135,8 @@ def run_factorize(args) -> int:
         "num_points": res.num_points,
         "num_observations": int(tracks.mask.sum()),
         "residual_rms_px": res.residual_rms_px,
+        "missing_fraction": missing,
+        "estimated_error_px": estimated,
         "singular_values": res.singular_values.tolist(),
         "used_pd_fallback": res.used_pd_fallback,
         "iterations": res.iterations,
@@ -93,12 +146,12 @@ def run_factorize(args) -> int:
                    for f in range(res.num_frames)],
     }
     try:
-        write_ply(os.path.join(out, "shape.ply"), res.shape)
-        with atomic_write(os.path.join(out, "motion.json")) as fh:
-            json.dump(report, fh, indent=2)
-        _write_views(os.path.join(out, "shape.png"), res.shape,
+        write_ply(txn.path("shape.ply"), res.shape)
+        write_json(txn.path("motion.json"), report)
+        _write_views(txn.path("shape.png"), res.shape,
                      f"{os.path.basename(args.tracks)}: {res.num_points} points, {res.num_frames} frames, "
                      f"residual RMS {res.residual_rms_px:.3f} px")
+        txn.commit()
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     notes = [n for n, on in (("metric upgrade clipped L to positive definite", res.used_pd_fallback),
@@ -108,5 +161,5 @@ def run_factorize(args) -> int:
     say(f"singular values: {', '.join(f'{s:.6g}' for s in res.singular_values[:5])}")
     say(f"wrote {out}/shape.ply, motion.json, shape.png")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK

@@ -16,6 +16,7 @@ from raybundle.cli._common import (
     nonnegative_int,
     positive_float,
     positive_int,
+    strict_report,
     write_json,
 )
 
@@ -33,6 +34,8 @@ def add_parser(sub) -> None:
                    help="SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL (default), RADIAL or OPENCV")
     p.add_argument("--calibration", help="file with a known K (3 rows of 3 numbers); held fixed unless "
                                          "--refine-calibration")
+    p.add_argument("--calibration-size", type=positive_int, nargs=2, metavar=("W", "H"),
+                   help="the image size the --calibration K was made for; it is rescaled to the images' size")
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
     p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
@@ -97,6 +100,30 @@ def sfm_options(args):
     return options
 
 
+def _fit_calibration(args, K, paths):
+    """The --calibration K checked against the images' sizes (from their headers), rescaled from
+    --calibration-size when given. InputError naming the calibration file (or the odd image)."""
+    from raybundle.errors import InputError
+    from raybundle.io.calibration import check_calibration, scale_calibration
+    from raybundle.io.images import image_size
+
+    sizes = {}
+    for path in paths:
+        size = image_size(path)
+        if size is not None:
+            sizes.setdefault(size, path)
+    if args.calibration_size:
+        if len(sizes) > 1:
+            (a, first), (b, odd) = list(sizes.items())[:2]
+            raise InputError(odd, f"is {b[0]} × {b[1]}, {first} is {a[0]} × {a[1]}: --calibration-size rescales K "
+                                  "to one image size")
+        if sizes:
+            K = scale_calibration(K, tuple(args.calibration_size), next(iter(sizes)))
+    for size in sizes:
+        check_calibration(args.calibration, K, size)
+    return K
+
+
 def _progress_factory(enabled: bool):
     from raybundle.progress import Progress
 
@@ -107,11 +134,10 @@ def _progress_factory(enabled: bool):
 
 
 def run_sfm(args) -> int:
-    from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
     from raybundle.io.images import list_images
-    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+    from raybundle.io.transaction import RunTransaction
 
     say = message_channel(args.quiet or args.json)
     try:
@@ -121,17 +147,42 @@ def run_sfm(args) -> int:
         return fail(str(exc), EXIT_BAD_INPUT)
     if len(paths) < 2:
         return fail(f"{args.images}: found {len(paths)} image(s); need at least two", EXIT_BAD_INPUT)
+    if args.calibration_size and not args.calibration:
+        return fail("--calibration-size needs --calibration", EXIT_BAD_INPUT)
+    if calibration is not None:
+        try:
+            calibration = _fit_calibration(args, calibration, paths)
+        except InputError as exc:
+            return fail(str(exc), EXIT_BAD_INPUT)
     if args.matches and not os.path.isdir(args.matches):
         return fail(f"--matches {args.matches}: no such folder", EXIT_BAD_INPUT)
-    try:
-        os.makedirs(args.output, exist_ok=True)
-    except OSError as exc:
-        return fail(f"-o {args.output}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
     try:
         options = sfm_options(args)
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
+    # One run, one transaction: OUT is locked for the whole run, the results are staged and swapped in at the end;
+    # the feature cache (OUT/workspace) is written in place so that an interrupted run resumes.
+    try:
+        with RunTransaction(args.output, keep=("workspace",)) as txn:
+            return _run_locked(args, paths, calibration, options, txn, say)
+    except InputError as exc:
+        return fail(f"-o {exc}" if exc.path == os.path.abspath(args.output) else str(exc), EXIT_BAD_INPUT)
+
+
+def _run_locked(args, paths, calibration, options, txn, say) -> int:
+    from raybundle._warmup import compile_kernels
+    from raybundle.errors import InputError
+    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+
     workspace = args.workspace or os.path.join(args.output, "workspace")
+    if os.path.exists(workspace) and not os.path.isdir(workspace):
+        return fail(f"--workspace {workspace}: exists and is not a folder", EXIT_BAD_INPUT)
+    try:
+        os.makedirs(workspace, exist_ok=True)
+    except OSError as exc:
+        return fail(f"--workspace {workspace}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
+    if not os.access(workspace, os.W_OK):
+        return fail(f"--workspace {workspace}: not writable", EXIT_BAD_INPUT)
     # A first run compiles the numba kernels, several processes at once (later runs find them in the cache).
     compile_kernels(["sfm"], jobs=args.threads or os.cpu_count() or 1, say=say)
     try:
@@ -146,23 +197,44 @@ def run_sfm(args) -> int:
         return fail(str(exc), EXIT_FAILURE)
     mapping = result.mapping
     if not mapping.models:
-        return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
-                    "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
+        return fail(f"no usable initial image pair: {_why_no_pair(result, options)}; the workspace is left as it is",
+                    EXIT_FAILURE)
     report = _report(result, args, options)
     try:
-        written = _write_models(mapping, args.output, plot=not args.no_plot)
-        write_json(os.path.join(args.output, "report.json"), report)
+        staged = [*_write_models(mapping, txn.staging, plot=not args.no_plot), txn.path("report.json")]
+        write_json(staged[-1], report)
+        written = [txn.final_path(os.path.relpath(p, txn.staging)) for p in staged]
+        txn.commit()
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     best = report["models"][0]
     say(f"model: {best['registered_images']}/{len(result.image_paths)} images, {best['points']} points, "
         f"{best['observations']} observations, mean track length {best['mean_track_length']:.2f}, mean "
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
-    for path in [*written, os.path.join(args.output, "report.json")]:
+    for path in written:
         say(f"wrote {path}")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK
+
+
+def _why_no_pair(result, options) -> str:
+    """Why no pair could start a model, with the counts: too few features, too few matches, or no baseline."""
+    stats = result.match_statistics
+    tried = stats.get("num_pairs_tried", stats.get("pairs_tried", 0))
+    verified = stats.get("num_pairs_verified", stats.get("pairs_verified", 0))
+    most = (stats.get("inliers") or {}).get("max", max(stats.get("inliers_per_pair") or [0]))
+    need = options.mapper.init_min_num_inliers
+    configs = {k: v for k, v in (stats.get("configurations") or {}).items() if v}
+    usable = len(result.image_paths)
+    if verified == 0:
+        return (f"too few matches: 0 of {tried} image pairs of the {usable} usable images verified (too few "
+                "features, or images that do not overlap)")
+    if most < need:
+        return f"too few matches: the best of {verified} verified pairs has {most} inliers, a first pair needs {need}"
+    shown = ", ".join(f"{n} {k}" for k, n in sorted(configs.items()))
+    return (f"no baseline: {verified} verified pairs ({shown}, best {most} inliers), but every one is planar, a pure "
+            "rotation or too narrow to triangulate")
 
 
 def _write_models(mapping, output: str, plot: bool) -> list[str]:
@@ -234,4 +306,5 @@ def _report(result, args, options) -> dict:
         "match_graph": result.match_statistics,
         "seconds": result.seconds,
         "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
+        "peak_rss_mb": result.peak_rss_mb,
     }
