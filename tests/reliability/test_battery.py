@@ -162,6 +162,16 @@ def factorize_output_is_file(tmp):
     )
 
 
+def factorize_npy_header_bomb(tmp):
+    import numpy.lib.format as npy_format
+
+    path = tmp / "tracks.npy"
+    with open(path, "wb") as fh:  # a header declaring 80 GB, then 64 bytes
+        npy_format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False, "shape": (100_000, 100_000)})
+        fh.write(b"\0" * 64)
+    return ["factorize", path, "-o", tmp / "OUT"], str(path)
+
+
 def align_coincident_points(tmp):
     np.save(tmp / "model.npy", np.ones((500, 3)))
     np.save(tmp / "ref.npy", np.random.default_rng(0).normal(size=(500, 3)))
@@ -202,6 +212,7 @@ CASES = {
     "sfm: match names image 9 of 2": (sfm_match_image_beyond, EXIT_BAD_INPUT),
     "sfm: match at (-1e9, 1e9)": (sfm_match_outside_image, EXIT_BAD_INPUT),
     "factorize: -o a file": (factorize_output_is_file, EXIT_BAD_INPUT),
+    "factorize: .npy header declaring 80 GB": (factorize_npy_header_bomb, EXIT_BAD_INPUT),
     "align: ICP of 500 coincident points": (align_coincident_points, EXIT_BAD_INPUT),
     "align: -o X --report X": (align_same_output_twice, EXIT_BAD_INPUT),
     "calibrate: -o X --report X": (calibrate_same_output_twice, EXIT_BAD_INPUT),
@@ -313,6 +324,18 @@ def test_ctrl_c_exits_130(monkeypatch):
     monkeypatch.setattr(bal, "read_bal", interrupted)
     code, _, err = run_cli("ba", DUBROVNIK)
     assert code == 130 and "interrupted" in err
+
+
+def test_mat_variables_are_sized_before_they_are_inflated(tmp_path, monkeypatch):
+    import scipy.io
+
+    monkeypatch.setenv("RAYBUNDLE_MAX_DECOMPRESSED_MB", "1")  # so that a small file shows the ceiling
+    path = tmp_path / "tracks.mat"
+    scipy.io.savemat(path, {"Xs": np.zeros((400, 400)), "Ys": np.zeros((400, 400))}, do_compression=True)
+    assert path.stat().st_size < 20_000  # 2.6 MB of zeros, compressed
+    code, _, err = run_cli("factorize", path, "-o", tmp_path / "OUT")
+    assert code == EXIT_BAD_INPUT and f"{path}: Xs declares shape (400, 400), more than the 1 MiB allowed" in err
+    assert not (tmp_path / "OUT" / "motion.json").exists()
 
 
 def test_no_initial_pair_says_why_with_counts(tmp_path):

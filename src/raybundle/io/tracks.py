@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
-from raybundle.io._text import is_float
+from raybundle.io._text import is_float, max_decompressed_bytes
 
 
 @dataclass
@@ -68,7 +68,16 @@ def _read_mat(path: Path) -> np.ndarray:
     import scipy.io
 
     try:
+        # The variable headers first: a compressed variable may declare (and inflate to) far more than the file.
+        shapes = {name: shape for name, shape, _ in scipy.io.whosmat(path)}
+        for name in ("Xs", "Ys"):
+            if name in shapes and 8.0 * np.prod(shapes[name], dtype=np.float64) > max_decompressed_bytes():
+                raise InputError(path, f"{name} declares shape {shapes[name]}, more than the "
+                                       f"{max_decompressed_bytes() / 2**20:.0f} MiB allowed "
+                                       "(RAYBUNDLE_MAX_DECOMPRESSED_MB)")
         data = scipy.io.loadmat(path, variable_names=["Xs", "Ys"])
+    except InputError:
+        raise
     except NotImplementedError as exc:  # scipy's message for v7.3 files
         raise InputError(path, "MATLAB v7.3 (HDF5) files are not supported; save with -v7") from exc
     except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, EOFError) as exc:
@@ -84,7 +93,8 @@ def _read_mat(path: Path) -> np.ndarray:
 
 def _read_npy(path: Path) -> np.ndarray:
     try:
-        arr = np.load(path, allow_pickle=False)
+        # Memory-mapped first, so that a header declaring more data than the file holds fails before allocating.
+        arr = np.array(np.load(path, mmap_mode="r", allow_pickle=False))
     except (ValueError, OSError, EOFError) as exc:
         raise InputError(path, f"not a readable .npy array ({exc})") from exc
     arr = _numeric(path, arr, "the array")
