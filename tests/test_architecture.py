@@ -22,7 +22,8 @@ SRC = Path(raybundle.__file__).resolve().parent
 # Each unit may import only units of lower layers (and itself). Read top to bottom: what a newcomer meets first sits
 # at the bottom of the stack.
 LAYERS = [
-    {"errors", "_validation", "_threads", "_version", "_jit", "_lazy"},  # checks, errors, threads, version, jit
+    # checks, errors, threads, version, jit, lazy namespaces, resource use
+    {"errors", "_validation", "_threads", "_version", "_jit", "_lazy", "_resources"},
     {"camera", "robust"},  # camera models and the Camera; RANSAC and robust losses
     {"geometry"},  # rotations, Rigid3 / Sim3 and the minimal / robust estimators
     {"scene"},  # the plain data: Keypoints, Tracks, Observations, BundleProblem, Reconstruction

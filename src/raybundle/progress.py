@@ -13,7 +13,7 @@ from typing import TextIO
 
 from tqdm import tqdm
 
-__all__ = ["Progress", "peak_rss_mb"]
+__all__ = ["Progress"]
 
 
 class Progress:
@@ -66,15 +66,3 @@ class Progress:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-def peak_rss_mb() -> dict[str, float | None]:
-    """Peak resident memory so far, in MiB: ``process`` (this process) and ``workers`` (the largest of its finished
-    child processes, the feature and matching workers). None where the platform has no ``resource`` module."""
-    try:
-        import resource
-    except ImportError:  # Windows
-        return {"process": None, "workers": None}
-    # ru_maxrss is in KiB on Linux and in bytes on macOS.
-    unit = 1.0 / 1024 if sys.platform != "darwin" else 1.0 / 2**20
-    return {"process": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * unit, 1),
-            "workers": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * unit, 1)}

@@ -74,6 +74,7 @@ def run_ba(args) -> int:
     import numba
     import numpy as np
 
+    from raybundle._resources import peak_rss_mb
     from raybundle._warmup import bundle_adjustment_kernels, load_in_background
     from raybundle.errors import InputError
     from raybundle.io.bal import read_bal, write_bal
@@ -81,7 +82,6 @@ def run_ba(args) -> int:
     from raybundle.optim.bundle import bundle_adjust
     from raybundle.optim.options import SolverOptions
     from raybundle.optim.summary import TABLE_HEADER, Termination, format_iteration
-    from raybundle.progress import peak_rss_mb
     from raybundle.robust.loss import Loss
 
     try:

@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raybundle._resources import peak_rss_mb
 from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import InputError
 from raybundle.features.detect import FeatureOptions
-from raybundle.progress import peak_rss_mb
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
