@@ -51,9 +51,9 @@ def _behind(problem) -> None:
 
 def ba_bomb(tmp):
     path = tmp / "bomb.txt.bz2"
-    comp = bz2.BZ2Compressor(9)
-    data = [comp.compress(b"3 7 19\n")] + [comp.compress(b"0 " * 2**20) for _ in range(64)]  # 128 MiB inflated
-    path.write_bytes(b"".join(data) + comp.flush())
+    # bz2 streams may be concatenated: one stream with the header, then one 1 MiB stream of zeros 127 times over.
+    zeros = bz2.compress(b"0 " * 2**19)
+    path.write_bytes(bz2.compress(b"3 7 19\n" + b"0 " * 2**19) + zeros * 127)  # 128 MiB inflated
     return ["ba", path, "-o", tmp / "out.txt", "--report", tmp / "report.json"], str(path)
 
 
@@ -194,7 +194,7 @@ def calibrate_same_output_twice(tmp):
 
 
 CASES = {
-    "ba: bz2 bomb (128 MiB from a few KB)": (ba_bomb, EXIT_BAD_INPUT),
+    "ba: bz2 bomb (128 MiB from 10 KB)": (ba_bomb, EXIT_BAD_INPUT),
     "ba: 0 0 0 problem": (ba_empty, EXIT_BAD_INPUT),
     "ba: every point behind its cameras": (ba_all_behind, EXIT_BAD_INPUT),
     "ba: a point at 1e300": (ba_point_at_1e300, EXIT_BAD_INPUT),
