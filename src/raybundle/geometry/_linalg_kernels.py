@@ -22,8 +22,15 @@ def jacobi_svd(A):
     """One-sided Jacobi SVD of A (n, m), n ≥ m: singular values s (m,) in descending order and V (m, m) with the right
     singular vectors as columns, and W = A·V (n, m), whose column j is s_j times the left singular vector."""
     n, m = A.shape
-    W = A.copy()
-    V = np.eye(m)
+    # Copies, the identity and the final permutation are explicit loops: numba compiles them several times faster
+    # than A.copy(), np.eye, np.argsort and fancy indexing, and this kernel is compiled on every fresh install.
+    W = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            W[i, j] = A[i, j]
+    V = np.zeros((m, m))
+    for j in range(m):
+        V[j, j] = 1.0
     for _ in range(60):
         rotated = False
         for p in range(m - 1):
@@ -63,8 +70,24 @@ def jacobi_svd(A):
         for i in range(n):
             acc += W[i, j] * W[i, j]
         norms[j] = math.sqrt(acc)
-    order = np.argsort(-norms)
-    return norms[order], np.ascontiguousarray(V[:, order]), np.ascontiguousarray(W[:, order])
+    order = np.empty(m, dtype=np.int64)  # descending norms; insertion sort keeps ties in column order
+    for j in range(m):
+        k = j
+        while k > 0 and norms[order[k - 1]] < norms[j]:
+            order[k] = order[k - 1]
+            k -= 1
+        order[k] = j
+    s_sorted = np.empty(m)
+    V_sorted = np.empty((m, m))
+    W_sorted = np.empty((n, m))
+    for j in range(m):
+        o = order[j]
+        s_sorted[j] = norms[o]
+        for i in range(m):
+            V_sorted[i, j] = V[i, o]
+        for i in range(n):
+            W_sorted[i, j] = W[i, o]
+    return s_sorted, V_sorted, W_sorted
 
 
 @nb.njit(cache=True)
