@@ -65,4 +65,3 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
