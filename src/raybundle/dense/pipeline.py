@@ -73,15 +73,24 @@ class DenseResult:
                 "pictures": self.pictures}
 
 
-def _undistorted(ws: Workspace) -> bool:
-    """Whether the workspace holds a model and every one of its images."""
+def _undistorted(ws: Workspace, reconstruction: Reconstruction) -> bool:
+    """Whether the workspace holds the undistorted images of ``reconstruction``: a model with the same images and
+    poses, and every one of its image files."""
     try:
         detect_model_format(ws.sparse_dir)
         rec = read_model(ws.sparse_dir)
     except InputError:
         return False
-    return bool(rec.images) and all(os.path.isfile(ws.image_path(rec.images[i].name))
-                                    for i in rec.registered_image_ids())
+    names = {reconstruction.images[i].name: reconstruction.images[i] for i in reconstruction.registered_image_ids()}
+    for iid in rec.registered_image_ids():
+        img = rec.images[iid]
+        theirs = names.get(img.name)
+        if theirs is None or not np.allclose(img.cam_from_world.matrix(), theirs.cam_from_world.matrix(),
+                                             atol=1e-9):
+            return False
+        if not os.path.isfile(ws.image_path(img.name)):
+            return False
+    return bool(rec.images)
 
 
 def reconstruct_dense(reconstruction: Reconstruction, images_dir: str | os.PathLike, output_dir: str | os.PathLike,
@@ -103,9 +112,15 @@ def reconstruct_dense(reconstruction: Reconstruction, images_dir: str | os.PathL
     seconds = {}
     skipped: dict[str, str] = {}
     t0 = time.perf_counter()
-    if _undistorted(ws):
+    if _undistorted(ws, reconstruction):
         log.info("resuming: %s already holds the undistorted images", ws.root)
     else:
+        if os.path.isdir(ws.stereo_dir):
+            # Maps of another model (a new SfM run into the same folder) must not be resumed from.
+            import shutil
+
+            log.warning("%s holds the maps of another model; computing them again", ws.root)
+            shutil.rmtree(ws.stereo_dir)
         summary = undistort(reconstruction, images_dir, ws.root, options.undistort)
         skipped = summary.skipped
     seconds["undistortion"] = time.perf_counter() - t0
@@ -144,5 +159,3 @@ def _pictures(ws: Workspace, depth: PatchMatchSummary, options: MvsOptions) -> l
     return written
 
 
-def _finite(value):
-    return value if np.isfinite(value) else None
