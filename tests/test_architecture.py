@@ -30,7 +30,8 @@ LAYERS = [
     {"features", "calibration", "synthetic"},
     {"sfm", "_warmup"},  # _warmup compiles the kernels of every layer (it names them, imports them by string)
     {"dense", "mesh", "nerf"},  # the stages that stand on a sparse model: MVS, surfaces, radiance fields
-    {"report", "viewer"},  # read what every stage wrote
+    {"report"},  # reads what every stage wrote (report.run) and draws it
+    {"viewer"},  # the live viewer: reads a run folder through report.run
     {"cli"},
 ]
 LAYER_OF = {unit: k for k, layer in enumerate(LAYERS) for unit in layer}

@@ -24,27 +24,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run_factorize)
 
 
-def _write_views(path: str, points, title: str) -> None:
-    """PNG of points (N, 3) seen from the front (frame 0's view), the top and the side."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from raybundle.io.atomic import atomic_write
-
-    fig = Figure(figsize=(12, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    # Axes follow the camera convention of frame 0: x right, y down, z forward (depth up to a reflection).
-    for k, (name, a, b) in enumerate((("front (x, y)", 0, 1), ("top (x, z)", 0, 2), ("side (z, y)", 2, 1))):
-        ax = fig.add_subplot(1, 3, k + 1)
-        ax.scatter(points[:, a], points[:, b], s=4, c=points[:, 2], cmap="viridis")
-        ax.set(title=name, xlabel="xyz"[a], ylabel="xyz"[b], aspect="equal")
-        if b == 1:
-            ax.invert_yaxis()
-    fig.suptitle(title)
-    with atomic_write(path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=100)
-
-
 def run_factorize(args) -> int:
     import numpy as np
 
@@ -53,6 +32,7 @@ def run_factorize(args) -> int:
     from raybundle.io.atomic import atomic_write
     from raybundle.io.ply import write_ply
     from raybundle.io.tracks import read_tracks
+    from raybundle.report.figures import plot_point_views
 
     out = args.output
     if os.path.exists(out) and not os.path.isdir(out):
@@ -96,7 +76,7 @@ def run_factorize(args) -> int:
         write_ply(os.path.join(out, "shape.ply"), res.shape)
         with atomic_write(os.path.join(out, "motion.json")) as fh:
             json.dump(report, fh, indent=2)
-        _write_views(os.path.join(out, "shape.png"), res.shape,
+        plot_point_views(os.path.join(out, "shape.png"), res.shape,
                      f"{os.path.basename(args.tracks)}: {res.num_points} points, {res.num_frames} frames, "
                      f"residual RMS {res.residual_rms_px:.3f} px")
     except OSError as exc:

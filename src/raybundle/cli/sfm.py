@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sfm", help="incremental structure from motion on a folder of images",
                        description="Recover cameras and a sparse 3D model from a folder of photographs. Writes "
                                    "OUTPUT/sparse/N/ (COLMAP binary and text), OUTPUT/points.ply, "
-                                   "OUTPUT/reconstruction.png and OUTPUT/report.json.")
+                                   "OUTPUT/reconstruction.png, OUTPUT/report.json and OUTPUT/report.html.")
     p.add_argument("images", help="folder of images (.jpg, .png, ...)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--camera-model", default=None,
@@ -64,6 +64,7 @@ def add_parser(sub) -> None:
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
+    p.add_argument("--no-report", action="store_true", help="do not write report.html (see raybundle report)")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run_sfm)
@@ -154,15 +155,32 @@ def run_sfm(args) -> int:
         write_json(os.path.join(args.output, "report.json"), report)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    html = None if args.no_report else _write_html_report(args.output, say)
     best = report["models"][0]
     say(f"model: {best['registered_images']}/{len(result.image_paths)} images, {best['points']} points, "
         f"{best['observations']} observations, mean track length {best['mean_track_length']:.2f}, mean "
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
-    for path in [*written, os.path.join(args.output, "report.json")]:
+    for path in [*written, os.path.join(args.output, "report.json"), *([html] if html else [])]:
         say(f"wrote {path}")
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK
+
+
+def _write_html_report(output: str, say) -> str | None:
+    """OUTPUT/report.html; a failure here costs the run nothing but the report (it is said, not raised)."""
+    from raybundle.report import write_report
+
+    path = os.path.join(output, "report.html")
+    try:
+        write_report(output, path)
+    except ImportError as exc:  # the [report] extra (plotly) is not installed
+        say(f"report.html not written: {exc} (pip install 'raybundle[report]')")
+        return None
+    except (OSError, ValueError) as exc:
+        say(f"report.html not written: {exc}")
+        return None
+    return path
 
 
 def _write_models(mapping, output: str, plot: bool) -> list[str]:
@@ -171,7 +189,7 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
 
     from raybundle.io.colmap import write_model
     from raybundle.io.ply import camera_frustum_wireframe, write_ply
-    from raybundle.sfm.plot import plot_reconstruction
+    from raybundle.report.figures import plot_reconstruction
 
     written = []
     for k, rec in enumerate(mapping.models):
@@ -206,11 +224,25 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
     return written
 
 
+def _bundle_record(summary) -> dict:
+    """A global adjustment in report.json: its size, costs and the cost at each iteration (for the report's
+    convergence plot)."""
+    return {"num_images": summary.num_images, "num_points": summary.num_points,
+            "num_observations": summary.num_observations, "initial_cost": summary.initial_cost,
+            "final_cost": summary.final_cost, "termination": summary.termination.value,
+            "seconds": summary.total_seconds,
+            "history": [[r.iteration, r.cost, r.elapsed_seconds] for r in summary.iterations]}
+
+
 def _report(result, args, options) -> dict:
     import dataclasses
 
+    names = [os.path.basename(p) for p in result.image_paths]
+    mapping = result.mapping
     models = []
-    for rec in result.mapping.models:
+    for k, rec in enumerate(mapping.models):
+        order = mapping.registration_order[k] if k < len(mapping.registration_order) else []
+        adjustments = mapping.global_adjustments[k] if k < len(mapping.global_adjustments) else []
         models.append({
             "registered_images": rec.num_registered_images,
             "images": [rec.images[i].name for i in rec.registered_image_ids()],
@@ -220,13 +252,17 @@ def _report(result, args, options) -> dict:
             "mean_reprojection_error_px": rec.mean_reprojection_error,
             "cameras": {str(c): {"model": cam.model, "params": cam.params.tolist(), "width": cam.width,
                                  "height": cam.height} for c, cam in rec.cameras.items()},
+            "registration_order": [names[i] for i in order],
+            "global_bundle_adjustments": [_bundle_record(s) for s in adjustments],
         })
-    names = [os.path.basename(p) for p in result.image_paths]
     return {
         "images_dir": args.images,
+        "images_dir_absolute": os.path.abspath(args.images),
         "preset": args.preset,
         "feature_options": dataclasses.asdict(options.feature_options()),
         "num_images": len(result.image_paths),
+        "image_names": names,
+        "num_keypoints": list(result.num_keypoints),
         "failed_images": result.failed_images,
         "unregistered_images": [names[i] for i in result.mapping.unregistered],
         "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},

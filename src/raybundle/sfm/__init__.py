@@ -17,7 +17,6 @@ from raybundle.sfm.pipeline import (
     reconstruct_from_matches,
     reconstruct_images,
 )
-from raybundle.sfm.plot import plot_reconstruction
 from raybundle.sfm.state import MapperImage
 from raybundle.sfm.tracks import build_tracks
 
@@ -31,7 +30,6 @@ __all__ = [
     "camera_from_calibration",
     "camera_from_prior",
     "incremental_mapping",
-    "plot_reconstruction",
     "reconstruct_from_matches",
     "reconstruct_images",
     "reconstruction_from_bundle_problem",

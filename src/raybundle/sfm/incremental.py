@@ -29,6 +29,7 @@ from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.two_view import TwoViewConfiguration
+from raybundle.optim.summary import BundleSummary
 from raybundle.scene.reconstruction import Reconstruction
 from raybundle.scene.tracks import Tracks
 from raybundle.sfm.adjust import adjust, neighbours
@@ -47,8 +48,9 @@ log = logging.getLogger(__name__)
 @dataclass
 class MappingSummary:
     """What ``incremental_mapping`` did: the models (largest first), the tracks, per-model registration order,
-    images that could not be registered with the reason for each (input index -> reason in words), and seconds
-    per step."""
+    images that could not be registered with the reason for each (input index -> reason in words), seconds
+    per step, and each model's global bundle adjustments (``BundleSummary`` list per model, in the order they
+    ran)."""
 
     models: list[Reconstruction]
     tracks: Tracks
@@ -56,6 +58,7 @@ class MappingSummary:
     unregistered: list[int]
     seconds: dict[str, float] = field(default_factory=dict)
     unregistered_reasons: dict[int, str] = field(default_factory=dict)
+    global_adjustments: list[list[BundleSummary]] = field(default_factory=list)
 
     @property
     def best(self) -> Reconstruction | None:
@@ -160,7 +163,7 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
     unregistered = [i for i in range(len(images)) if i not in registered]
     reasons = _reasons(unregistered, len(images), matches, registered, run.attempts, too_small)
     return MappingSummary([m.state.rec for m in models], tracks, [m.order for m in models], unregistered,
-                          run.clock.seconds, reasons)
+                          run.clock.seconds, reasons, [m.state.global_adjustments for m in models])
 
 
 def _grow_best(pairs, reachable: int, cameras, images, tracks, run: _Run):
@@ -392,8 +395,10 @@ def _refine_principal_points(state: MapperState, run: _Run) -> None:
         start = time.perf_counter()
         saved = _Snapshot(rec)
         sse_held = float(np.sum(rec.reprojection_errors() ** 2))
-        adjust(state, options, None, refine_intrinsics=True, max_iterations=options.global_ba_max_iterations,
-               principal_point_cameras=frozenset(cameras))
+        summary = adjust(state, options, None, refine_intrinsics=True,
+                         max_iterations=options.global_ba_max_iterations, principal_point_cameras=frozenset(cameras))
+        if summary is not None:
+            state.global_adjustments.append(summary)
         run.clock.add("global BA", start)
         moved = {}
         for cid in cameras:
@@ -448,7 +453,10 @@ class _Snapshot:
 
 def _adjust_all_and_filter(state: MapperState, options: MapperOptions, refine_intrinsics: bool, clock: _Clock):
     start = time.perf_counter()
-    adjust(state, options, None, refine_intrinsics=refine_intrinsics, max_iterations=options.global_ba_max_iterations)
+    summary = adjust(state, options, None, refine_intrinsics=refine_intrinsics,
+                     max_iterations=options.global_ba_max_iterations)
+    if summary is not None:
+        state.global_adjustments.append(summary)
     clock.add("global BA", start)
     start = time.perf_counter()
     filter_points(state, options)

@@ -136,14 +136,21 @@ def preset_options(name: str, **overrides) -> SfmOptions:
 @dataclass
 class SfmResult:
     """What the pipeline produced: the mapping summary (models, best first), the image paths in input order (index
-    i is image id i + 1 of every model), images that could not be read, match-graph statistics and seconds per
-    stage."""
+    i is image id i + 1 of every model), images that could not be read, match-graph statistics (with "pairs":
+    [i, j, verified inliers] per verified pair, input indices), seconds per stage and the keypoints of each
+    image (input order)."""
 
     mapping: MappingSummary
     image_paths: list[str]
     failed_images: dict[str, str]
     match_statistics: dict
     seconds: dict[str, float]
+    num_keypoints: list[int] = field(default_factory=list)
+
+
+def _pair_inliers(pairs) -> list[list[int]]:
+    """[i, j, inliers] of each verified pair: the report's match-graph heat map."""
+    return [[int(i), int(j), int(vp.num_inliers)] for (i, j), vp in pairs.items()]
 
 
 def camera_from_prior(model: str, focal: float, width: int, height: int) -> Camera:
@@ -278,7 +285,9 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     configs = {p: vp.configuration for p, vp in graph.pairs.items()}
     result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
                   _calibrated_poses(graph.pairs, options))
-    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds)
+    return SfmResult(result, features.paths, dict(features.failed),
+                     {**stats.to_dict(), "pairs": _pair_inliers(graph.pairs)}, seconds,
+                     [len(im.keypoints.xy) for im in features.images])
 
 
 def _calibrated_poses(pairs, options: SfmOptions) -> dict:
@@ -376,5 +385,5 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
                    {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say,
                    _calibrated_poses(good, options))
     stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
-             "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()]}
-    return SfmResult(mapping, list(image_paths), {}, stats, seconds)
+             "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()], "pairs": _pair_inliers(good)}
+    return SfmResult(mapping, list(image_paths), {}, stats, seconds, [len(xy) for xy in keypoints])

@@ -41,6 +41,8 @@ class MapperState:
         # Registered members a track had when its triangulation last failed (−1: never tried).
         self.tried_with = np.full(tracks.num_tracks, -1, dtype=np.int64)
         self.point_tracks: dict[int, list[int]] = {}
+        # The summary of every global adjustment, in order: the report draws the convergence from them.
+        self.global_adjustments: list = []
 
     def registered(self) -> list[int]:
         """Input indices of the registered images."""

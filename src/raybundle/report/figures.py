@@ -1,4 +1,10 @@
-"""A picture of a sparse model: cameras and points from above and from an oblique viewpoint (matplotlib, Agg)."""
+"""The static figures (PNG) of the command line, in one place: the picture of a sparse model (``raybundle sfm``'s
+reconstruction.png) and the three views of a factorized shape (``raybundle factorize``'s shape.png).
+
+Each builds a ``matplotlib.figure.Figure`` on its own Agg canvas: no ``pyplot``, no ``matplotlib.use`` and no
+figure left registered, so a caller's matplotlib session (backend, rcParams, open figures) is untouched. The
+interactive figures of the HTML report are in ``raybundle.report.plots``.
+"""
 
 from __future__ import annotations
 
@@ -17,14 +23,25 @@ def _robust_extent(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str = "") -> None:
-    """Write a PNG with a top view (x–z, the ground plane of a y-down camera) and an oblique 3D view."""
-    # A Figure with its own Agg canvas, not pyplot: no global backend switch and no figure left registered.
+def _new_figure(figsize: tuple[float, float], **kwargs):
+    """A Figure with its own Agg canvas, not pyplot: no global backend switch and no figure left registered."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    fig = Figure(figsize=figsize, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save_png(fig, path: str | os.PathLike, dpi: int) -> None:
     from raybundle.io.atomic import atomic_write
 
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+
+
+def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str = "") -> None:
+    """Write a PNG with a top view (x–z, the ground plane of a y-down camera) and an oblique 3D view."""
     ids = rec.registered_image_ids()
     X = np.stack([p.xyz for p in rec.points.values()]) if rec.points else np.zeros((0, 3))
     colors = np.stack([p.color for p in rec.points.values()]) / 255.0 if rec.points else np.zeros((0, 3))
@@ -38,8 +55,7 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
     arrow = 0.08 * float(np.max(hi - lo))
     keep = np.all((X >= lo) & (X <= hi), axis=1) if len(X) else np.zeros(0, bool)
 
-    fig = Figure(figsize=(12, 5.5))
-    FigureCanvasAgg(fig)
+    fig = _new_figure((12, 5.5))
     top = fig.add_subplot(1, 2, 1)
     top.scatter(X[keep, 0], X[keep, 2], s=1.5, c=colors[keep], linewidths=0)
     top.scatter(centers[:, 0], centers[:, 2], s=25, c="crimson", marker="^", label="cameras")
@@ -67,5 +83,19 @@ def plot_reconstruction(rec: Reconstruction, path: str | os.PathLike, title: str
     oblique.set_title("oblique view")
     fig.suptitle(title or f"{len(ids)} cameras, {len(X)} points")
     fig.tight_layout()
-    with atomic_write(path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=110)
+    _save_png(fig, path, dpi=110)
+
+
+def plot_point_views(path: str | os.PathLike, points: np.ndarray, title: str = "") -> None:
+    """Write a PNG of points (N, 3) seen from the front (x, y), the top (x, z) and the side (z, y), coloured by z.
+
+    The axes follow the camera convention of the first frame: x right, y down, z forward."""
+    fig = _new_figure((12, 4.2), layout="constrained")
+    for k, (name, a, b) in enumerate((("front (x, y)", 0, 1), ("top (x, z)", 0, 2), ("side (z, y)", 2, 1))):
+        ax = fig.add_subplot(1, 3, k + 1)
+        ax.scatter(points[:, a], points[:, b], s=4, c=points[:, 2], cmap="viridis")
+        ax.set(title=name, xlabel="xyz"[a], ylabel="xyz"[b], aspect="equal")
+        if b == 1:
+            ax.invert_yaxis()
+    fig.suptitle(title)
+    _save_png(fig, path, dpi=100)

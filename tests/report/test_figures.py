@@ -1,4 +1,4 @@
-"""The reconstruction picture: a PNG written atomically, without matplotlib warnings."""
+"""The static figures: PNGs written atomically, without matplotlib warnings or global state."""
 
 import os
 import subprocess
@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 import raybundle
+from raybundle.report.figures import plot_reconstruction
 from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
-from raybundle.sfm.plot import plot_reconstruction
 from raybundle.synthetic.bundle import make_problem
 
 
@@ -36,7 +36,7 @@ def test_leaves_matplotlibs_global_state_alone(tmp_path):
     code = ("import sys, matplotlib\n"
             "backend = dict.__getitem__(matplotlib.rcParams, 'backend')\n"
             "from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem\n"
-            "from raybundle.sfm.plot import plot_reconstruction\n"
+            "from raybundle.report.figures import plot_reconstruction\n"
             "from raybundle.synthetic.bundle import make_problem\n"
             "scene = make_problem(num_cameras=3, num_points=30, seed=4)\n"
             "rec = reconstruction_from_bundle_problem(scene.ground_truth)\n"
