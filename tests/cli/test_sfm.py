@@ -38,6 +38,19 @@ def test_writes_the_model_the_ply_the_picture_and_the_report(unityhall_run):
                                                             407.192550839899, 313.308715048366])  # held fixed
     for stage in ("features", "matching", "mapping"):
         assert report["seconds"][stage] > 0
+    # What the HTML report draws: it is written beside report.json.
+    assert (out / "report.html").stat().st_size > 1_000_000
+    assert sorted(report["image_names"]) == sorted(best["images"]) == sorted(best["registration_order"])
+    assert len(report["num_keypoints"]) == 5 and min(report["num_keypoints"]) > 500
+    graph = report["match_graph"]
+    assert len(graph["pairs"]) == graph["num_pairs_verified"]
+    assert max(n for _, _, n in graph["pairs"]) == graph["inliers"]["max"]
+    assert all(0 <= i < j < 5 for i, j, _ in graph["pairs"])
+    adjustments = best["global_bundle_adjustments"]
+    assert adjustments and adjustments[-1]["num_images"] == 5
+    for adj in adjustments:
+        costs = [c for _, c, _ in adj["history"]]
+        assert costs[0] == pytest.approx(adj["initial_cost"]) and min(costs) == pytest.approx(adj["final_cost"])
 
 
 def test_pycolmap_reads_the_model_and_agrees(unityhall_run):
@@ -70,9 +83,10 @@ def test_second_run_reuses_the_cached_features(unityhall_run, capsys):
     _, out = unityhall_run
     again = out.parent / "again"
     code = main(["sfm", str(SAMPLE), "-o", str(again), "--calibration", str(SAMPLE / "calibration.txt"),
-                 "--workspace", str(out / "workspace"), "--no-plot"])
+                 "--workspace", str(out / "workspace"), "--no-plot", "--no-report"])
     assert code == EXIT_OK
     assert "(5 from the cache)" in capsys.readouterr().out
+    assert (again / "report.json").is_file() and not (again / "report.html").exists()
 
 
 def test_corrupt_image_is_reported_and_skipped(tmp_path, capsys):

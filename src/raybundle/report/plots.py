@@ -122,7 +122,8 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
                      **_xyz(dpts), "hoverinfo": "skip",
                      "marker": {"size": 1.2, "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}})
     if len(points):
-        marker = {"size": 1.6, "color": rgb_block(colors) if colors is not None else "#d0d0d0"}
+        # Larger dots for sparser clouds, so that a few thousand points still read as a shape.
+        marker = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5, "color": rgb_block(colors) if colors is not None else "#d0d0d0"}
         data.append({"type": "scatter3d", "mode": "markers", "name": f"sparse points ({len(points):,} shown)",
                      **_xyz(points), "marker": marker, "hoverinfo": "skip"})
     if poses:
@@ -152,7 +153,7 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
             out = centers[0] - mid
         out = out / max(np.linalg.norm(out), 1e-12)
         up = scene_up(poses)
-        eye = 1.6 * out + 0.8 * up
+        eye = 1.4 * out + 0.7 * up  # in plotly's units of the data box: the whole ring of cameras in view
         camera["eye"] = dict(zip("xyz", eye.tolist(), strict=True))
     layout = {"paper_bgcolor": SCENE_BACKGROUND, "margin": {"l": 0, "r": 0, "t": 0, "b": 0}, "height": 620,
               "scene": {"xaxis": axis, "yaxis": axis, "zaxis": axis, "aspectmode": "data",

@@ -1,0 +1,224 @@
+"""The HTML report: its size and the time to write it and to open it in a browser, against plotly's own
+``write_html`` of the same points.
+
+Runs (each measurement beside the load average, since the machine is shared):
+- a synthetic 47-camera reconstruction at 50k, 100k and 200k points (the 47-image set of the issue is not shared:
+  this has its camera count and the 200k-point limit), written as a bare sparse/0 model;
+- the committed templeSparseRing run (tests/data/report_templeSparseRing, 16 images with thumbnails).
+For each: ``raybundle report`` in a fresh process (what a user waits for), the HTML's size, and the time until
+headless Chromium has drawn every figure (the page's ``data-ready`` mark, from navigation start), the median of
+three loads. The peer is ``plotly.graph_objects.Figure.write_html`` (plotly.js inline) of the same points and
+frusta as one Scatter3d figure: the usual way to make such a page.
+
+    python benchmarks/report.py [--quick] [--render-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common
+
+NAME = "report"
+RESULTS = _common.REPO / "benchmarks" / "results"
+TEMPLE_RUN = _common.REPO / "tests" / "data" / "report_templeSparseRing"
+TEMPLE_IMAGES = _common.REPO / "tests" / "data" / "middlebury_templeSparseRing"
+MAX_MB, MAX_OPEN_S = 15.0, 3.0
+
+
+def _env() -> dict:
+    src = str(_common.REPO / "src")
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+
+
+def synthetic_run(folder: Path, num_points: int) -> None:
+    """A bare model of 47 cameras on a ring and ``num_points`` points seen by two cameras each."""
+    from raybundle.io.colmap import write_model
+    from raybundle.sfm.bundle_problem import reconstruction_from_bundle_problem
+    from raybundle.synthetic.bundle import make_problem
+
+    scene = make_problem(num_cameras=47, num_points=num_points, seed=3, min_track=2, max_track=2,
+                         camera_model="SIMPLE_RADIAL", shared_intrinsics=True)
+    write_model(reconstruction_from_bundle_problem(scene.ground_truth), folder / "sparse" / "0")
+
+
+def _cli_report(run: Path, html: Path) -> float:
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "raybundle.cli", "report", str(run), "-o", str(html), "--quiet"],
+                          env=_env(), capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - start
+    if proc.returncode:
+        raise SystemExit(f"raybundle report {run} failed: {proc.stderr}")
+    return seconds
+
+
+def plotly_peer(run: Path, html: Path) -> float:
+    """plotly's write_html of the same sparse points (in their colours) and camera frusta."""
+    import numpy as np
+    import plotly.graph_objects as go
+
+    from raybundle.io.colmap import read_model
+    from raybundle.report.plots import frusta_segments, frustum_size
+
+    start = time.perf_counter()
+    rec = read_model(run / "sparse" / "0")
+    pts = np.array([p.xyz for p in rec.points.values()])
+    col = np.array([p.color for p in rec.points.values()])
+    ids = rec.registered_image_ids()
+    poses = [rec.images[i].cam_from_world for i in ids]
+    centers = np.array([p.inverse().translation for p in poses])
+    seg, _ = frusta_segments([rec.cameras[rec.images[i].camera_id] for i in ids], poses, frustum_size(pts, centers))
+    fig = go.Figure([go.Scatter3d(x=pts[:, 0], y=pts[:, 1], z=pts[:, 2], mode="markers",
+                                  marker={"size": 1.6, "color": [f"rgb({r},{g},{b})" for r, g, b in col]}),
+                     go.Scatter3d(x=seg[:, 0], y=seg[:, 1], z=seg[:, 2], mode="lines")])
+    fig.write_html(str(html), include_plotlyjs=True, full_html=True,
+                   post_script="document.body.setAttribute('data-ready', String(performance.now()));")
+    return time.perf_counter() - start
+
+
+def _driver():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = shutil.which("chromium") or "chromium"
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1400,1000",
+                "--enable-unsafe-swiftshader", "--use-angle=swiftshader"):
+        options.add_argument(arg)
+    return webdriver.Chrome(service=Service(shutil.which("chromedriver") or "chromedriver"), options=options)
+
+
+def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
+    """Seconds from navigation start until every figure is drawn, each load with the load average at its end."""
+    out = []
+    for _ in range(repeats):
+        driver.get("about:blank")
+        driver.get(html.as_uri())
+        deadline = time.monotonic() + 300
+        ready = None
+        while time.monotonic() < deadline and not ready:
+            ready = driver.execute_script("return document.body && document.body.getAttribute('data-ready')")
+            time.sleep(0.05)
+        out.append({"seconds": float(ready) / 1000 if ready else None, "load": os.getloadavg()[0]})
+    return out
+
+
+def measure(quick: bool) -> dict:
+    sizes = [50_000, 200_000] if quick else [50_000, 100_000, 200_000]
+    repeats = 1 if quick else 3
+    rows = []
+    work = Path(tempfile.mkdtemp(prefix="rb_report_bench_"))
+    driver = _driver()
+    try:
+        cases = []
+        temple = work / "temple"
+        shutil.copytree(TEMPLE_RUN, temple)
+        text = (temple / "report.json").read_text().replace('"../middlebury_templeSparseRing"',
+                                                            json.dumps(str(TEMPLE_IMAGES)))
+        (temple / "report.json").write_text(text)
+        cases.append(("templeSparseRing run (16 images, thumbnails)", temple))
+        for n in sizes:
+            folder = work / f"synthetic_{n}"
+            load = os.getloadavg()[0]
+            start = time.perf_counter()
+            synthetic_run(folder, n)
+            print(f"synthetic {n}: built in {time.perf_counter() - start:.0f} s (load {load:.1f})", flush=True)
+            cases.append((f"synthetic 47 cameras, {n:,} points", folder))
+        for label, folder in cases:
+            html = work / f"{folder.name}.html"
+            load = os.getloadavg()[0]
+            seconds = _cli_report(folder, html)
+            opened = open_seconds(driver, html, repeats)
+            peer_html = work / f"{folder.name}_plotly.html"
+            peer_seconds = plotly_peer(folder, peer_html)
+            peer_open = open_seconds(driver, peer_html, repeats)
+            row = {"case": label, "generate_seconds": seconds, "load_generate": load,
+                   "size_mb": html.stat().st_size / 1e6, "open": opened,
+                   "peer_generate_seconds": peer_seconds, "peer_size_mb": peer_html.stat().st_size / 1e6,
+                   "peer_open": peer_open}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    finally:
+        driver.quit()
+        shutil.rmtree(work, ignore_errors=True)
+    return {"environment": _common.base_environment(["numpy", "plotly", "selenium"]), "rows": rows,
+            "quick": quick}
+
+
+def _median(samples: list[dict]) -> float | None:
+    values = [s["seconds"] for s in samples if s["seconds"] is not None]
+    return statistics.median(values) if values else None
+
+
+def render(report: dict) -> str:
+    env = report["environment"]
+    rows = report["rows"]
+    lines = ["# HTML report: size, generation and opening time", "",
+             _common.machine_line(env), f"- **Versions**: {json.dumps(env['versions'])}",
+             f"- **Commit**: {env['git_commit']}{' (dirty)' if env['git_dirty'] else ''}; {env['date']}", "",
+             "raybundle: `raybundle report RUN -o report.html` in a fresh process (wall time, start-up included). "
+             "Peer: plotly's `Figure.write_html` of the same points and frusta (in-process, so without the "
+             "start-up). Open: headless Chromium (SwiftShader WebGL, no GPU) from navigation start until every "
+             "figure is drawn, median of the loads; each with the 1-minute load average (2 cores shared by eight "
+             "agents: above 2, every timing is stretched).", "",
+             "| case | raybundle: generate (s) | size (MB) | open (s) | load | plotly write_html: generate (s) | size "
+             "(MB) | open (s) |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        load = max([r["load_generate"], *[s["load"] for s in r["open"]]])
+        lines.append(f"| {r['case']} | {_common.fmt(r['generate_seconds'], '.2f')} | {r['size_mb']:.1f} | "
+                     f"{_common.fmt(_median(r['open']), '.2f')} | {load:.1f} | "
+                     f"{_common.fmt(r['peer_generate_seconds'], '.2f')} | {r['peer_size_mb']:.1f} | "
+                     f"{_common.fmt(_median(r['peer_open']), '.2f')} |")
+    targets = _common.Targets()
+    big = next((r for r in rows if "200,000" in r["case"]), None)
+    if big:
+        targets.add(f"file ≤ {MAX_MB:g} MB at 200k points", big["size_mb"] <= MAX_MB,
+                    f"{big['size_mb']:.1f} MB (plotly write_html: {big['peer_size_mb']:.1f} MB)")
+        med = _median(big["open"])
+        loads = ", ".join(f"{s['load']:.1f}" for s in big["open"])
+        targets.add(f"opens in the browser in ≤ {MAX_OPEN_S:g} s (200k points)",
+                    None if med is None else med <= MAX_OPEN_S, f"{_common.fmt(med, '.2f')} s at load {loads}")
+    lines += ["", *_common.targets_table(targets, 300), ""]
+    growth = [r for r in rows if r["case"].startswith("synthetic")]
+    notes = []
+    if len(growth) >= 2:
+        a, b = growth[0], growth[-1]
+        per_point = (b["size_mb"] - a["size_mb"]) / max(int(b["case"].split(", ")[1].split()[0].replace(",", ""))
+                                                          - int(a["case"].split(", ")[1].split()[0].replace(",", "")),
+                                                          1)
+        notes.append(f"Size grows linearly with the points drawn: {1e6 * per_point:.1f} bytes a point (typed "
+                     "float32 positions and RGB bytes, base64) on top of plotly.js (4.8 MB); plotly's own "
+                     "write_html writes the colours as strings and the positions as float64.")
+        notes.append("Generation grows linearly too (reading the model and the per-image statistics dominate); "
+                     "opening grows with the WebGL upload of the points, in software here.")
+    notes.append("The 3-D view is capped at 200k points (a seeded uniform sample, stated on the page), so the file "
+                 "stays under the limit whatever the model's size.")
+    lines += _common.notes_list(notes, 400)
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="two sizes and one load each")
+    parser.add_argument("--render-only", action="store_true", help="rewrite the .md from the .json")
+    args = parser.parse_args()
+    if args.render_only:
+        return _common.render_only(RESULTS, NAME, render)
+    report = measure(args.quick)
+    _, md = _common.write_report(RESULTS, NAME, report, render)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
