@@ -32,6 +32,7 @@ def add_parser(sub) -> None:
 
 def run_report(args) -> int:
     from raybundle.errors import InputError
+    from raybundle.io.transaction import OutputFiles
     from raybundle.report import ReportOptions, write_report
 
     say = message_channel(args.quiet)
@@ -42,7 +43,10 @@ def run_report(args) -> int:
     if problem := prepare_output("-o", output):
         return fail(problem, EXIT_BAD_INPUT)
     try:
-        summary = write_report(args.run_dir, output, ReportOptions(max_points=args.max_points))
+        # Staged beside the target and renamed into place: a reader never sees half a page.
+        with OutputFiles({"-o": output}) as files:
+            summary = write_report(args.run_dir, files.path("-o"), ReportOptions(max_points=args.max_points))
+            files.commit()
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     except ImportError as exc:
@@ -51,6 +55,6 @@ def run_report(args) -> int:
         return fail(f"could not write {output}: {exc}", EXIT_FAILURE)
     for section, state in summary.missing.items():
         say(f"section {section}: {state}")
-    say(f"wrote {summary.path} ({summary.size_bytes / 1e6:.1f} MB, {summary.points_shown:,} points shown, "
+    say(f"wrote {output} ({summary.size_bytes / 1e6:.1f} MB, {summary.points_shown:,} points shown, "
         f"{summary.seconds:.1f} s)")
     return EXIT_OK

@@ -484,7 +484,8 @@ header h1{margin:0;font-size:20px;font-weight:600}header .sub{color:#aab4c3;font
 nav{position:sticky;top:0;z-index:5;background:#fff;border-bottom:1px solid var(--line);padding:6px 28px;
 display:flex;flex-wrap:wrap;gap:4px 14px}nav a{color:var(--accent);text-decoration:none;font-size:13px}
 nav a.missing{color:#9aa3ae;text-decoration:line-through}main{max-width:1280px;margin:0 auto;padding:12px 28px 40px}
-section{scroll-margin-top:44px;background:#fff;border:1px solid var(--line);border-radius:8px;padding:14px 18px;margin:14px 0}
+section{scroll-margin-top:44px;background:#fff;border:1px solid var(--line);border-radius:8px;padding:14px 18px;
+margin:14px 0}
 section h2{margin:0 0 10px;font-size:17px}section h3{font-size:14px;margin:14px 0 6px}
 table{border-collapse:collapse}table.kv th{text-align:left;font-weight:500;color:var(--muted);padding:3px 18px 3px 0}
 table.kv td{padding:3px 0}table.images{width:100%}table.images th{text-align:left;font-weight:600;

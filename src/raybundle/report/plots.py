@@ -123,7 +123,8 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
                      "marker": {"size": 1.2, "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}})
     if len(points):
         # Larger dots for sparser clouds, so that a few thousand points still read as a shape.
-        marker = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5, "color": rgb_block(colors) if colors is not None else "#d0d0d0"}
+        marker = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5,
+                  "color": rgb_block(colors) if colors is not None else "#d0d0d0"}
         data.append({"type": "scatter3d", "mode": "markers", "name": f"sparse points ({len(points):,} shown)",
                      **_xyz(points), "marker": marker, "hoverinfo": "skip"})
     if poses:
