@@ -39,6 +39,7 @@ _EXPORTS = {
     "umeyama": "raybundle.registration.umeyama",
     "write_bal": "raybundle.io.bal",
     "write_model": "raybundle.io.colmap",
+    "write_report": "raybundle.report.html",
 }
 
 __all__ = sorted(_EXPORTS, key=lambda name: (not name[0].isupper(), name))
