@@ -54,7 +54,7 @@ import json, sys
 from raybundle.cli import main
 out = sys.argv[1]
 assert main(["sfm", sys.argv[2] + "/unityhall", "-o", out + "/sfm", "--calibration",
-             sys.argv[2] + "/unityhall/calibration.txt", "--quiet", "--no-plot"]) == 0
+             sys.argv[2] + "/unityhall/calibration.txt", "--quiet", "--no-plot", "--no-report"]) == 0
 for extra in (["--threads", "1"], ["--threads", "2"], ["--threads", "2", "--linear-solver", "sparse_schur"]):
     assert main(["ba", sys.argv[2] + "/ladybug-49.txt.bz2", "--quiet", "--max-iterations", "2", *extra]) == 0
 from raybundle import _warmup

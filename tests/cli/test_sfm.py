@@ -96,7 +96,7 @@ def test_corrupt_image_is_reported_and_skipped(tmp_path, capsys):
         shutil.copyfile(SAMPLE / name, images / name)
     (images / "0_broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really an image")
     code = main(["sfm", str(images), "-o", str(tmp_path / "out"), "--calibration", str(SAMPLE / "calibration.txt"),
-                 "--no-plot"])
+                 "--no-plot", "--no-report"])
     captured = capsys.readouterr()
     assert code == EXIT_OK
     assert "0_broken.png" in captured.out
@@ -108,7 +108,7 @@ def test_corrupt_image_is_reported_and_skipped(tmp_path, capsys):
 def test_matches_mode_uses_the_seed_files(tmp_path, test_data):
     seed = test_data / "wpi_rbe549_p3data_unityhall"
     code = main(["sfm", str(SAMPLE), "-o", str(tmp_path), "--calibration", str(SAMPLE / "calibration.txt"),
-                 "--matches", str(seed), "--no-plot", "--quiet"])
+                 "--matches", str(seed), "--no-plot", "--no-report", "--quiet"])
     assert code == EXIT_OK
     best = json.loads((tmp_path / "report.json").read_text())["models"][0]
     assert best["registered_images"] == 5 and best["points"] > 800
@@ -206,7 +206,8 @@ def test_fast_preset_with_small_detection_images_and_one_camera(tmp_path):
     800 × 600 calibration to well under two pixels."""
     out = tmp_path / "out"
     code = main(["sfm", str(SAMPLE), "-o", str(out), "--calibration", str(SAMPLE / "calibration.txt"), "--quiet",
-                 "--preset", "fast", "--max-image-size", "400", "--single-camera", "--upright", "--no-plot"])
+                 "--preset", "fast", "--max-image-size", "400", "--single-camera", "--upright", "--no-plot",
+                 "--no-report"])
     assert code == EXIT_OK
     report = json.loads((out / "report.json").read_text())
     assert report["preset"] == "fast"
