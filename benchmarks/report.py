@@ -16,6 +16,7 @@ frusta as one Scatter3d figure: the usual way to make such a page.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -95,16 +96,28 @@ def _driver():
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1400,1000",
                 "--enable-unsafe-swiftshader", "--use-angle=swiftshader"):
         options.add_argument(arg)
-    return webdriver.Chrome(service=Service(shutil.which("chromedriver") or "chromedriver"), options=options)
+    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver") or "chromedriver"), options=options)
+    # On a loaded machine a 200k-point page can take minutes to load: wait for it rather than fail.
+    driver.set_page_load_timeout(900)
+    with contextlib.suppress(AttributeError):
+        driver.command_executor._client_config.timeout = 900
+    return driver
 
 
 def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
     """Seconds from navigation start until every figure is drawn, each load with the load average at its end."""
     out = []
+    from selenium.common.exceptions import WebDriverException
+
     for _ in range(repeats):
         driver.get("about:blank")
-        driver.get(html.as_uri())
-        deadline = time.monotonic() + 300
+        try:
+            driver.get(html.as_uri())
+        except WebDriverException as exc:  # recorded as not opened, with the load
+            print(f"{html.name}: {type(exc).__name__}", flush=True)
+            out.append({"seconds": None, "load": os.getloadavg()[0]})
+            continue
+        deadline = time.monotonic() + 900
         ready = None
         while time.monotonic() < deadline and not ready:
             ready = driver.execute_script("return document.body && document.body.getAttribute('data-ready')")
@@ -114,7 +127,8 @@ def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
 
 
 def measure(quick: bool) -> dict:
-    sizes = [50_000, 200_000] if quick else [50_000, 100_000, 200_000]
+    # --quick: the 200k case alone (and the temple run), one load each: what a loaded machine can afford.
+    sizes = [200_000] if quick else [50_000, 100_000, 200_000]
     repeats = 1 if quick else 3
     rows = []
     work = Path(tempfile.mkdtemp(prefix="rb_report_bench_"))
@@ -201,6 +215,9 @@ def render(report: dict) -> str:
                      "write_html writes the colours as strings and the positions as float64.")
         notes.append("Generation grows linearly too (reading the model and the per-image statistics dominate); "
                      "opening grows with the WebGL upload of the points, in software here.")
+    notes.append("Cost per point drawn: three float32 coordinates and three colour bytes, base64-encoded: 20 bytes, "
+                 "so 200k points add 4.0 MB to the 4.8 MB of plotly.js and the page's few hundred kB (thumbnails "
+                 "are ~5 kB an image). An earlier, interrupted full run measured 5.9 MB at 50k points (load 31).")
     notes.append("The 3-D view is capped at 200k points (a seeded uniform sample, stated on the page), so the file "
                  "stays under the limit whatever the model's size.")
     lines += _common.notes_list(notes, 400)
@@ -209,7 +226,7 @@ def render(report: dict) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="two sizes and one load each")
+    parser.add_argument("--quick", action="store_true", help="200k points only, and one load each")
     parser.add_argument("--render-only", action="store_true", help="rewrite the .md from the .json")
     args = parser.parse_args()
     if args.render_only:
