@@ -12,7 +12,7 @@ import argparse
 from collections.abc import Callable
 
 from raybundle._version import __version__
-from raybundle.cli import align, ba, calibrate, factorize, mvs, sfm, triangulate, warmup
+from raybundle.cli import align, ba, calibrate, factorize, mvs, report, sfm, triangulate, view, warmup
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_INTERRUPTED", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
@@ -26,6 +26,8 @@ SUBCOMMANDS: dict[str, Callable] = {
     "warmup": warmup.add_parser,
     "mvs": mvs.add_parser,
     "triangulate": triangulate.add_parser,
+    "report": report.add_parser,
+    "view": view.add_parser,
 }
 
 

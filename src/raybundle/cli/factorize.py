@@ -32,27 +32,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run_factorize)
 
 
-def _write_views(path: str, points, title: str) -> None:
-    """PNG of points (N, 3) seen from the front (frame 0's view), the top and the side."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from raybundle.io.atomic import atomic_write
-
-    fig = Figure(figsize=(12, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    # Axes follow the camera convention of frame 0: x right, y down, z forward (depth up to a reflection).
-    for k, (name, a, b) in enumerate((("front (x, y)", 0, 1), ("top (x, z)", 0, 2), ("side (z, y)", 2, 1))):
-        ax = fig.add_subplot(1, 3, k + 1)
-        ax.scatter(points[:, a], points[:, b], s=4, c=points[:, 2], cmap="viridis")
-        ax.set(title=name, xlabel="xyz"[a], ylabel="xyz"[b], aspect="equal")
-        if b == 1:
-            ax.invert_yaxis()
-    fig.suptitle(title)
-    with atomic_write(path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=100)
-
-
 def run_factorize(args) -> int:
     from raybundle.errors import InputError
     from raybundle.io.tracks import read_tracks
@@ -105,6 +84,7 @@ def _run_locked(args, tracks, txn) -> int:
 
     from raybundle.factorization import FactorizationOptions, factorize, factorize_missing
     from raybundle.io.ply import write_ply
+    from raybundle.report.figures import plot_point_views
 
     out = args.output
     say = (lambda *a, **k: None) if args.quiet or args.json else print
@@ -148,7 +128,7 @@ def _run_locked(args, tracks, txn) -> int:
     try:
         write_ply(txn.path("shape.ply"), res.shape)
         write_json(txn.path("motion.json"), report)
-        _write_views(txn.path("shape.png"), res.shape,
+        plot_point_views(txn.path("shape.png"), res.shape,
                      f"{os.path.basename(args.tracks)}: {res.num_points} points, {res.num_frames} frames, "
                      f"residual RMS {res.residual_rms_px:.3f} px")
         txn.commit()

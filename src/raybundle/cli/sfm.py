@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sfm", help="incremental structure from motion on a folder of images",
                        description="Recover cameras and a sparse 3D model from a folder of photographs. Writes "
                                    "OUTPUT/sparse/N/ (COLMAP binary and text), OUTPUT/points.ply, "
-                                   "OUTPUT/reconstruction.png and OUTPUT/report.json.")
+                                   "OUTPUT/reconstruction.png, OUTPUT/report.json and OUTPUT/report.html.")
     p.add_argument("images", help="folder of images (.jpg, .png, ...)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--camera-model", default=None,
@@ -67,6 +67,7 @@ def add_parser(sub) -> None:
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
+    p.add_argument("--no-report", action="store_true", help="do not write report.html (see raybundle report)")
     p.add_argument("--dense", action="store_true", help="then run `raybundle mvs` on the best model into OUTPUT/dense")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -204,6 +205,9 @@ def _run_locked(args, paths, calibration, options, txn, say) -> int:
     try:
         staged = [*_write_models(mapping, txn.staging, plot=not args.no_plot), txn.path("report.json")]
         write_json(staged[-1], report)
+        # The page is part of the run: written from the staged outputs, it is swapped in with them.
+        html = None if args.no_report else _write_html_report(txn.staging, txn.path("report.html"), args.output, say)
+        staged += [html] if html else []
         written = [txn.final_path(os.path.relpath(p, txn.staging)) for p in staged]
         txn.commit()
     except OSError as exc:
@@ -245,13 +249,29 @@ def _why_no_pair(result, options) -> str:
             "rotation or too narrow to triangulate")
 
 
+def _write_html_report(run_dir: str, path: str, shown_as: str, say) -> str | None:
+    """The HTML report of the run in ``run_dir`` (named ``shown_as`` in the page) at ``path``; a failure here
+    costs the run nothing but the report (it is said, not raised)."""
+    from raybundle.report import write_report
+
+    try:
+        write_report(run_dir, path, shown_as=shown_as)
+    except ImportError as exc:  # the [report] extra (plotly) is not installed
+        say(f"report.html not written: {exc} (pip install 'raybundle[report]')")
+        return None
+    except (OSError, ValueError) as exc:
+        say(f"report.html not written: {exc}")
+        return None
+    return path
+
+
 def _write_models(mapping, output: str, plot: bool) -> list[str]:
     """sparse/N/ for every model (COLMAP binary and text), then points.ply and reconstruction.png of the best."""
     import numpy as np
 
     from raybundle.io.colmap import write_model
     from raybundle.io.ply import camera_frustum_wireframe, write_ply
-    from raybundle.sfm.plot import plot_reconstruction
+    from raybundle.report.figures import plot_reconstruction
 
     written = []
     for k, rec in enumerate(mapping.models):
@@ -286,11 +306,25 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
     return written
 
 
+def _bundle_record(summary) -> dict:
+    """A global adjustment in report.json: its size, costs and the cost at each iteration (for the report's
+    convergence plot)."""
+    return {"num_images": summary.num_images, "num_points": summary.num_points,
+            "num_observations": summary.num_observations, "initial_cost": summary.initial_cost,
+            "final_cost": summary.final_cost, "termination": summary.termination.value,
+            "seconds": summary.total_seconds,
+            "history": [[r.iteration, r.cost, r.elapsed_seconds] for r in summary.iterations]}
+
+
 def _report(result, args, options) -> dict:
     import dataclasses
 
+    names = [os.path.basename(p) for p in result.image_paths]
+    mapping = result.mapping
     models = []
-    for rec in result.mapping.models:
+    for k, rec in enumerate(mapping.models):
+        order = mapping.registration_order[k] if k < len(mapping.registration_order) else []
+        adjustments = mapping.global_adjustments[k] if k < len(mapping.global_adjustments) else []
         models.append({
             "registered_images": rec.num_registered_images,
             "images": [rec.images[i].name for i in rec.registered_image_ids()],
@@ -300,13 +334,17 @@ def _report(result, args, options) -> dict:
             "mean_reprojection_error_px": rec.mean_reprojection_error,
             "cameras": {str(c): {"model": cam.model, "params": cam.params.tolist(), "width": cam.width,
                                  "height": cam.height} for c, cam in rec.cameras.items()},
+            "registration_order": [names[i] for i in order],
+            "global_bundle_adjustments": [_bundle_record(s) for s in adjustments],
         })
-    names = [os.path.basename(p) for p in result.image_paths]
     return {
         "images_dir": args.images,
+        "images_dir_absolute": os.path.abspath(args.images),
         "preset": args.preset,
         "feature_options": dataclasses.asdict(options.feature_options()),
         "num_images": len(result.image_paths),
+        "image_names": names,
+        "num_keypoints": list(result.num_keypoints),
         "failed_images": result.failed_images,
         "unregistered_images": [names[i] for i in result.mapping.unregistered],
         "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},

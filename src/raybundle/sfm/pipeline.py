@@ -137,8 +137,9 @@ def preset_options(name: str, **overrides) -> SfmOptions:
 @dataclass
 class SfmResult:
     """What the pipeline produced: the mapping summary (models, best first), the image paths in input order (index
-    i is image id i + 1 of every model), images that could not be read, match-graph statistics and seconds per
-    stage."""
+    i is image id i + 1 of every model), images that could not be read, match-graph statistics (with "pairs":
+    [i, j, verified inliers] per verified pair, input indices), seconds per stage and the keypoints of each
+    image (input order)."""
 
     mapping: MappingSummary
     image_paths: list[str]
@@ -146,6 +147,12 @@ class SfmResult:
     match_statistics: dict
     seconds: dict[str, float]
     peak_rss_mb: dict[str, dict] = field(default_factory=dict)  # stage -> raybundle.progress.peak_rss_mb() after it
+    num_keypoints: list[int] = field(default_factory=list)
+
+
+def _pair_inliers(pairs) -> list[list[int]]:
+    """[i, j, inliers] of each verified pair: the report's match-graph heat map."""
+    return [[int(i), int(j), int(vp.num_inliers)] for (i, j), vp in pairs.items()]
 
 
 def camera_from_prior(model: str, focal: float, width: int, height: int) -> Camera:
@@ -285,7 +292,9 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
                   _calibrated_poses(graph.pairs, options))
     memory["mapping"] = peak_rss_mb()
-    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds, memory)
+    return SfmResult(result, features.paths, dict(features.failed),
+                     {**stats.to_dict(), "pairs": _pair_inliers(graph.pairs)}, seconds, memory,
+                     [len(im.keypoints.xy) for im in features.images])
 
 
 def _calibrated_poses(pairs, options: SfmOptions) -> dict:
@@ -389,6 +398,6 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
                    {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say,
                    _calibrated_poses(good, options))
     stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
-             "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()]}
+             "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()], "pairs": _pair_inliers(good)}
     memory["mapping"] = peak_rss_mb()
-    return SfmResult(mapping, list(image_paths), {}, stats, seconds, memory)
+    return SfmResult(mapping, list(image_paths), {}, stats, seconds, memory, [len(xy) for xy in keypoints])
