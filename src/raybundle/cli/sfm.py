@@ -35,6 +35,9 @@ def add_parser(sub) -> None:
                                          "--refine-calibration")
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
     p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
+    p.add_argument("--mapper", default="incremental", choices=["incremental", "global"],
+                   help="incremental (default) or global: rotation averaging, global positioning, then one "
+                        "bundle adjustment (GLOMAP's pipeline)")
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
     p.add_argument("--preset", choices=PRESET_NAMES, default="default",
                    help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
@@ -91,7 +94,7 @@ def sfm_options(args):
                                   sequential_overlap=args.overlap,
                                   features=dataclasses.replace(options.features, **features),
                                   refine_calibration=args.refine_calibration, shared_camera=shared,
-                                  focal_from_pairs=args.focal_from_pairs,
+                                  focal_from_pairs=args.focal_from_pairs, mapping=args.mapper,
                                   num_workers=args.threads or os.cpu_count() or 1)
     options.check()
     return options

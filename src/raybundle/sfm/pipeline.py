@@ -19,6 +19,7 @@ from raybundle.camera.camera import Camera
 from raybundle.camera.models import get_camera_model
 from raybundle.errors import InputError
 from raybundle.features.detect import FeatureOptions
+from raybundle.sfm.global_mapper import GlobalMapperOptions, global_mapping
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
@@ -72,6 +73,9 @@ class SfmOptions:
         and turntable sequences are near-critical for it; on templeSparseRing it gives ~160 px for 1520).
     num_workers: processes for feature extraction and verification, threads for matching (1).
     mapper: ``MapperOptions``.
+    mapping: the mapper, a key of ``MAPPERS``: "incremental" (default) or "global" (``sfm.global_mapper``,
+        which takes the calibrated pairs' relative rotations: none with ``focal_from_pairs``).
+    global_mapper: ``GlobalMapperOptions`` of the global mapper.
     """
 
     camera_model: str | None = None
@@ -84,9 +88,14 @@ class SfmOptions:
     focal_from_pairs: bool = False
     num_workers: int = 1
     mapper: MapperOptions = field(default_factory=MapperOptions)
+    mapping: str = "incremental"
+    global_mapper: GlobalMapperOptions = field(default_factory=GlobalMapperOptions)
 
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
+        if self.mapping not in MAPPERS:
+            raise ValueError(f"mapping must be one of {', '.join(MAPPERS)}, got {self.mapping!r}")
+        self.global_mapper.check()
         if self.camera_model is not None:
             get_camera_model(self.camera_model)
         if self.matcher not in PAIR_SELECTORS:
@@ -292,12 +301,26 @@ def _calibrated_poses(pairs, options: SfmOptions) -> dict:
             and vp.geometry is not None}
 
 
+def _incremental(cameras, images, matches, configs, options: SfmOptions, fixed: bool, say, known_poses):
+    return incremental_mapping(cameras, images, matches, configs, options.mapper, fixed_intrinsics=fixed,
+                               progress=say, known_poses=known_poses)
+
+
+def _global(cameras, images, matches, configs, options: SfmOptions, fixed: bool, say, known_poses):
+    # The global mapper's adjustments follow the incremental mapper's options (presets set their iterations).
+    global_options = dataclasses.replace(options.global_mapper, mapper=options.mapper)
+    return global_mapping(cameras, images, matches, known_poses or {}, global_options, fixed_intrinsics=fixed,
+                          progress=say)
+
+
+MAPPERS: dict[str, Callable[..., MappingSummary]] = {"incremental": _incremental, "global": _global}
+
+
 def _map(cameras, images, matches, configs, options: SfmOptions, calibrated: bool, seconds: dict,
          say: Callable[[str], None], known_poses: dict | None = None) -> MappingSummary:
     start = time.perf_counter()
-    mapping = incremental_mapping(cameras, images, matches, configs, options.mapper,
-                                  fixed_intrinsics=calibrated and not options.refine_calibration, progress=say,
-                                  known_poses=known_poses)
+    mapping = MAPPERS[options.mapping](cameras, images, matches, configs, options,
+                                       calibrated and not options.refine_calibration, say, known_poses)
     seconds["mapping"] = time.perf_counter() - start
     for step, value in mapping.seconds.items():
         seconds[f"mapping/{step}"] = value

@@ -1,0 +1,70 @@
+"""The global mapper end to end: every image of a synthetic scene with outlier edges, and the same images as the
+incremental mapper on a small real set (Unity Hall, the seed's matching files)."""
+
+import numpy as np
+import pytest
+
+from raybundle.geometry.rotation import angle_between
+from raybundle.io.calibration import read_calibration
+from raybundle.io.images import list_images
+from raybundle.registration.evaluate import align_and_compare_poses
+from raybundle.sfm.global_mapper import GlobalMapperOptions, GlobalMappingSummary, global_mapping
+from raybundle.sfm.pipeline import SfmOptions, reconstruct_from_matches
+from raybundle.sfm.state import MapperImage
+from raybundle.synthetic.match_graph import make_match_graph
+
+
+def test_registers_every_image_of_a_synthetic_scene_with_outlier_edges():
+    graph = make_match_graph(24, points_per_image=300, outlier_pair_fraction=0.1, seed=2)
+    assert graph.outlier_pairs
+    images = [MapperImage(f"{i:03d}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
+    lines = []
+    summary = global_mapping({1: graph.camera}, images, graph.matches, graph.relative_poses, progress=lines.append)
+    assert isinstance(summary, GlobalMappingSummary) and len(summary.models) == 1
+    rec = summary.best
+    assert rec.num_registered_images == 24 and not summary.unregistered
+    ids = np.array(rec.registered_image_ids())
+    R_est = np.stack([rec.images[i].cam_from_world.rotation for i in ids])
+    R_true = graph.true_rotations[ids - 1]
+    gauge = R_true[0].T @ R_est[0]
+    assert np.degrees(angle_between(R_true @ gauge, R_est)).max() < 0.2
+    ra = summary.rotation_averaging
+    edges = sorted(p for p in graph.relative_poses if len(graph.matches[p]) >= 30)
+    flagged = {p for p, ok in zip(edges, ra.inliers.tolist(), strict=True) if not ok}
+    assert graph.outlier_pairs & set(edges) <= flagged  # every outlier edge that took part was caught
+    assert rec.mean_reprojection_error < 1.0  # 0.5 px noise per coordinate
+    assert abs(rec.cameras[1].params[0] / 800.0 - 1.0) < 0.01
+    assert any(line.startswith("global positioning") for line in lines)
+    assert set(summary.seconds) >= {"rotation averaging", "global positioning", "global BA"}
+
+
+def test_no_relative_poses_gives_no_model():
+    graph = make_match_graph(6, points_per_image=100)
+    images = [MapperImage(f"{i}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
+    summary = global_mapping({1: graph.camera}, images, graph.matches, {})
+    assert summary.models == [] and summary.unregistered == list(range(6))
+    assert all("relative pose" in why for why in summary.unregistered_reasons.values())
+
+
+def test_same_images_as_the_incremental_mapper_on_unity_hall(test_data, repo_data):
+    matches = test_data / "wpi_rbe549_p3data_unityhall"
+    folder = repo_data / "unityhall"
+    K = read_calibration(str(folder / "calibration.txt"))
+    poses = {}
+    for mapping in ("incremental", "global"):
+        result = reconstruct_from_matches(str(matches), list_images(folder), SfmOptions(mapping=mapping),
+                                          calibration=K)
+        rec = result.mapping.best
+        poses[mapping] = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+    assert set(poses["global"]) == set(poses["incremental"]) and len(poses["global"]) == 5
+    cmp = align_and_compare_poses(poses["global"], poses["incremental"])
+    assert np.max(cmp.rotation_errors_deg) < 1.0  # measured: 0.31–0.39°
+
+
+def test_bad_options_raise():
+    with pytest.raises(ValueError):
+        GlobalMapperOptions(min_track_length=1).check()
+    with pytest.raises(ValueError):
+        GlobalMapperOptions(max_ray_error_deg=0.0).check()
+    with pytest.raises(ValueError):
+        SfmOptions(mapping="hierarchical").check()
