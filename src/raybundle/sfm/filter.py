@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 
-from raybundle.geometry.triangulation import triangulation_angle
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperState
 
@@ -42,14 +41,47 @@ def _delete_small_angle_points(state: MapperState, pids: list[int], options: Map
     rec = state.rec
     if not pids:
         return
-    views = rec.registered_image_ids()
-    row = {iid: r for r, iid in enumerate(views)}
     obs = rec.observations(pids)
     col = {p: c for c, p in enumerate(pids)}
-    observed = np.zeros((len(views), len(pids)), dtype=bool)
-    observed[[row[i] for i in obs.image_ids.tolist()], [col[p] for p in obs.point_ids.tolist()]] = True
-    centers = np.stack([rec.images[i].cam_from_world.inverse().translation for i in views])
+    cols = np.fromiter((col[p] for p in obs.point_ids.tolist()), dtype=np.int64, count=len(obs))
+    views = np.unique(obs.image_ids)
+    centers = np.stack([rec.images[i].cam_from_world.inverse().translation for i in views.tolist()])
     X = np.stack([rec.points[p].xyz for p in pids])
-    angle = triangulation_angle(centers, X, observed)
+    angle = largest_ray_angles(centers[np.searchsorted(views, obs.image_ids)], X, cols)
     for c in np.flatnonzero(angle < math.radians(options.tri_min_angle_deg)).tolist():
         rec.delete_point(pids[c])
+
+
+def largest_ray_angles(centers: np.ndarray, X: np.ndarray, point_index: np.ndarray) -> np.ndarray:
+    """Largest angle in radians between two viewing rays of each point, from its observations only.
+
+    centers (M, 3): the camera centre of each observation; X (N, 3): the points; point_index (M,): the point of
+    each observation. Returns (N,), 0 for points seen fewer than twice. The same angle as
+    ``geometry.triangulation.triangulation_angle`` (2·atan2(‖a − b‖, ‖a + b‖) of the pair with the smallest
+    cosine), but over each point's own pairs of observations: Σ L(L − 1)/2 pairs instead of V²·N (all views ×
+    all points), which no longer grows with the size of the model.
+    """
+    n = X.shape[0]
+    order = np.argsort(point_index, kind="stable")
+    cols = point_index[order]
+    rays = X[cols] - centers[order]
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
+    ptr = np.searchsorted(cols, np.arange(n + 1))
+    lengths = np.diff(ptr)
+    first, second = [], []
+    for k in range(1, int(lengths.max(initial=1))):
+        pts = np.flatnonzero(lengths > k)
+        counts = lengths[pts] - k
+        lo = np.repeat(ptr[pts], counts) + np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+        first.append(lo)
+        second.append(lo + k)
+    angle = np.zeros(n)
+    if not first:
+        return angle
+    a, b = np.concatenate(first), np.concatenate(second)
+    cos = np.einsum("mk,mk->m", rays[a], rays[b])
+    best = np.lexsort((cos, cols[a]))  # by point, then by cosine: each point's first is its widest pair
+    head = best[np.r_[True, cols[a][best][1:] != cols[a][best][:-1]]]
+    ra, rb = rays[a[head]], rays[b[head]]
+    angle[cols[a[head]]] = 2.0 * np.arctan2(np.linalg.norm(ra - rb, axis=1), np.linalg.norm(ra + rb, axis=1))
+    return angle

@@ -26,6 +26,7 @@ from raybundle._threads import thread_limits
 from raybundle.camera.camera import Camera
 from raybundle.camera.projection import unproject
 from raybundle.geometry.rigid import Rigid3
+from raybundle.scene.reconstruction import UNKNOWN_ERROR, Point3D
 from raybundle.scene.tracks import Tracks
 from raybundle.sfm.adjust import adjust
 from raybundle.sfm.filter import filter_points
@@ -45,8 +46,8 @@ __all__ = ["GlobalMapperOptions", "GlobalMappingSummary", "global_mapping"]
 
 log = logging.getLogger(__name__)
 
-# The incremental triangulator and filter lay out (registered views × tracks) arrays; they run on chunks of
-# tracks that keep those arrays near this many cells, so memory does not grow with the model.
+# The incremental triangulator lays out (registered views × tracks) arrays; it runs on chunks of tracks that keep
+# those arrays near this many cells, so memory does not grow with the model.
 _DENSE_CELLS = 4_000_000
 
 
@@ -231,23 +232,36 @@ def _world_rays(cameras, images: list[MapperImage], rotations: np.ndarray, obs_i
 
 
 def _add_points(state: MapperState, point_tracks, obs_point, obs_image, obs_keypoint, xyz, good) -> None:
-    """Add each positioned track's point with its good observations (two at least)."""
+    """Add each positioned track's point with its good observations (two at least). In bulk, as
+    ``sfm.bundle_problem`` does (``Point3D._trusted``, point3d_ids set per image): the keypoints are fresh, and
+    ``Reconstruction.add_point`` checks each one again at ~0.1 ms a point."""
+    rec = state.rec
     order = np.argsort(obs_point[good], kind="stable")
     p, im, kp = obs_point[good][order], obs_image[good][order], obs_keypoint[good][order]
-    bounds = np.flatnonzero(np.diff(p)) + 1
-    for ps, ims, kps in zip(np.split(p, bounds), np.split(im, bounds), np.split(kp, bounds), strict=True):
-        if ps.size >= 2:
-            state.add_point(int(point_tracks[ps[0]]), xyz[ps[0]], list(zip(ims.tolist(), kps.tolist(), strict=True)))
+    bounds = np.r_[0, np.flatnonzero(np.diff(p)) + 1, p.size]
+    pid_of = np.full(point_tracks.size, -1, dtype=np.int64)
+    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        if hi - lo < 2:
+            continue
+        q = int(p[lo])
+        pid = rec._next_point_id
+        rec.points[pid] = Point3D._trusted(xyz[q].copy(), state.color(int(im[lo]), int(kp[lo])).copy(),
+                                           UNKNOWN_ERROR, im[lo:hi] + 1, kp[lo:hi].copy())
+        rec._next_point_id = pid + 1
+        track = int(point_tracks[q])
+        state.track_point[track] = pid
+        state.point_tracks[pid] = [track]
+        pid_of[q] = pid
+    kept = np.flatnonzero(pid_of[p] >= 0)
+    kept = kept[np.argsort(im[kept], kind="stable")]
+    for rows in np.split(kept, np.flatnonzero(np.diff(im[kept])) + 1):
+        if rows.size:
+            rec.images[int(im[rows[0]]) + 1].point3d_ids[kp[rows]] = pid_of[p[rows]]
 
 
 def _chunks(items: list[int], num_views: int) -> list[list[int]]:
     size = max(1, _DENSE_CELLS // max(num_views, 1))
     return [items[k:k + size] for k in range(0, len(items), size)]
-
-
-def _filter_chunked(state: MapperState, options: MapperOptions) -> int:
-    views = len(state.registered())
-    return sum(filter_points(state, options, chunk) for chunk in _chunks(list(state.rec.points), views))
 
 
 def _triangulate_chunked(state: MapperState, options: MapperOptions) -> int:
@@ -263,7 +277,7 @@ def _adjust_and_filter(state: MapperState, mapper: MapperOptions, fixed_intrinsi
     adjust(state, mapper, None, refine_intrinsics=not fixed_intrinsics, max_iterations=mapper.global_ba_max_iterations)
     seconds["global BA"] = seconds.get("global BA", 0.0) + time.perf_counter() - start
     start = time.perf_counter()
-    _filter_chunked(state, mapper)
+    filter_points(state, mapper)
     rec = state.rec
     for iid in rec.registered_image_ids():
         if rec.images[iid].num_points3d < options.min_num_observations:

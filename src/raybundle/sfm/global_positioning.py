@@ -50,13 +50,14 @@ class PositioningOptions:
 
     loss: robust loss on each observation's chordal ray error (about the angle in radians), "NAME:SCALE" with
         NAME in trivial, huber, soft_l1, cauchy ("cauchy:0.1"; GLOMAP uses 0.1 too).
-    max_num_iterations: Levenberg–Marquardt iterations (100).
+    max_num_iterations: Levenberg–Marquardt iterations (50; the global adjustment that follows does the rest:
+        on a 100-image synthetic path, 30 and 100 give the same final model).
     function_tolerance: relative cost change that ends the solve (1e-7).
     seed: seed of the random starting positions (0).
     """
 
     loss: str = "cauchy:0.1"
-    max_num_iterations: int = 100
+    max_num_iterations: int = 50
     function_tolerance: float = 1e-7
     seed: int = 0
 
