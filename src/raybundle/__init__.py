@@ -32,6 +32,7 @@ _EXPORTS = {
     "estimate_fundamental": "raybundle.geometry.two_view",
     "estimate_homography": "raybundle.geometry.two_view",
     "estimate_similarity": "raybundle.registration.umeyama",
+    "global_mapping": "raybundle.sfm.global_mapper",
     "icp": "raybundle.registration.icp",
     "read_bal": "raybundle.io.bal",
     "read_model": "raybundle.io.colmap",
