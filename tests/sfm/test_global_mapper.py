@@ -68,3 +68,18 @@ def test_bad_options_raise():
         GlobalMapperOptions(max_ray_error_deg=0.0).check()
     with pytest.raises(ValueError):
         SfmOptions(mapping="hierarchical").check()
+
+
+@pytest.mark.extended
+def test_temple_sparse_ring_against_ground_truth(test_data, tmp_path):
+    from raybundle.io.middlebury import read_middlebury_par
+    from raybundle.sfm.pipeline import reconstruct_images
+
+    folder = test_data / "middlebury_templeSparseRing"
+    truth = read_middlebury_par(folder / "templeSR_par.txt")
+    result = reconstruct_images(list_images(folder), SfmOptions(mapping="global"), workspace=str(tmp_path))
+    rec = result.mapping.best
+    assert rec.num_registered_images == 16  # measured: 16 (the incremental mapper 16, pycolmap 13)
+    poses = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+    cmp = align_and_compare_poses(poses, {name: cam.cam_from_world for name, cam in truth.items()})
+    assert cmp.median_rotation_error_deg < 1.5  # measured: 0.96° (incremental 0.79°, pycolmap 1.1°)
