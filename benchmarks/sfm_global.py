@@ -59,9 +59,11 @@ def _child_synthetic(num_images: int) -> dict:
     build = time.perf_counter() - start
     images = [MapperImage(f"{i:05d}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
     load_before = os.getloadavg()
+    cpu = time.process_time()
     start = time.perf_counter()
     summary = global_mapping({1: graph.camera}, images, graph.matches, graph.relative_poses)
     seconds = time.perf_counter() - start
+    cpu_seconds = time.process_time() - cpu
     load_after = os.getloadavg()
     rec = summary.best
     ids = np.array(rec.registered_image_ids()) if rec else np.zeros(0, np.int64)
@@ -78,7 +80,8 @@ def _child_synthetic(num_images: int) -> dict:
             "mean_reprojection_error_px": rec.mean_reprojection_error if rec else None,
             "median_rotation_error_deg": float(np.median(err)) if err.size else None,
             "max_rotation_error_deg": float(err.max()) if err.size else None,
-            "seconds": seconds, "steps": summary.seconds, "load_before": load_before, "load_after": load_after}
+            "seconds": seconds, "cpu_seconds": cpu_seconds, "steps": summary.seconds, "load_before": load_before,
+            "load_after": load_after}
 
 
 # ------------------------------------------------------------------------------------------------------- real sets
@@ -219,9 +222,11 @@ def _run_child(args: list[str], timeout: float) -> tuple[subprocess.CompletedPro
     return proc, time.time() - launch, load
 
 
-def run_synthetic(sizes: list[int], timeout: float) -> list[dict]:
+def run_synthetic(sizes: list[int], timeout: float, after_row=None) -> list[dict]:
     rows = []
     for n in sizes:
+        if after_row is not None and rows:
+            after_row(rows)
         proc, wall, load = _run_child(["synthetic", str(n)], timeout)
         if proc is None or proc.returncode != 0:
             why = "timed out" if proc is None else f"exit code {proc.returncode}: {proc.stderr[-500:]}"
@@ -231,7 +236,8 @@ def run_synthetic(sizes: list[int], timeout: float) -> list[dict]:
         row = json.loads(proc.stdout.strip().splitlines()[-1])
         row["process_seconds"] = wall
         print(f"synthetic {n}: {row['registered']} registered, {row['seconds']:.1f} s "
-              f"({row['seconds'] / n:.3f} s per image), load {row['load_before'][0]:.1f}", flush=True)
+              f"({row['seconds'] / n:.3f} s per image, {row['cpu_seconds']:.1f} CPU s), load "
+              f"{row['load_before'][0]:.1f}", flush=True)
         rows.append(row)
     return rows
 
@@ -287,18 +293,24 @@ def _slope(xs: list[float], ys: list[float]) -> float | None:
 
 
 def _targets(report: dict):
-    from _common import Targets
+    from _common import Targets, fmt
 
     targets = Targets()
     rows = [r for r in report["synthetic"] if "failed" not in r]
     at_1000 = next((r for r in rows if r["num_images"] == 1000), None)
     targets.add("synthetic 1,000 images: mapper ≤ 5 min on 2 cores",
                 None if at_1000 is None else at_1000["seconds"] <= TIME_TARGET_1000_S,
-                "not run" if at_1000 is None else f"{at_1000['seconds']:.0f} s, load {at_1000['load_before'][0]:.1f}")
-    exponent = _slope([r["num_images"] for r in rows], [r["seconds"] for r in rows])
+                "not run (or not finished)" if at_1000 is None else
+                f"{at_1000['seconds']:.0f} s wall, {fmt(at_1000.get('cpu_seconds'), '.0f')} CPU s, load "
+                f"{at_1000['load_before'][0]:.1f}")
+    sizes = [r["num_images"] for r in rows]
+    exponent = _slope(sizes, [r["seconds"] for r in rows])
+    cpu_rows = [r for r in rows if r.get("cpu_seconds")]
+    cpu_exponent = _slope([r["num_images"] for r in cpu_rows], [r["cpu_seconds"] for r in cpu_rows])
     targets.add("time per image does not grow with model size (seconds ∝ images^b, b ≤ 1.1)",
                 None if exponent is None else exponent <= 1.1,
-                "—" if exponent is None else f"b = {exponent:.2f} over {', '.join(str(r['num_images']) for r in rows)}")
+                "—" if exponent is None else f"b = {exponent:.2f} (wall), {fmt(cpu_exponent, '.2f')} (CPU) over "
+                f"{', '.join(str(n) for n in sizes)} images")
     for row in report["real"]:
         ours, theirs = row["mappers"].get("raybundle global", {}), row["mappers"].get("pycolmap global", {})
         if "mapping_seconds" not in ours or "mapping_seconds" not in theirs:
@@ -326,26 +338,29 @@ def render(report: dict) -> str:
              "", f"- **Date**: {env['date']}", machine_line(env),
              f"- **Versions**: {', '.join(f'{k} {v}' for k, v in env['versions'].items())}; git {env['git_commit']}",
              "- **Load**: the machine is shared (2 cores, other jobs running): every row gives the 1-minute load "
-             "average when it started; timings under a load above 2 are stretched by other processes.", "",
+             "average when it started; timings under a load above 2 are stretched by other processes.",
+             *(["- **Partial**: written after each synthetic size; the run had not finished."]
+               if report.get("partial") else []), "",
              "## Mapper alone on synthetic match graphs", "",
              f"A path of N images, {POINTS_PER_IMAGE // 5} tracks of 3–15 views started per image, 0.5 px noise, 0.5° "
              f"rotation noise per axis, {OUTLIER_PAIRS:.0%} of the pairs with a random rotation; each size in a fresh "
              "process (numba kernels loaded from the cache). Seconds are the `global_mapping` call's.", "",
              "| images | pairs | matches | registered | median / max rot. err ° | reproj. px | rotation avg. s | "
-             "positioning s | BA s | other s | total s | s per image | load at start |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "positioning s | BA s | other s | total s | s per image | CPU s | CPU s per image | load at start |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in report["synthetic"]:
         if "failed" in r:
             lines.append(f"| {r['num_images']} | — | — | failed: {r['failed'][:60]} | | | | | | | "
-                         f"{r['process_seconds']:.0f} | | {r['load_before'][0]:.1f} |")
+                         f"{r['process_seconds']:.0f} | | | | {r['load_before'][0]:.1f} |")
             continue
-        steps = r["steps"]
+        steps, cpu = r["steps"], r.get("cpu_seconds")
         ra, gp, ba = (steps.get("rotation averaging", 0.0), steps.get("global positioning", 0.0),
                       steps.get("global BA", 0.0))
         lines.append(f"| {r['num_images']} | {r['pairs']} | {r['matches']} | {r['registered']} | "
                      f"{fmt(r['median_rotation_error_deg'])} / {fmt(r['max_rotation_error_deg'])} | "
                      f"{fmt(r['mean_reprojection_error_px'])} | {ra:.1f} | {gp:.1f} | {ba:.1f} | "
                      f"{r['seconds'] - ra - gp - ba:.1f} | {r['seconds']:.1f} | {r['seconds'] / r['num_images']:.3f} | "
+                     f"{fmt(r.get('cpu_seconds'), '.1f')} | {fmt(cpu / r['num_images'] if cpu else None)} | "
                      f"{r['load_before'][0]:.1f} |")
     lines += ["", "![seconds per image against the number of images](sfm_global.png)", "",
               "## Real images: the same COLMAP database for all three mappers", "",
@@ -416,23 +431,31 @@ def main(argv=None) -> int:
     sets = [s for s in args.sets.split(",") if s] if args.keep != "real" else []
     sizes = [int(s) for s in args.sizes.split(",") if s] if args.keep != "synthetic" else []
     root = datasets_dir() if sets else None
-    synthetic = run_synthetic(sizes, args.timeout)
-    real = [run_real(name, root, args.timeout) for name in sets]
     out = Path(args.out)
-    if args.keep:  # read just before writing, so that a part run beside this one is kept
-        saved = out / f"{NAME}.json"
-        previous = json.loads(saved.read_text()) if saved.exists() else {"synthetic": [], "real": []}
-        synthetic = previous["synthetic"] if args.keep == "synthetic" else synthetic
-        real = previous["real"] if args.keep == "real" else real
-    report = {"environment": env, "synthetic": synthetic, "real": real,
-              "notes": ["raybundle's global mapper takes the verified pairs' relative rotations from the database "
-                        "(COLMAP's compute_relative_pose) and its own random-start positioning; pycolmap's global "
-                        "mapper decomposes the same two-view geometries itself."]}
-    report["targets"] = _targets(report)
-    _plot(report, out / f"{NAME}.png")
-    write_report(out, NAME, report, render)
+
+    def write(synthetic: list[dict], real: list[dict], partial: bool) -> None:
+        if args.keep:  # read just before writing, so that a part run beside this one is kept
+            saved = out / f"{NAME}.json"
+            previous = json.loads(saved.read_text()) if saved.exists() else {"synthetic": [], "real": []}
+            synthetic = previous["synthetic"] if args.keep == "synthetic" else synthetic
+            real = previous["real"] if args.keep == "real" else real
+        report = {"environment": env, "synthetic": synthetic, "real": real, "partial": partial, "notes": NOTES}
+        report["targets"] = _targets(report)
+        _plot(report, out / f"{NAME}.png")
+        write_report(out, NAME, report, render)
+
+    synthetic = run_synthetic(sizes, args.timeout, after_row=lambda rows: write(rows, [], True))
+    real = [run_real(name, root, args.timeout) for name in sets]
+    write(synthetic, real, False)
     print(f"wrote {out / NAME}.md")
     return 0
+
+
+NOTES = ["raybundle's global mapper takes the verified pairs' relative rotations from the database "
+                        "(COLMAP's compute_relative_pose) and its own random-start positioning; pycolmap's global "
+         "mapper decomposes the same two-view geometries itself.",
+         "CPU s is the mapping process's CPU time (all its threads): on this shared machine the wall time is "
+         "stretched by other jobs (load averages of 20–30 on 2 cores during these runs), the CPU time much less."]
 
 
 if __name__ == "__main__":
