@@ -35,6 +35,7 @@ _EXPORTS = {
     "estimate_homography": "raybundle.geometry.two_view",
     "estimate_similarity": "raybundle.registration.umeyama",
     "fuse": "raybundle.dense.fusion",
+    "global_mapping": "raybundle.sfm.global_mapper",
     "icp": "raybundle.registration.icp",
     "patch_match": "raybundle.dense.patch_match",
     "read_bal": "raybundle.io.bal",
