@@ -22,7 +22,7 @@ SRC = Path(raybundle.__file__).resolve().parent
 # Each unit may import only units of lower layers (and itself). Read top to bottom: what a newcomer meets first sits
 # at the bottom of the stack.
 LAYERS = [
-    {"errors", "_validation", "_threads", "_version", "_jit"},  # checks, errors, threads, version, jit
+    {"errors", "_validation", "_threads", "_version", "_jit", "_memory"},  # checks, errors, threads, jit, memory
     {"camera", "robust"},  # camera models and the Camera; RANSAC and robust losses
     {"geometry"},  # rotations, Rigid3 / Sim3 and the minimal / robust estimators
     {"scene"},  # the plain data: Keypoints, Tracks, Observations, BundleProblem, Reconstruction

@@ -20,6 +20,7 @@ from raybundle.cli._common import (
 )
 
 PRESET_NAMES = ("fast", "default", "accurate")  # raybundle.sfm.pipeline.PRESETS, without importing it for --help
+MATCHER_NAMES = ("exhaustive", "sequential", "retrieval", "retrieval+sequential")  # pipeline.MATCHERS, likewise
 
 
 def add_parser(sub) -> None:
@@ -34,8 +35,18 @@ def add_parser(sub) -> None:
     p.add_argument("--calibration", help="file with a known K (3 rows of 3 numbers); held fixed unless "
                                          "--refine-calibration")
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
-    p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
+    p.add_argument("--matcher", default="exhaustive", choices=MATCHER_NAMES,
+                   help="pairs to match: every pair (exhaustive, default), each image with its next --overlap "
+                        "(sequential, video), each with its --num-neighbors most similar images (retrieval: VLAD "
+                        "over the SIFT descriptors, with query expansion), or both (retrieval+sequential)")
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
+    p.add_argument("--num-neighbors", type=positive_int, default=20, metavar="K",
+                   help="retrieval matchers: similar images matched with each image (default 20)")
+    db = p.add_mutually_exclusive_group()
+    db.add_argument("--database", metavar="PATH",
+                    help="COLMAP database.db for keypoints, matches and two-view geometries (default "
+                         "OUTPUT/database.db); the pairs it already holds are reused, so an interrupted run resumes")
+    db.add_argument("--no-database", action="store_true", help="write no database")
     p.add_argument("--preset", choices=PRESET_NAMES, default="default",
                    help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
                         "16384 keypoints at half the peak threshold, longer adjustments. The options below override "
@@ -88,7 +99,7 @@ def sfm_options(args):
         features["upright"] = True
     shared = True if args.single_camera else False if args.per_image_camera else None
     options = dataclasses.replace(options, camera_model=args.camera_model, matcher=args.matcher,
-                                  sequential_overlap=args.overlap,
+                                  sequential_overlap=args.overlap, num_neighbors=args.num_neighbors,
                                   features=dataclasses.replace(options.features, **features),
                                   refine_calibration=args.refine_calibration, shared_camera=shared,
                                   focal_from_pairs=args.focal_from_pairs,
@@ -138,8 +149,9 @@ def run_sfm(args) -> int:
         if args.matches:
             result = reconstruct_from_matches(args.matches, paths, options, calibration, say)
         else:
+            database = None if args.no_database else args.database or os.path.join(args.output, "database.db")
             result = reconstruct_images(paths, options, workspace, calibration, say,
-                                        _progress_factory(not (args.quiet or args.json)))
+                                        _progress_factory(not (args.quiet or args.json)), database=database)
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     except ValueError as exc:
@@ -232,6 +244,8 @@ def _report(result, args, options) -> dict:
         "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},
         "models": models,
         "match_graph": result.match_statistics,
+        "pairs": result.pairs,
         "seconds": result.seconds,
+        "peak_rss_mb": result.peak_rss_mb,
         "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
     }

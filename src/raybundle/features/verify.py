@@ -150,6 +150,7 @@ def match_images(
     num_workers: int = 1,
     progress: ProgressCallback | None = None,
     num_threads: int = 1,
+    sink: Callable[[VerifiedPair, np.ndarray], None] | None = None,
 ) -> MatchGraph:
     """Match and verify every pair: pairs (P, 2) image indices -> ``MatchGraph``.
 
@@ -158,7 +159,9 @@ def match_images(
     many pairs at a time, each with BLAS on one thread. Pairs with at least ``options.min_num_matches`` matches are
     verified by ``estimate_two_view_geometry``, in ``num_workers`` processes while matching goes on (1: here).
     cameras: as for ``verify_pairs``; e.g. ``features.cameras()`` (EXIF priors). progress: ``progress(done,
-    total)`` after each verified pair. The result does not depend on num_workers or num_threads.
+    total)`` after each verified pair. sink: called here as ``sink(result, putative_matches)`` for every pair as
+    soon as its verification is done (rejected pairs too), e.g. to store it. The result does not depend on
+    num_workers or num_threads.
     Raises ValueError for bad pairs (out of range, i == j, repeated), cameras, options or num_threads.
     """
     keypoints = _keypoints_of(features)
@@ -180,10 +183,11 @@ def match_images(
     used = np.unique(ordered)
     basis = descriptor_basis([keypoints[k].descriptors for k in used], opts.match) if len(ordered) else None
     prepared = {int(k): PreparedDescriptors.of(keypoints[k].descriptors, basis) for k in used}
-    with _Runner(num_workers, len(ordered), progress) as run:
+    with _Runner(num_workers, len(ordered), progress, sink) as run:
         for (i, j), m in _matched_pairs(ordered.tolist(), prepared, opts.match, num_threads):
             if len(m) < opts.min_num_matches:
-                run.add((i, j), _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"))
+                run.add((i, j), _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"),
+                        m)
                 continue
             run.submit((i, j), (i, j, m, keypoints[i].xy[m[:, 0]], keypoints[j].xy[m[:, 1]], cams[i], cams[j],
                                 opts.two_view))
@@ -344,8 +348,9 @@ def _degenerate(i: int, j: int, num_matches: int, message: str) -> VerifiedPair:
 class _Runner:
     """Runs ``_verify_one`` jobs here or in a process pool, keeps their results by pair, reports progress."""
 
-    def __init__(self, num_workers: int, total: int, progress: ProgressCallback | None) -> None:
-        self.total, self.progress, self.done = total, progress, 0
+    def __init__(self, num_workers: int, total: int, progress: ProgressCallback | None,
+                 sink: Callable[[VerifiedPair, np.ndarray], None] | None = None) -> None:
+        self.total, self.progress, self.done, self.sink = total, progress, 0, sink
         self._results: dict[Pair, VerifiedPair] = {}
         self._futures = {}
         self._finished: deque = deque()
@@ -360,18 +365,20 @@ class _Runner:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
-    def add(self, pair: Pair, result: VerifiedPair) -> None:
+    def add(self, pair: Pair, result: VerifiedPair, putative: np.ndarray | None = None) -> None:
         self._results[pair] = result
+        if self.sink is not None:
+            self.sink(result, result.matches if putative is None else putative)
         self.done += 1
         if self.progress is not None:
             self.progress(self.done, self.total)
 
     def submit(self, pair: Pair, job: tuple) -> None:
         if self._pool is None:
-            self.add(pair, _verify_one(*job))
+            self.add(pair, _verify_one(*job), job[2])
             return
         fut = self._pool.submit(_verify_one, *job)
-        self._futures[fut] = pair
+        self._futures[fut] = (pair, job[2])
         # The callback runs in the pool's thread; deque.append is atomic, and results are taken here.
         fut.add_done_callback(self._finished.append)
         self._drain()
@@ -385,7 +392,8 @@ class _Runner:
     def _drain(self) -> None:
         while self._finished:
             fut = self._finished.popleft()
-            self.add(self._futures.pop(fut), fut.result())
+            pair, putative = self._futures.pop(fut)
+            self.add(pair, fut.result(), putative)
 
 
 def _keypoints_of(features) -> list[Keypoints]:

@@ -52,6 +52,22 @@ def _sequential(n: int, overlap: int) -> np.ndarray:
 
 
 PAIR_SELECTORS: dict[str, Callable[[int, int], np.ndarray]] = {"exhaustive": _exhaustive, "sequential": _sequential}
+# Matchers that choose pairs by image similarity (``raybundle.features.retrieval``), from the descriptors.
+RETRIEVAL_MATCHERS = ("retrieval", "retrieval+sequential")
+MATCHERS = (*PAIR_SELECTORS, *RETRIEVAL_MATCHERS)
+
+
+def select_pairs(features, options: SfmOptions) -> np.ndarray:
+    """The image pairs ``options.matcher`` chooses among the images of a ``FeatureSet``: (P, 2) int64, i < j."""
+    if options.matcher not in RETRIEVAL_MATCHERS:
+        return PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
+    from raybundle.features.retrieval import RetrievalOptions, retrieval_pairs, retrieval_sequential_pairs
+
+    descriptors = [im.keypoints.descriptors for im in features.images]
+    ropts = RetrievalOptions(num_neighbors=options.num_neighbors)
+    if options.matcher == "retrieval":
+        return retrieval_pairs(descriptors, ropts)
+    return retrieval_sequential_pairs(descriptors, options.sequential_overlap, ropts)
 
 
 @dataclass(frozen=True)
@@ -59,8 +75,11 @@ class SfmOptions:
     """How ``reconstruct_images`` runs.
 
     camera_model: model of the cameras to refine (default SIMPLE_RADIAL; a calibration gives PINHOLE unless set).
-    matcher: pair selection, a key of ``PAIR_SELECTORS``: "exhaustive" (default) or "sequential" (video).
+    matcher: pair selection, one of ``MATCHERS``: "exhaustive" (default), "sequential" (video), "retrieval" (each
+        image with its ``num_neighbors`` most similar, by VLAD; ``raybundle.features.retrieval``) or
+        "retrieval+sequential" (both: video with loop closures).
     sequential_overlap: for "sequential", each image is matched with its next this many (10).
+    num_neighbors: for the retrieval matchers, K (20).
     features: ``FeatureOptions`` of the SIFT extraction (its defaults: 8192 keypoints, COLMAP's thresholds,
         detection at most 3200 px wide).
     max_num_features: when set, replaces ``features.max_num_features`` (None: keep it).
@@ -77,6 +96,7 @@ class SfmOptions:
     camera_model: str | None = None
     matcher: str = "exhaustive"
     sequential_overlap: int = 10
+    num_neighbors: int = 20
     features: FeatureOptions = field(default_factory=FeatureOptions)
     max_num_features: int | None = None
     shared_camera: bool | None = None
@@ -89,9 +109,9 @@ class SfmOptions:
         """Raise ValueError naming the first bad option."""
         if self.camera_model is not None:
             get_camera_model(self.camera_model)
-        if self.matcher not in PAIR_SELECTORS:
-            raise ValueError(f"matcher must be one of {', '.join(PAIR_SELECTORS)}, got {self.matcher!r}")
-        for name in ("sequential_overlap", "max_num_features", "num_workers"):
+        if self.matcher not in MATCHERS:
+            raise ValueError(f"matcher must be one of {', '.join(MATCHERS)}, got {self.matcher!r}")
+        for name in ("sequential_overlap", "num_neighbors", "max_num_features", "num_workers"):
             value = getattr(self, name)
             if name == "max_num_features" and value is None:
                 continue
@@ -136,14 +156,17 @@ def preset_options(name: str, **overrides) -> SfmOptions:
 @dataclass
 class SfmResult:
     """What the pipeline produced: the mapping summary (models, best first), the image paths in input order (index
-    i is image id i + 1 of every model), images that could not be read, match-graph statistics and seconds per
-    stage."""
+    i is image id i + 1 of every model), images that could not be read, match-graph statistics, seconds per
+    stage, the peak resident memory per stage (MiB, this process), and what pair selection did (matcher, pairs
+    selected, pairs read back from the database, the database's path)."""
 
     mapping: MappingSummary
     image_paths: list[str]
     failed_images: dict[str, str]
     match_statistics: dict
     seconds: dict[str, float]
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)
+    pairs: dict = field(default_factory=dict)
 
 
 def camera_from_prior(model: str, focal: float, width: int, height: int) -> Camera:
@@ -231,24 +254,32 @@ def _sample_colors(path: str, xy: np.ndarray) -> np.ndarray | None:
 def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None, workspace: str | None = None,
                        calibration: np.ndarray | None = None,
                        say: Callable[[str], None] | None = None,
-                       progress_factory: Callable[[str, int], Callable[[int, int], None]] | None = None) -> SfmResult:
+                       progress_factory: Callable[[str, int], Callable[[int, int], None]] | None = None,
+                       database: str | None = None) -> SfmResult:
     """Run features → matching → verification → incremental mapping on ``image_paths``.
 
     workspace: folder for the feature cache (None: no cache). calibration: a known K (3, 3) shared by all
     images. say: receives one line per event; progress_factory(label, total) returns a ``progress(done, total)``
-    callback for per-image and per-pair work. Raises ValueError when fewer than two images can be read.
+    callback for per-image and per-pair work. database: a COLMAP ``database.db`` (created when missing; see
+    ``raybundle.sfm.match_store``) that receives the keypoints and each verified pair as it is verified; the
+    pairs it already holds are read back instead of matched again (None: no database). Raises ValueError when
+    fewer than two images can be read.
     """
+    from raybundle._memory import stage_peak
     from raybundle.features.extract import extract_features
-    from raybundle.features.verify import MatchImagesOptions, match_images
+    from raybundle.features.verify import MatchGraph, MatchImagesOptions, match_images
 
     options = options or SfmOptions()
     options.check()
     say = say or log.info  # messages go to logging unless the caller takes them
     seconds: dict[str, float] = {}
+    peaks: dict[str, float] = {}
     start = time.perf_counter()
     progress = progress_factory("features", len(image_paths)) if progress_factory else None
-    features = extract_features(image_paths, options.feature_options(), workspace=workspace,
-                                num_workers=options.num_workers, progress=progress)
+    with stage_peak() as peak:
+        features = extract_features(image_paths, options.feature_options(), workspace=workspace,
+                                    num_workers=options.num_workers, progress=progress)
+    peaks["features"] = peak.mb
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():
         say(f"skipped {path}: {message}")
@@ -261,14 +292,37 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     cameras, camera_ids = _cameras(sizes, priors, options, calibration, features.paths)
 
     start = time.perf_counter()
-    pairs = PAIR_SELECTORS[options.matcher](len(features), options.sequential_overlap)
-    graph = match_images(features, pairs, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
-                         num_workers=_workers(options.num_workers, len(pairs), _PAIRS_PER_WORKER),
-                         progress=progress_factory("matching", len(pairs)) if progress_factory else None,
-                         num_threads=options.num_workers)
+    with stage_peak() as peak:
+        store = None
+        if database is not None:
+            from raybundle.sfm.match_store import MatchStore
+
+            store = MatchStore.open(database, features, [os.path.basename(p) for p in features.paths], cameras,
+                                    camera_ids)
+        try:
+            pairs = select_pairs(features, options)
+            seconds["matching/pair selection"] = time.perf_counter() - start
+            stored = store.stored_pairs(pairs) if store is not None else {}
+            todo = np.array([p for p in pairs.tolist() if tuple(p) not in stored], np.int64).reshape(-1, 2)
+            if stored:
+                say(f"database: {len(stored)} of {len(pairs)} pairs read back from {database}")
+            graph = match_images(features, todo, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
+                                 num_workers=_workers(options.num_workers, len(todo), _PAIRS_PER_WORKER),
+                                 progress=progress_factory("matching", len(todo)) if progress_factory else None,
+                                 num_threads=options.num_workers, sink=store.write if store is not None else None)
+        finally:
+            if store is not None:
+                store.close()
+        if stored:
+            verified = {**graph.pairs, **{p: vp for p, vp in stored.items() if vp.is_verified}}
+            rejected = {**graph.rejected, **{p: vp.message for p, vp in stored.items() if not vp.is_verified}}
+            graph = MatchGraph(graph.num_images, dict(sorted(verified.items())), dict(sorted(rejected.items())))
+    peaks["matching"] = peak.mb
     seconds["matching"] = time.perf_counter() - start
     stats = graph.statistics()
     say(f"matching: {stats.brief_report()} ({seconds['matching']:.1f} s)")
+    pair_info = {"matcher": options.matcher, "selected": len(pairs), "from_database": len(stored),
+                 "database": database}
     if options.focal_from_pairs and calibration is None:
         _focal_priors_from_pairs(cameras, camera_ids, priors, graph, say)
 
@@ -276,9 +330,11 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
               for im, cid in zip(features.images, camera_ids, strict=True)]
     matches = {p: vp.matches for p, vp in graph.pairs.items()}
     configs = {p: vp.configuration for p, vp in graph.pairs.items()}
-    result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
-                  _calibrated_poses(graph.pairs, options))
-    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds)
+    with stage_peak() as peak:
+        result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
+                      _calibrated_poses(graph.pairs, options))
+    peaks["mapping"] = peak.mb
+    return SfmResult(result, features.paths, dict(features.failed), stats.to_dict(), seconds, peaks, pair_info)
 
 
 def _calibrated_poses(pairs, options: SfmOptions) -> dict:
@@ -289,7 +345,7 @@ def _calibrated_poses(pairs, options: SfmOptions) -> dict:
 
     return {p: (vp.cam2_from_cam1, vp.geometry.median_triangulation_angle_deg) for p, vp in pairs.items()
             if vp.configuration is TwoViewConfiguration.CALIBRATED and vp.cam2_from_cam1 is not None
-            and vp.geometry is not None}
+            and vp.geometry is not None and np.isfinite(vp.geometry.median_triangulation_angle_deg)}
 
 
 def _map(cameras, images, matches, configs, options: SfmOptions, calibrated: bool, seconds: dict,
