@@ -26,7 +26,7 @@ LAYERS = [
     {"camera", "robust"},  # camera models and the Camera; RANSAC and robust losses
     {"geometry"},  # rotations, Rigid3 / Sim3 and the minimal / robust estimators
     {"scene"},  # the plain data: Keypoints, Tracks, Observations, BundleProblem, Reconstruction
-    {"optim", "io", "registration", "factorization", "progress"},
+    {"optim", "io", "registration", "factorization", "progress", "cluster"},  # cluster: the Dask engine
     {"features", "calibration", "synthetic"},
     {"sfm", "_warmup"},  # _warmup compiles the kernels of every layer (it names them, imports them by string)
     {"dense", "mesh", "nerf"},  # the stages that stand on a sparse model: MVS, surfaces, radiance fields

@@ -47,6 +47,15 @@ def add_parser(sub) -> None:
                     help="COLMAP database.db for keypoints, matches and two-view geometries (default "
                          "OUTPUT/database.db); the pairs it already holds are reused, so an interrupted run resumes")
     db.add_argument("--no-database", action="store_true", help="write no database")
+    dask = p.add_mutually_exclusive_group()
+    dask.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                      help="run feature extraction and pair matching on this running Dask scheduler's workers "
+                           "(needs the [cluster] extra); images and features move as data")
+    dask.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                      help="run feature extraction and pair matching on a Dask LocalCluster of N workers")
+    p.add_argument("--shared-workspace", action="store_true",
+                   help="with --scheduler or --workers: the workers see this machine's image and workspace paths, "
+                        "so they read the images and write the feature files themselves")
     p.add_argument("--preset", choices=PRESET_NAMES, default="default",
                    help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
                         "16384 keypoints at half the peak threshold, longer adjustments. The options below override "
@@ -118,6 +127,8 @@ def _progress_factory(enabled: bool):
 
 
 def run_sfm(args) -> int:
+    import sqlite3
+
     from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
@@ -143,6 +154,17 @@ def run_sfm(args) -> int:
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     workspace = args.workspace or os.path.join(args.output, "workspace")
+    engine = None
+    if args.scheduler or args.workers:
+        try:
+            from raybundle.cluster import ClusterOptions, open_engine
+
+            engine = open_engine(ClusterOptions(args.scheduler, args.workers, args.shared_workspace))
+        except ImportError:
+            return fail("--scheduler and --workers need Dask: pip install 'raybundle[cluster]'", EXIT_BAD_INPUT)
+        except (ValueError, OSError) as exc:
+            return fail(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc), EXIT_BAD_INPUT)
+        say(f"Dask: {engine.num_workers} worker(s)" + (f" at {args.scheduler}" if args.scheduler else ""))
     # A first run compiles the numba kernels, several processes at once (later runs find them in the cache).
     compile_kernels(["sfm"], jobs=args.threads or os.cpu_count() or 1, say=say)
     try:
@@ -151,11 +173,17 @@ def run_sfm(args) -> int:
         else:
             database = None if args.no_database else args.database or os.path.join(args.output, "database.db")
             result = reconstruct_images(paths, options, workspace, calibration, say,
-                                        _progress_factory(not (args.quiet or args.json)), database=database)
+                                        _progress_factory(not (args.quiet or args.json)), database=database,
+                                        engine=engine)
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     except ValueError as exc:
         return fail(str(exc), EXIT_FAILURE)
+    except sqlite3.Error as exc:
+        return fail(f"database: {exc}", EXIT_FAILURE)
+    finally:
+        if engine is not None:
+            engine.close()
     mapping = result.mapping
     if not mapping.models:
         return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "

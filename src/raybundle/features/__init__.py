@@ -1,6 +1,6 @@
 """Features: SIFT detection (detect), extraction over image sets (extract) with a per-image cache (cache), descriptor
-matching (match), image-pair selection (pairs; by image similarity: retrieval) and geometric verification into a match graph (verify). The
-keypoints themselves are ``raybundle.scene.Keypoints``."""
+matching (match), image-pair selection (pairs; by image similarity: retrieval) and geometric verification into a
+match graph (verify). The keypoints themselves are ``raybundle.scene.Keypoints``."""
 
 from raybundle.features.cache import CachedFeatures, FeatureCache, Fingerprint, file_sha1
 from raybundle.features.detect import FeatureOptions, detect_features, normalize_descriptors

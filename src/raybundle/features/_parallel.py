@@ -20,11 +20,11 @@ def process_pool(num_workers: int) -> ProcessPoolExecutor:
     """A pool of ``num_workers`` processes. "spawn", because OpenCV's and OpenBLAS's thread pools do not survive a
     fork of a process that has used them; callers must import this module under ``if __name__ == "__main__"``."""
     return ProcessPoolExecutor(max_workers=num_workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
+                               initializer=init_worker)
 
 
-def _init_worker() -> None:
-    """One thread per worker process: the pool already keeps the cores busy."""
+def init_worker() -> None:
+    """One thread per worker process (a pool's or a Dask worker's): the pool already keeps the cores busy."""
     cv2.setNumThreads(1)
     try:
         from threadpoolctl import threadpool_limits

@@ -105,13 +105,16 @@ def extract_features(
     workspace: str | os.PathLike | None = None,
     num_workers: int = 1,
     progress: ProgressCallback | None = None,
+    engine=None,
 ) -> FeatureSet:
     """SIFT features of every image: image_paths (I,) -> ``FeatureSet``.
 
     options: ``FeatureOptions`` (default: the defaults). workspace: a folder whose ``features/`` subfolder caches
     each image's features (see ``raybundle.features.cache``); None computes everything and stores nothing.
     num_workers: processes (1: in this process; the pool uses the "spawn" start method, since OpenCV's thread pool
-    does not survive a fork). progress: called as ``progress(done, total)`` after each image.
+    does not survive a fork). progress: called as ``progress(done, total)`` after each image. engine: a
+    ``raybundle.cluster.DaskEngine`` to run the images on instead (num_workers is then unused): the cache is read
+    and written here, and the images move to the workers as bytes unless ``engine.shared_workspace``.
     An image that is missing or cannot be decoded is logged, recorded in ``failed`` with its message and skipped.
     Raises ValueError for bad options or num_workers, TypeError for options of the wrong type.
     """
@@ -138,7 +141,13 @@ def extract_features(
     done = 0
     opencv_threads = cv2.getNumThreads()
     try:
-        if num_workers == 1 or len(paths) <= 1:
+        if engine is not None:
+            for i, outcome in _extract_on_engine(engine, jobs):
+                collect(i, outcome)
+                done += 1
+                if progress is not None:
+                    progress(done, len(paths))
+        elif num_workers == 1 or len(paths) <= 1:
             for i, job in enumerate(jobs):
                 collect(i, _extract_one(*job))
                 done += 1
@@ -181,6 +190,75 @@ def _pool(num_workers: int, num_images: int):
         return process_pool(num_workers)
     cv2.setNumThreads(1)  # one OpenCV thread per image thread; restored by the caller
     return ThreadPoolExecutor(max_workers=num_workers)
+
+
+def _extract_on_engine(engine, jobs: list[tuple]):
+    """(index, outcome) of each job as it finishes on a Dask engine. Cache hits are read here; the others run as
+    ``_extract_one`` on the workers (shared workspace) or as ``_extract_bytes`` on the image's bytes, and their
+    features are stored in the cache here."""
+    from concurrent.futures import as_completed
+
+    from raybundle.features._parallel import init_worker
+
+    engine.run_on_workers(init_worker)
+    futures = {}
+    pending = {}  # index -> (cache, cache path, fingerprint, key) of the images whose features are stored here
+    for i, (path, options, workspace, known) in enumerate(jobs):
+        if engine.shared_workspace:
+            futures[engine.submit(_extract_one, path, options, workspace, known)] = i
+            continue
+        cache = FeatureCache(workspace) if workspace is not None else None
+        key = options.cache_key()
+        try:
+            if not os.path.isfile(path):
+                raise MissingInputError(path)
+            fingerprint = cache.fingerprint(path, known) if cache is not None else None
+            if cache is not None:
+                cache_path = cache.path_for(path, fingerprint.sha1, key)
+                hit = cache.load(cache_path, fingerprint.sha1, key)
+                if hit is not None:
+                    yield i, _Outcome(ImageFeatures(path, hit.width, hit.height, hit.focal_length_prior_px,
+                                                    hit.keypoints, from_cache=True), fingerprint, None)
+                    continue
+                pending[i] = (cache, cache_path, fingerprint, key)
+            with open(path, "rb") as f:
+                data = f.read()
+        except (InputError, OSError) as exc:
+            yield i, _Outcome(None, None, exc.what if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}")
+            continue
+        futures[engine.submit(_extract_bytes, os.path.basename(path), data, options)] = i
+    try:
+        for fut in as_completed(futures):
+            i = futures[fut]
+            outcome = fut.result()
+            if outcome.features is not None:
+                outcome.features.path = jobs[i][0]
+            if i in pending:
+                cache, cache_path, fingerprint, key = pending[i]
+                outcome.fingerprint = fingerprint
+                if outcome.features is not None:
+                    f = outcome.features
+                    try:
+                        cache.store(cache_path, fingerprint.sha1, key,
+                                    CachedFeatures(f.keypoints, f.width, f.height, f.focal_length_prior_px))
+                    except OSError as exc:
+                        log.warning("%s: cannot write the feature file (%s)", cache_path, exc)
+            yield i, outcome
+    finally:
+        for fut in futures:
+            fut.cancel()
+
+
+def _extract_bytes(name: str, data: bytes, options: FeatureOptions) -> _Outcome:
+    """``_extract_one`` on an image given as its file's bytes (on a worker that does not see the client's files):
+    written to a temporary file of the same name, so that the decoder and the EXIF reader see the same file."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="raybundle-") as tmp:
+        path = os.path.join(tmp, name)
+        with open(path, "wb") as f:
+            f.write(data)
+        return _extract_one(path, options, None, None)
 
 
 @dataclass

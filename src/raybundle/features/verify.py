@@ -151,6 +151,7 @@ def match_images(
     progress: ProgressCallback | None = None,
     num_threads: int = 1,
     sink: Callable[[VerifiedPair, np.ndarray], None] | None = None,
+    engine=None,
 ) -> MatchGraph:
     """Match and verify every pair: pairs (P, 2) image indices -> ``MatchGraph``.
 
@@ -160,8 +161,10 @@ def match_images(
     verified by ``estimate_two_view_geometry``, in ``num_workers`` processes while matching goes on (1: here).
     cameras: as for ``verify_pairs``; e.g. ``features.cameras()`` (EXIF priors). progress: ``progress(done,
     total)`` after each verified pair. sink: called here as ``sink(result, putative_matches)`` for every pair as
-    soon as its verification is done (rejected pairs too), e.g. to store it. The result does not depend on
-    num_workers or num_threads.
+    soon as its verification is done (rejected pairs too), e.g. to store it. engine: a
+    ``raybundle.cluster.DaskEngine`` that runs each pair's matching and verification as one task instead (each
+    image's prepared descriptors are scattered to the cluster once; num_workers and num_threads are then unused).
+    The result does not depend on num_workers, num_threads or the engine.
     Raises ValueError for bad pairs (out of range, i == j, repeated), cameras, options or num_threads.
     """
     keypoints = _keypoints_of(features)
@@ -183,6 +186,8 @@ def match_images(
     used = np.unique(ordered)
     basis = descriptor_basis([keypoints[k].descriptors for k in used], opts.match) if len(ordered) else None
     prepared = {int(k): PreparedDescriptors.of(keypoints[k].descriptors, basis) for k in used}
+    if engine is not None:
+        return _match_on_engine(engine, keypoints, ordered.tolist(), prepared, cams, opts, progress, sink)
     with _Runner(num_workers, len(ordered), progress, sink) as run:
         for (i, j), m in _matched_pairs(ordered.tolist(), prepared, opts.match, num_threads):
             if len(m) < opts.min_num_matches:
@@ -195,6 +200,34 @@ def match_images(
     verified = {p: r for p, r in results.items() if r.is_verified}
     rejected = {p: r.message for p, r in results.items() if not r.is_verified}
     return MatchGraph(n, dict(sorted(verified.items())), dict(sorted(rejected.items())))
+
+
+def _match_on_engine(engine, keypoints: list[Keypoints], pairs: list, prepared: dict, cams: list,
+                     opts: MatchImagesOptions, progress: ProgressCallback | None, sink) -> MatchGraph:
+    """``match_images`` with one task per pair on a Dask engine; the same results as here."""
+    from raybundle.features._parallel import init_worker
+
+    engine.run_on_workers(init_worker)
+    # Each image's prepared descriptors and positions go to the cluster once; the tasks name them.
+    handles = {k: engine.scatter((prep, keypoints[k].xy)) for k, prep in prepared.items()}
+    run = _Runner(1, len(pairs), progress, sink, executor=engine)
+    with run:
+        for i, j in pairs:
+            run.submit_task((i, j), _match_and_verify, (handles[i], handles[j], i, j, cams[i], cams[j], opts))
+        results = run.results()
+    verified = {p: r for p, r in results.items() if r.is_verified}
+    rejected = {p: r.message for p, r in results.items() if not r.is_verified}
+    return MatchGraph(len(keypoints), dict(sorted(verified.items())), dict(sorted(rejected.items())))
+
+
+def _match_and_verify(first: tuple, second: tuple, i: int, j: int, camera1: Camera | None, camera2: Camera | None,
+                      opts: MatchImagesOptions) -> tuple[VerifiedPair, np.ndarray]:
+    """One pair's matching and verification, as ``match_images`` does them: (result, putative matches)."""
+    (prep1, xy1), (prep2, xy2) = first, second
+    m = match_prepared(prep1, prep2, opts.match)
+    if len(m) < opts.min_num_matches:
+        return _degenerate(i, j, len(m), f"too few matches ({len(m)} < {opts.min_num_matches})"), m
+    return _verify_one(i, j, m, xy1[m[:, 0]], xy2[m[:, 1]], camera1, camera2, opts.two_view), m
 
 
 def _matched_pairs(pairs: list, prepared: dict, options: MatchOptions, num_threads: int):
@@ -349,21 +382,27 @@ class _Runner:
     """Runs ``_verify_one`` jobs here or in a process pool, keeps their results by pair, reports progress."""
 
     def __init__(self, num_workers: int, total: int, progress: ProgressCallback | None,
-                 sink: Callable[[VerifiedPair, np.ndarray], None] | None = None) -> None:
+                 sink: Callable[[VerifiedPair, np.ndarray], None] | None = None, executor=None) -> None:
         self.total, self.progress, self.done, self.sink = total, progress, 0, sink
         self._results: dict[Pair, VerifiedPair] = {}
         self._futures = {}
         self._finished: deque = deque()
         self._pool = None
-        if num_workers > 1 and total > 1:
+        self._owned = executor is None  # a Dask engine given by the caller is not shut down here
+        if executor is not None:
+            self._pool = executor
+        elif num_workers > 1 and total > 1:
             self._pool = process_pool(min(num_workers, total))
 
     def __enter__(self) -> _Runner:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._pool is not None:
+        if self._pool is not None and self._owned:
             self._pool.shutdown(wait=True, cancel_futures=True)
+        elif self._pool is not None:
+            for fut in self._futures:
+                fut.cancel()
 
     def add(self, pair: Pair, result: VerifiedPair, putative: np.ndarray | None = None) -> None:
         self._results[pair] = result
@@ -383,6 +422,13 @@ class _Runner:
         fut.add_done_callback(self._finished.append)
         self._drain()
 
+    def submit_task(self, pair: Pair, fn: Callable, args: tuple) -> None:
+        """Run ``fn(*args)``, which returns (result, putative matches), in the pool."""
+        fut = self._pool.submit(fn, *args)
+        self._futures[fut] = (pair, None)
+        fut.add_done_callback(self._finished.append)
+        self._drain()
+
     def results(self) -> dict[Pair, VerifiedPair]:
         for fut in list(self._futures):
             fut.result()  # wait; raises a worker's exception here
@@ -393,7 +439,10 @@ class _Runner:
         while self._finished:
             fut = self._finished.popleft()
             pair, putative = self._futures.pop(fut)
-            self.add(pair, fut.result(), putative)
+            result = fut.result()
+            if putative is None:  # a submit_task result: (result, putative matches)
+                result, putative = result
+            self.add(pair, result, putative)
 
 
 def _keypoints_of(features) -> list[Keypoints]:

@@ -255,14 +255,16 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
                        calibration: np.ndarray | None = None,
                        say: Callable[[str], None] | None = None,
                        progress_factory: Callable[[str, int], Callable[[int, int], None]] | None = None,
-                       database: str | None = None) -> SfmResult:
+                       database: str | None = None, engine=None) -> SfmResult:
     """Run features → matching → verification → incremental mapping on ``image_paths``.
 
     workspace: folder for the feature cache (None: no cache). calibration: a known K (3, 3) shared by all
     images. say: receives one line per event; progress_factory(label, total) returns a ``progress(done, total)``
     callback for per-image and per-pair work. database: a COLMAP ``database.db`` (created when missing; see
     ``raybundle.sfm.match_store``) that receives the keypoints and each verified pair as it is verified; the
-    pairs it already holds are read back instead of matched again (None: no database). Raises ValueError when
+    pairs it already holds are read back instead of matched again (None: no database). engine: a
+    ``raybundle.cluster.DaskEngine`` for feature extraction and pair matching (None: the in-process pool; the
+    results are the same). Raises ValueError when
     fewer than two images can be read.
     """
     from raybundle._memory import stage_peak
@@ -278,7 +280,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     progress = progress_factory("features", len(image_paths)) if progress_factory else None
     with stage_peak() as peak:
         features = extract_features(image_paths, options.feature_options(), workspace=workspace,
-                                    num_workers=options.num_workers, progress=progress)
+                                    num_workers=options.num_workers, progress=progress, engine=engine)
     peaks["features"] = peak.mb
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():
@@ -309,7 +311,8 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
             graph = match_images(features, todo, MatchImagesOptions(), cameras=[cameras[c] for c in camera_ids],
                                  num_workers=_workers(options.num_workers, len(todo), _PAIRS_PER_WORKER),
                                  progress=progress_factory("matching", len(todo)) if progress_factory else None,
-                                 num_threads=options.num_workers, sink=store.write if store is not None else None)
+                                 num_threads=options.num_workers, sink=store.write if store is not None else None,
+                                 engine=engine)
         finally:
             if store is not None:
                 store.close()
