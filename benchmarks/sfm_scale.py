@@ -58,7 +58,8 @@ def _child_raybundle(spec: dict) -> dict:
     from raybundle.sfm.pipeline import SfmOptions, reconstruct_images
 
     t_ready = time.time()
-    options = SfmOptions(num_workers=NUM_WORKERS, matcher=spec["matcher"], num_neighbors=NUM_NEIGHBORS)
+    options = SfmOptions(num_workers=NUM_WORKERS, matcher=spec["matcher"], num_neighbors=NUM_NEIGHBORS,
+                         max_num_features=spec["max_features"])
     result = reconstruct_images(spec["images"], options, workspace=spec["workspace"],
                                 database=str(Path(spec["workspace"]) / "database.db"))
     t_end = time.time()
@@ -117,7 +118,10 @@ def _child_pycolmap(spec: dict) -> dict:
     db = work / "database.db"
     image_dir = str(Path(spec["images"][0]).parent)
     stages, peaks, results = {}, {}, {}
-    for stage, call in (("features", lambda: pycolmap.extract_features(db, image_dir)),
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = spec["max_features"]
+    for stage, call in (("features", lambda: pycolmap.extract_features(db, image_dir,
+                                                                       extraction_options=extraction)),
                         ("matching + verification", lambda: pycolmap.match_exhaustive(db)),
                         ("mapping", lambda: pycolmap.incremental_mapping(db, image_dir, _mkdir(work / "inc"))),
                         ("global mapping", lambda: pycolmap.global_mapping(db, image_dir, _mkdir(work / "glob")))):
@@ -173,8 +177,10 @@ def _child_dask(spec: dict) -> dict:
         stages["cluster start"] = time.perf_counter() - t
     try:
         t = time.perf_counter()
-        features = extract_features(spec["images"], workspace=spec["workspace"], num_workers=NUM_WORKERS,
-                                    engine=engine)
+        from raybundle.features.detect import FeatureOptions
+
+        features = extract_features(spec["images"], FeatureOptions(max_num_features=spec["max_features"]),
+                                    workspace=spec["workspace"], num_workers=NUM_WORKERS, engine=engine)
         stages["features"] = time.perf_counter() - t
         t = time.perf_counter()
         pairs = retrieval_pairs([im.keypoints.descriptors for im in features.images],
@@ -244,7 +250,7 @@ def _reference(name: str, names: list[str], pycolmap_run: dict):
     return _poses(pycolmap_run) or None
 
 
-def run_sfm_part(sets: list[str], timeout: float | None) -> dict:
+def run_sfm_part(sets: list[str], timeout: float | None, max_features: int) -> dict:
     from sfm import _pose_metrics, _poses
 
     out = {}
@@ -257,7 +263,8 @@ def run_sfm_part(sets: list[str], timeout: float | None) -> dict:
                 kind, _, matcher = method.partition(" ")
                 run_dir = work / method.replace(" ", "_")
                 run_dir.mkdir()
-                spec = {"kind": kind, "images": images, "workspace": str(run_dir / "ws"), "matcher": matcher}
+                spec = {"kind": kind, "images": images, "workspace": str(run_dir / "ws"), "matcher": matcher,
+                        "max_features": max_features}
                 print(f"{name}: {method} ...", file=sys.stderr, flush=True)
                 runs[method] = run_child(spec, run_dir, timeout)
                 print(f"{name}: {method}: {runs[method].get('seconds', {}).get('total')} s", file=sys.stderr,
@@ -284,7 +291,7 @@ def run_sfm_part(sets: list[str], timeout: float | None) -> dict:
     return out
 
 
-def run_dask_part(timeout: float | None) -> dict:
+def run_dask_part(timeout: float | None, max_features: int) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -292,7 +299,8 @@ def run_dask_part(timeout: float | None) -> dict:
         for label, workers in (("in-process pool (2 workers)", 0), ("Dask LocalCluster (2 workers)", 2)):
             run_dir = work / f"dask{workers}"
             run_dir.mkdir()
-            spec = {"kind": "dask", "images": images, "workspace": str(run_dir / "ws"), "workers": workers}
+            spec = {"kind": "dask", "images": images, "workspace": str(run_dir / "ws"), "workers": workers,
+                    "max_features": max_features}
             print(f"dask: {label} ...", file=sys.stderr, flush=True)
             out[label] = run_child(spec, run_dir, timeout)
     a, b = out.values()
@@ -321,7 +329,9 @@ def render(report: dict) -> str:
              f"- **Date**: {env['date']}", machine_line(env),
              f"- **Versions**: {', '.join(f'{k} {v}' for k, v in env['versions'].items() if v)}; git "
              f"{env['git_commit']}",
-             "- **Setup**: " + " ".join(__doc__.split("\n\n")[1].split()), "",
+             "- **Setup**: " + " ".join(__doc__.split("\n\n")[1].split()),
+             f"- **Keypoints**: at most {report.get('max_features')} SIFT keypoints per image for both tools "
+             "(`--max-features`; fewer than the defaults, 8192, so that the runs fit a shared 2-core machine).", "",
              "Each row is one fresh process; *load* is the 1-minute load average at its start → end (2 cores shared "
              "with other work: timings are disturbed, compare ratios within a set).", ""]
     targets = []
@@ -410,6 +420,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sets", default="lego,hotel")
     parser.add_argument("--parts", default="sfm,dask")
     parser.add_argument("--timeout", type=float, default=None)
+    parser.add_argument("--max-features", type=int, default=2048,
+                        help="SIFT keypoints per image, for both tools (default 2048: the machine is shared)")
     parser.add_argument("--out", type=Path, default=HERE / "results")
     parser.add_argument("--render-only", action="store_true")
     parser.add_argument("--child")
@@ -424,9 +436,10 @@ def main(argv=None) -> int:
                                               "distributed"])
     parts = args.parts.split(",")
     if "sfm" in parts:
-        report.setdefault("sfm", {}).update(run_sfm_part(args.sets.split(","), args.timeout))
+        report.setdefault("sfm", {}).update(run_sfm_part(args.sets.split(","), args.timeout, args.max_features))
     if "dask" in parts:
-        report["dask"] = run_dask_part(args.timeout)
+        report["dask"] = run_dask_part(args.timeout, args.max_features)
+    report["max_features"] = args.max_features
     write_report(args.out, NAME, report, render)
     print(f"wrote {args.out / (NAME + '.md')}")
     return 0
