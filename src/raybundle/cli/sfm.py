@@ -127,13 +127,10 @@ def _progress_factory(enabled: bool):
 
 
 def run_sfm(args) -> int:
-    import sqlite3
-
-    from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
     from raybundle.io.images import list_images
-    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+    from raybundle.io.transaction import RunTransaction
 
     say = message_channel(args.quiet or args.json)
     try:
@@ -165,6 +162,25 @@ def run_sfm(args) -> int:
         except (ValueError, OSError) as exc:
             return fail(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc), EXIT_BAD_INPUT)
         say(f"Dask: {engine.num_workers} worker(s)" + (f" at {args.scheduler}" if args.scheduler else ""))
+    # The outputs appear together at the end (io.transaction); the feature cache and the database are written in
+    # place while the run goes on, so that an interrupted run leaves them for the next one to resume from.
+    try:
+        with RunTransaction(args.output, keep=("workspace", "database.db")) as txn:
+            return _run_in(txn, args, paths, calibration, options, workspace, engine, say)
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    finally:
+        if engine is not None:
+            engine.close()
+
+
+def _run_in(txn, args, paths, calibration, options, workspace, engine, say) -> int:
+    import sqlite3
+
+    from raybundle._warmup import compile_kernels
+    from raybundle.errors import InputError
+    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+
     # A first run compiles the numba kernels, several processes at once (later runs find them in the cache).
     compile_kernels(["sfm"], jobs=args.threads or os.cpu_count() or 1, say=say)
     try:
@@ -181,24 +197,22 @@ def run_sfm(args) -> int:
         return fail(str(exc), EXIT_FAILURE)
     except sqlite3.Error as exc:
         return fail(f"database: {exc}", EXIT_FAILURE)
-    finally:
-        if engine is not None:
-            engine.close()
     mapping = result.mapping
     if not mapping.models:
         return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
                     "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
     report = _report(result, args, options)
     try:
-        written = _write_models(mapping, args.output, plot=not args.no_plot)
-        write_json(os.path.join(args.output, "report.json"), report)
+        _write_models(mapping, txn.staging, plot=not args.no_plot)
+        write_json(txn.path("report.json"), report)
+        written = txn.commit()
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     best = report["models"][0]
     say(f"model: {best['registered_images']}/{len(result.image_paths)} images, {best['points']} points, "
         f"{best['observations']} observations, mean track length {best['mean_track_length']:.2f}, mean "
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
-    for path in [*written, os.path.join(args.output, "report.json")]:
+    for path in written:
         say(f"wrote {path}")
     if args.json:
         print(json.dumps(report, indent=2))
