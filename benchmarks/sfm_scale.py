@@ -364,6 +364,8 @@ def render(report: dict) -> str:
                                  f"| | {g['registered_images']} | {_f(grot) if grot is not None else '—'} | | | | | "
                                  f"{_f(sec.get('global mapping'))} | | {_f(mem.get('global mapping'), '.0f')} | |")
             lines.append("")
+            if s.get("note"):
+                lines += [f"{name}: {s['note']}.", ""]
         lines += ["| set | exhaustive's verified pairs | kept by retrieval (K = 20) | share |", "|---|---:|---:|---:|"]
         for name, s in sets.items():
             lines.append(f"| {name} | {s['exhaustive_verified']} | {s['retrieval_kept_pairs']} | "
