@@ -98,3 +98,21 @@ def test_small_sets_and_bad_options():
             RetrievalOptions(**bad).check()
     with pytest.raises(ValueError, match="no descriptors"):
         train_codebook([np.zeros((0, 128), np.float32)])
+
+
+@pytest.mark.extended
+def test_retrieval_keeps_the_verified_pairs_of_a_real_ring(test_data):
+    """templeSparseRing (16 photos around an object): K = 6 of 15 keeps ≥ 95 % of exhaustive's verified pairs."""
+    from raybundle.features.extract import extract_features
+    from raybundle.features.pairs import exhaustive_pairs
+    from raybundle.features.verify import match_images
+
+    paths = sorted(str(p) for p in (test_data / "middlebury_templeSparseRing").glob("*.png"))
+    features = extract_features(paths, num_workers=2)
+    cameras = [im.camera_prior(1.2) for im in features.images]
+    exhaustive = match_images(features, exhaustive_pairs(len(paths)), cameras=cameras, num_threads=2)
+    pairs = retrieval_pairs([im.keypoints.descriptors for im in features.images],
+                            RetrievalOptions(num_neighbors=6))
+    assert len(pairs) < len(exhaustive_pairs(len(paths)))
+    kept = set(exhaustive.pairs) & {tuple(p) for p in pairs.tolist()}
+    assert len(kept) >= 0.95 * len(exhaustive.pairs)
