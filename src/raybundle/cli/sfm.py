@@ -21,6 +21,7 @@ from raybundle.cli._common import (
 )
 
 PRESET_NAMES = ("fast", "default", "accurate")  # raybundle.sfm.pipeline.PRESETS, without importing it for --help
+MATCHER_NAMES = ("exhaustive", "sequential", "retrieval", "retrieval+sequential")  # pipeline.MATCHERS, likewise
 
 
 def add_parser(sub) -> None:
@@ -37,11 +38,30 @@ def add_parser(sub) -> None:
     p.add_argument("--calibration-size", type=positive_int, nargs=2, metavar=("W", "H"),
                    help="the image size the --calibration K was made for; it is rescaled to the images' size")
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
-    p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
+    p.add_argument("--matcher", default="exhaustive", choices=MATCHER_NAMES,
+                   help="pairs to match: every pair (exhaustive, default), each image with its next --overlap "
+                        "(sequential, video), each with its --num-neighbors most similar images (retrieval: VLAD "
+                        "over the SIFT descriptors, with query expansion), or both (retrieval+sequential)")
     p.add_argument("--mapper", default="incremental", choices=["incremental", "global"],
                    help="incremental (default) or global: rotation averaging, global positioning, then one "
                         "bundle adjustment (GLOMAP's pipeline)")
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
+    p.add_argument("--num-neighbors", type=positive_int, default=20, metavar="K",
+                   help="retrieval matchers: similar images matched with each image (default 20)")
+    db = p.add_mutually_exclusive_group()
+    db.add_argument("--database", metavar="PATH",
+                    help="COLMAP database.db for keypoints, matches and two-view geometries (default "
+                         "OUTPUT/database.db); the pairs it already holds are reused, so an interrupted run resumes")
+    db.add_argument("--no-database", action="store_true", help="write no database")
+    dask = p.add_mutually_exclusive_group()
+    dask.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                      help="run feature extraction and pair matching on this running Dask scheduler's workers "
+                           "(needs the [cluster] extra); images and features move as data")
+    dask.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                      help="run feature extraction and pair matching on a Dask LocalCluster of N workers")
+    p.add_argument("--shared-workspace", action="store_true",
+                   help="with --scheduler or --workers: the workers see this machine's image and workspace paths, "
+                        "so they read the images and write the feature files themselves")
     p.add_argument("--preset", choices=PRESET_NAMES, default="default",
                    help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
                         "16384 keypoints at half the peak threshold, longer adjustments. The options below override "
@@ -96,7 +116,7 @@ def sfm_options(args):
         features["upright"] = True
     shared = True if args.single_camera else False if args.per_image_camera else None
     options = dataclasses.replace(options, camera_model=args.camera_model, matcher=args.matcher,
-                                  sequential_overlap=args.overlap,
+                                  sequential_overlap=args.overlap, num_neighbors=args.num_neighbors,
                                   features=dataclasses.replace(options.features, **features),
                                   refine_calibration=args.refine_calibration, shared_camera=shared,
                                   focal_from_pairs=args.focal_from_pairs, mapping=args.mapper,
@@ -165,16 +185,33 @@ def run_sfm(args) -> int:
         options = sfm_options(args)
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
+    engine = None
+    if args.scheduler or args.workers:
+        try:
+            from raybundle.cluster import ClusterOptions, open_engine
+
+            engine = open_engine(ClusterOptions(args.scheduler, args.workers, args.shared_workspace))
+        except ImportError:
+            return fail("--scheduler and --workers need Dask: pip install 'raybundle[cluster]'", EXIT_BAD_INPUT)
+        except (ValueError, OSError) as exc:
+            return fail(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc), EXIT_BAD_INPUT)
+        say(f"Dask: {engine.num_workers} worker(s)" + (f" at {args.scheduler}" if args.scheduler else ""))
     # One run, one transaction: OUT is locked for the whole run, the results are staged and swapped in at the end;
-    # the feature cache (OUT/workspace) is written in place so that an interrupted run resumes.
+    # the feature cache (OUT/workspace) and the match database are written in place while the run goes on, so
+    # that an interrupted run leaves them for the next one to resume from.
     try:
-        with RunTransaction(args.output, keep=("workspace",)) as txn:
-            return _run_locked(args, paths, calibration, options, txn, say)
+        with RunTransaction(args.output, keep=("workspace", "database.db")) as txn:
+            return _run_locked(args, paths, calibration, options, txn, engine, say)
     except InputError as exc:
         return fail(f"-o {exc}" if exc.path == os.path.abspath(args.output) else str(exc), EXIT_BAD_INPUT)
+    finally:
+        if engine is not None:
+            engine.close()
 
 
-def _run_locked(args, paths, calibration, options, txn, say) -> int:
+def _run_locked(args, paths, calibration, options, txn, engine, say) -> int:
+    import sqlite3
+
     from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
@@ -194,12 +231,16 @@ def _run_locked(args, paths, calibration, options, txn, say) -> int:
         if args.matches:
             result = reconstruct_from_matches(args.matches, paths, options, calibration, say)
         else:
+            database = None if args.no_database else args.database or os.path.join(args.output, "database.db")
             result = reconstruct_images(paths, options, workspace, calibration, say,
-                                        _progress_factory(not (args.quiet or args.json)))
+                                        _progress_factory(not (args.quiet or args.json)), database=database,
+                                        engine=engine)
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
     except ValueError as exc:
         return fail(str(exc), EXIT_FAILURE)
+    except sqlite3.Error as exc:
+        return fail(f"database: {exc}", EXIT_FAILURE)
     mapping = result.mapping
     if not mapping.models:
         return fail(f"no usable initial image pair: {_why_no_pair(result, options)}; the workspace is left as it is",
@@ -353,7 +394,8 @@ def _report(result, args, options) -> dict:
         "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},
         "models": models,
         "match_graph": result.match_statistics,
+        "pairs": result.pairs,
         "seconds": result.seconds,
-        "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
         "peak_rss_mb": result.peak_rss_mb,
+        "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
     }
