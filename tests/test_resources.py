@@ -1,4 +1,4 @@
-"""Tests for raybundle._resources.peak_rss_mb."""
+"""Tests for raybundle._resources: peak_rss_mb and stage_peak."""
 
 from __future__ import annotations
 
@@ -21,3 +21,20 @@ def test_peak_grows_with_an_allocation_and_counts_finished_workers():
     # A child that peaks at ~60 MiB shows under "workers" once it has finished.
     subprocess.run([sys.executable, "-c", "b = bytearray(60 * 2**20); b[::4096] = b'x' * len(b[::4096])"], check=True)
     assert peak_rss_mb()["workers"] >= 60
+
+
+def test_stage_peak_measures_each_stage_apart():
+    from raybundle._resources import stage_peak
+
+    with stage_peak() as big:
+        block = np.ones(80 * 2**20 // 8)  # 80 MiB, touched
+        del block
+    with stage_peak() as small:
+        np.ones(1000).sum()
+    assert big.mb >= 75
+    if big.exact and small.exact:  # Linux resets the high-water mark per stage
+        assert small.mb < big.mb - 50
+    else:  # elsewhere each is the peak since start, an upper bound
+        assert small.mb >= big.mb
+    record = big.as_dict()
+    assert set(record) == {"process", "workers", "stage_only"} and record["process"] == big.mb

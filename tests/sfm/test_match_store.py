@@ -45,7 +45,7 @@ def test_the_run_stores_every_selected_pair_and_reports_memory(first_run):
         verified = [g for g in geoms.values() if len(g.matches)]
         assert len(verified) == result.match_statistics["num_pairs_verified"]
     for stage in ("features", "matching", "mapping"):
-        assert 10 < result.peak_rss_mb[stage] < 8000
+        assert 10 < result.peak_rss_mb[stage]["process"] < 8000
 
 
 def test_pycolmap_maps_from_our_database(first_run, tmp_path):
