@@ -153,7 +153,7 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
     positioned_images = np.unique(obs_image)
     if positioned_images.size < 2:
         reasons = {i: "no tracks to position it" for i in range(n)}
-        return GlobalMappingSummary([], tracks, [], list(range(n)), seconds, reasons, rotation)
+        return GlobalMappingSummary([], tracks, [], list(range(n)), seconds, reasons, rotation_averaging=rotation)
     image_col = np.full(n, -1, dtype=np.int64)
     image_col[positioned_images] = np.arange(positioned_images.size)
     point_tracks, obs_point = np.unique(obs_track, return_inverse=True)
@@ -189,7 +189,8 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
     registered = [i - 1 for i in rec.registered_image_ids()]
     unregistered = [i for i in range(n) if not rec.images[i + 1].registered]
     reasons = _reasons(unregistered, rotation, positioned_images, n)
-    return GlobalMappingSummary([rec], tracks, [registered], unregistered, seconds, reasons, rotation, positioning)
+    return GlobalMappingSummary([rec], tracks, [registered], unregistered, seconds, reasons,
+                                rotation_averaging=rotation, positioning=positioning)
 
 
 def _positioning_tracks(tracks: Tracks, estimated: np.ndarray, options: GlobalMapperOptions):
