@@ -33,15 +33,16 @@ _TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }  # fmt: skip
 _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
-_XYZ, _RGB = ("x", "y", "z"), ("red", "green", "blue")
+_XYZ, _RGB, _NORMAL = ("x", "y", "z"), ("red", "green", "blue"), ("nx", "ny", "nz")
 
 
 @dataclass(eq=False)
 class PointCloud:
-    """points (N, 3) float64; colors (N, 3) uint8 or None."""
+    """points (N, 3) float64; colors (N, 3) uint8 or None; normals (N, 3) float64 or None (from nx, ny, nz)."""
 
     points: np.ndarray
     colors: np.ndarray | None = None
+    normals: np.ndarray | None = None
 
 
 # Centre (vertex 0) to each corner, then around the image border (corners 1..4 clockwise from top-left).
@@ -189,6 +190,11 @@ def _vertex_columns(path: str, el: _Element) -> tuple[list[int], list[int] | Non
     return [names.index(a) for a in _XYZ], rgb
 
 
+def _normal_columns(el: _Element) -> list[int] | None:
+    names = [p[0] for p in el.props]
+    return [names.index(a) for a in _NORMAL] if all(a in names for a in _NORMAL) else None
+
+
 def _read_binary(path: str, data: bytes, offset: int, elements: list[_Element], order: str) -> list:
     """The vertex element's rows as a list of per-property arrays."""
     for el in elements:
@@ -258,7 +264,9 @@ def read_ply(path) -> PointCloud:
     """Read the vertices of a PLY file (ascii, binary little- or big-endian) as a ``PointCloud``.
 
     points (N, 3) float64 from x, y, z; colors (N, 3) uint8 from red, green, blue when all three are present
-    (uchar as stored, float colours taken as 0–1 and scaled to 0–255, other integers clipped to 0–255), else None.
+    (uchar as stored, float colours taken as 0–1 and scaled to 0–255, other integers clipped to 0–255), else None;
+    normals (N, 3) float64 from nx, ny, nz when all three are present (as stored, e.g. COLMAP's fused.ply), else
+    None.
     Other properties and elements are skipped. Raises MissingInputError for a missing file and InputError naming
     the file (and the line, where there is one) for a malformed header, short or malformed data, no vertex element
     or non-finite coordinates.
@@ -291,4 +299,9 @@ def read_ply(path) -> PointCloud:
         if kinds <= {"f4", "f8"}:
             c = np.round(np.asarray(c, dtype=np.float64) * 255.0)
         colors = np.clip(np.nan_to_num(np.asarray(c, dtype=np.float64)), 0, 255).astype(np.uint8)
-    return PointCloud(points, colors)
+    normals = None
+    nxyz = _normal_columns(vertex)
+    if nxyz is not None:
+        normals = (np.column_stack([np.asarray(cols[i], dtype=np.float64) for i in nxyz]) if vertex.count
+                   else np.zeros((0, 3)))
+    return PointCloud(points, colors, normals)
