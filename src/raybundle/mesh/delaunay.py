@@ -6,8 +6,8 @@ The points are merged on a grid (their visibility is the union of the merged poi
 with the corners of a box around them and the cameras (``scipy.spatial.Delaunay``), and every camera-to-point ray
 carves free space: the faces it crosses gain a soft-visibility weight on the edge from the camera's side
 (``_carving_kernels``), the tetrahedron holding the camera is tied to the source (outside), and the one just behind
-the point to the sink (inside). A small weight proportional to each face's area favours small surfaces where no ray
-decides. The minimum s-t cut (PyMaxflow, Boykov–Kolmogorov) labels each tetrahedron; the surface is the set of faces
+the point to the sink (inside). A weight proportional to each face's area favours small surfaces where no ray
+decides, and rejects the spikes that outliers pull out of the surface. The minimum s-t cut (PyMaxflow, Boykov–Kolmogorov) labels each tetrahedron; the surface is the set of faces
 between inside and outside, oriented outwards, with components much smaller than the largest removed.
 """
 
@@ -45,7 +45,8 @@ class DelaunayOptions:
     sigma: the soft-visibility scale σ, world units; None (default): 2 × the voxel size.
     visibility_weight: the weight of one ray (default 1.0).
     sink_distance: how far behind its point, in units of σ, a ray ties its tetrahedron to the inside (default 0.5).
-    smoothness: the weight of a face per σ² of its area, when no ray crosses it (default 0.1).
+    smoothness: the weight of a face, in rays per ray that crosses a face of its size on a surface seen as often as
+        the average point (area / voxel² · rays per point), added to the weights of the rays (default 0.1).
     min_views: points seen by fewer images are dropped before merging (default 1).
     min_component_fraction: components with fewer faces than this fraction of the largest are removed (0.1).
     max_steps: the longest ray walk, in tetrahedra, before it is given up (default 100000).
@@ -142,7 +143,7 @@ def delaunay(
     options.check()
     from scipy.spatial import Delaunay, QhullError
 
-    from raybundle.mesh._carving_kernels import carve_rays
+    from raybundle.mesh._carving_kernels import carve_rays, locate_points
 
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -191,7 +192,9 @@ def delaunay(
     t0 = time.perf_counter()
     point_of_ray = mvis.point_of_entry()
     image_of_ray = mvis.image_indices
-    camera_cells = tri.find_simplex(centers).astype(np.int64)
+    # scipy's find_simplex first computes a barycentric transform for every tetrahedron, which costs more than
+    # the whole carving; the kernel walks to the cameras instead.
+    camera_cells = locate_points(vertices, simplices, neighbors, centers, int(options.max_steps))
     capacity = np.zeros((num_cells, 4))
     is_vertex = np.zeros(len(vertices), dtype=bool)
     is_vertex[simplices.ravel()] = True
@@ -199,6 +202,7 @@ def delaunay(
     usable = is_vertex[point_of_ray] & (camera_cells[image_of_ray] >= 0)
     point_of_ray, image_of_ray = point_of_ray[usable], image_of_ray[usable]
     origins = np.ascontiguousarray(centers[image_of_ray])
+    behind = np.empty(len(origins), dtype=np.int64)
     failed = carve_rays(
         vertices,
         simplices,
@@ -208,8 +212,10 @@ def delaunay(
         camera_cells[image_of_ray],
         float(sigma),
         float(options.visibility_weight),
+        float(options.sink_distance * sigma),
         int(options.max_steps),
         capacity,
+        behind,
     )
     seconds["carve"] = time.perf_counter() - t0
 
@@ -218,9 +224,6 @@ def delaunay(
     sink = np.zeros(num_cells)
     source[camera_cells[camera_cells >= 0]] = _HARD
     source[np.any(simplices >= len(merged), axis=1)] = _HARD
-    direction = merged[point_of_ray] - origins
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    behind = tri.find_simplex(merged[point_of_ray] + options.sink_distance * sigma * direction)
     np.add.at(sink, behind[behind >= 0], options.visibility_weight)
 
     # Each interior face once, as (cell i, its face k, neighbour j, j's face back to i).
@@ -230,7 +233,9 @@ def delaunay(
     ci, ck, cj = ci[once], ck[once], cj[once]
     back = np.argmax(neighbors[cj] == ci[:, None], axis=1)
     area = _face_areas(vertices, simplices, ci, ck)
-    reg = options.smoothness * area / sigma**2
+    # Per face, about (views per point) · area / voxel² rays cross the surface: the smoothness weight scales with
+    # that, so one value suits sparse and dense clouds and any σ.
+    reg = options.smoothness * (len(origins) / max(len(merged), 1)) * area / voxel**2
     import maxflow
 
     graph = maxflow.GraphFloat()

@@ -136,6 +136,7 @@ def _visible(surface, points: np.ndarray, centers: np.ndarray, start: float) -> 
         free[idx[hit]] = False
         t[idx] += np.maximum(s, 1e-4)
         idx = idx[~hit & (t[idx] < length[idx])]
+    free[idx] = False  # undecided after the last step (grazing the surface): not counted as seen
     return free
 
 

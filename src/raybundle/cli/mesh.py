@@ -1,0 +1,181 @@
+"""``raybundle mesh``: a dense workspace (fused.ply, fused.ply.vis, sparse/) in, a triangle mesh and its picture
+out."""
+
+from __future__ import annotations
+
+import json
+import os
+
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    fail,
+    message_channel,
+    nonnegative_float,
+    positive_int,
+    prepare_output,
+    write_json,
+)
+
+METHODS = ("poisson", "delaunay")
+SMOOTHERS = ("laplacian", "taubin")  # raybundle.mesh.postprocess.SMOOTHERS, without importing Open3D for --help
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "mesh",
+        help="surface reconstruction from a fused dense cloud",
+        description="Mesh the fused point cloud of a dense workspace (COLMAP's layout: fused.ply, "
+        "fused.ply.vis, sparse/) by screened Poisson or by Delaunay with visibility. "
+        "Writes the mesh (.ply or .obj, with vertex colours) and a shaded three-view "
+        "picture beside it (OUTPUT with .png).",
+    )
+    p.add_argument("dense", help="dense workspace folder (or its fused .ply file)")
+    p.add_argument("-o", "--output", required=True, help="mesh file to write (.ply or .obj)")
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="poisson",
+        help="poisson (needs normals; estimates them if the cloud has none) or delaunay (needs "
+        "fused.ply.vis and sparse/)",
+    )
+    p.add_argument("--depth", type=positive_int, default=None, help="Poisson octree depth (default 9)")
+    p.add_argument("--point-weight", type=nonnegative_float, default=None, help="Poisson screening weight (4)")
+    p.add_argument(
+        "--trim",
+        type=nonnegative_float,
+        default=None,
+        metavar="Q",
+        help="Poisson: remove the fraction Q of vertices with the lowest density (default 0: closed)",
+    )
+    p.add_argument(
+        "--voxel-size",
+        type=nonnegative_float,
+        default=None,
+        help="Delaunay: merging grid cell in world units (default: the median point spacing)",
+    )
+    p.add_argument("--target-faces", type=positive_int, default=None, help="decimate to at most N faces")
+    p.add_argument("--smooth", choices=SMOOTHERS, default=None, help="smooth the mesh (default: no smoothing)")
+    p.add_argument("--smooth-iterations", type=positive_int, default=10)
+    p.add_argument(
+        "--min-component",
+        type=nonnegative_float,
+        default=0.1,
+        metavar="F",
+        help="remove components smaller than F times the largest (default 0.1; 0 keeps all)",
+    )
+    p.add_argument("--no-render", action="store_true", help="do not write the three-view picture")
+    p.add_argument("--report", help="write a JSON summary to this file")
+    p.add_argument("--json", action="store_true", help="print the JSON summary on standard output")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(run=run_mesh)
+
+
+def run_mesh(args) -> int:
+    if os.path.splitext(args.output)[1].lower() not in (".ply", ".obj"):
+        return fail(f"-o {args.output}: expected a .ply or .obj file name", EXIT_BAD_INPUT)
+    if args.trim is not None and not args.trim < 1:
+        return fail(f"--trim must be below 1, got {args.trim}", EXIT_BAD_INPUT)
+    if args.min_component > 1:
+        return fail(f"--min-component must lie in [0, 1], got {args.min_component}", EXIT_BAD_INPUT)
+    for flag, path in (("-o", args.output), ("--report", args.report)):
+        if path and (problem := prepare_output(flag, path)):
+            return fail(problem, EXIT_BAD_INPUT)
+    say = message_channel(args.quiet or args.json)
+    report = mesh_workspace(args.dense, args.output, args, say)
+    if isinstance(report, int):
+        return report
+    if args.report:
+        write_json(args.report, report, say)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return EXIT_OK
+
+
+def mesh_workspace(dense: str, output: str, args, say) -> dict | int:
+    """Mesh the workspace ``dense`` into ``output`` with the options of parsed ``args`` (the ``mesh`` subcommand's
+    names; ``raybundle sfm --mesh`` passes its own). Returns the JSON-ready report, or an exit code on failure
+    (the message already printed)."""
+    import dataclasses
+
+    from raybundle.errors import DegenerateConfigurationError, InputError
+    from raybundle.io.mesh import write_mesh
+    from raybundle.mesh import DelaunayOptions, PoissonOptions, PostprocessOptions, delaunay, poisson, postprocess
+    from raybundle.mesh.render import render_views
+    from raybundle.mesh.workspace import read_dense_workspace
+
+    method = args.method
+    try:
+        data = read_dense_workspace(dense, need_visibility=method == "delaunay", need_cameras=method == "delaunay")
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    say(
+        f"read {len(data.points)} points from {data.cloud_path}"
+        + (f" and their visibility from {data.vis_path}" if data.vis_path else "")
+    )
+    try:
+        if method == "poisson":
+            given = {"depth": args.depth, "point_weight": args.point_weight, "trim": args.trim}
+            options = PoissonOptions(**{k: v for k, v in given.items() if v is not None})
+            if data.normals is None:
+                say("the cloud has no normals: estimating them, turned towards the cameras")
+            result = poisson(
+                data.points,
+                data.normals,
+                data.colors,
+                options,
+                cameras=data.camera_centers if len(data.camera_centers) else None,
+                visibility=data.visibility if len(data.camera_centers) else None,
+            )
+        else:
+            options = DelaunayOptions(voxel_size=args.voxel_size or None, min_component_fraction=args.min_component)
+            result = delaunay(data.points, data.visibility, data.camera_centers, options, data.colors)
+        post = PostprocessOptions(
+            min_component_fraction=args.min_component,
+            smoothing=args.smooth,
+            smoothing_iterations=args.smooth_iterations,
+            target_faces=args.target_faces,
+        )
+        mesh = postprocess(result.mesh, post)
+    except (ValueError, DegenerateConfigurationError) as exc:
+        return fail(f"{data.cloud_path}: {exc}", EXIT_BAD_INPUT)
+    if mesh.num_faces == 0:
+        return fail(f"{data.cloud_path}: the {method} mesher produced no faces", EXIT_FAILURE)
+    try:
+        write_mesh(output, mesh)
+        written = [output]
+        if not args.no_render:
+            png = os.path.splitext(output)[0] + ".png"
+            up = _up_direction(data)
+            render_views(mesh, png, up=up, title=f"{method}: {mesh.num_vertices} vertices, {mesh.num_faces} faces")
+            written.append(png)
+    except OSError as exc:
+        return fail(f"could not write the mesh: {exc}", EXIT_FAILURE)
+    say(result.brief_report() + (f"; {mesh.num_faces} faces after post-processing" if mesh is not result.mesh else ""))
+    for path in written:
+        say(f"wrote {path}")
+    return {
+        "dense": dense,
+        "method": method,
+        "output": output,
+        "written": written,
+        "options": dataclasses.asdict(options),
+        "postprocess": dataclasses.asdict(post),
+        "vertices": mesh.num_vertices,
+        "faces": mesh.num_faces,
+        "seconds": result.seconds,
+        "stats": result.stats,
+    }
+
+
+def _up_direction(data):
+    """The scene's up: minus the mean camera y axis (cameras are y-down), or +z without a model."""
+    import numpy as np
+
+    rec = data.reconstruction
+    if rec is None or not rec.images:
+        return (0.0, 0.0, 1.0)
+    ys = np.stack([rec.images[i].cam_from_world.rotation[1] for i in rec.images])
+    up = -ys.mean(axis=0)
+    return tuple(up / np.linalg.norm(up)) if np.linalg.norm(up) > 1e-6 else (0.0, 0.0, 1.0)
