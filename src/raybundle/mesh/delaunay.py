@@ -7,8 +7,9 @@ with the corners of a box around them and the cameras (``scipy.spatial.Delaunay`
 carves free space: the faces it crosses gain a soft-visibility weight on the edge from the camera's side
 (``_carving_kernels``), the tetrahedron holding the camera is tied to the source (outside), and the one just behind
 the point to the sink (inside). A weight proportional to each face's area favours small surfaces where no ray
-decides, and rejects the spikes that outliers pull out of the surface. The minimum s-t cut (PyMaxflow, Boykov–Kolmogorov) labels each tetrahedron; the surface is the set of faces
-between inside and outside, oriented outwards, with components much smaller than the largest removed.
+decides, and rejects the spikes that outliers pull out of the surface. The minimum s-t cut (PyMaxflow,
+Boykov–Kolmogorov) labels each tetrahedron; the surface is the set of faces between inside and outside, oriented
+outwards, with components much smaller than the largest removed.
 """
 
 from __future__ import annotations
