@@ -109,3 +109,16 @@ def test_bad_input_exits_2_with_a_message(tmp_path, sample, capsys):
     _write_cloud(empty / "fused.ply", np.zeros((0, 3)))
     assert main(["mesh", str(empty), "-o", str(tmp_path / "m.ply")]) == EXIT_BAD_INPUT
     assert "empty" in capsys.readouterr().err
+
+
+def test_the_sfm_mesh_stage(tmp_path, sample, capsys):
+    from raybundle.cli.mesh import mesh_stage
+
+    ws = _workspace(tmp_path / "out" / "dense", sample, vis=False)
+    code, report = mesh_stage(str(ws), str(tmp_path / "out" / "mesh.ply"), "poisson", lambda _: None)
+    assert code == EXIT_OK and report["faces"] > 1000 and (tmp_path / "out" / "mesh.png").is_file()
+    code, report = mesh_stage(str(ws), str(tmp_path / "out" / "mesh.ply"), "delaunay", lambda _: None)
+    assert code == EXIT_BAD_INPUT and report is None
+    # Without the dense stage there is no cloud to mesh: refused before any work.
+    assert main(["sfm", str(tmp_path), "-o", str(tmp_path / "sfm"), "--mesh"]) == EXIT_BAD_INPUT
+    assert "--mesh needs --dense" in capsys.readouterr().err

@@ -72,6 +72,26 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run_mesh)
 
 
+def add_mesh_arguments(p) -> None:
+    """``--mesh`` and ``--mesh-method`` for ``raybundle sfm``, which then meshes its dense workspace."""
+    p.add_argument(
+        "--mesh", action="store_true", help="after --dense, mesh the fused cloud into OUTPUT/mesh.ply (and mesh.png)"
+    )
+    p.add_argument("--mesh-method", choices=METHODS, default="poisson", help="surface method for --mesh")
+
+
+def mesh_stage(dense: str, output: str, method: str, say) -> tuple[int, dict | None]:
+    """The mesh stage of ``raybundle sfm --dense --mesh``: (exit code, report or None), with the ``mesh``
+    subcommand's defaults."""
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    args = parser.parse_args(["mesh", dense, "-o", output, "--method", method])
+    report = mesh_workspace(dense, output, args, say)
+    return (report, None) if isinstance(report, int) else (EXIT_OK, report)
+
+
 def run_mesh(args) -> int:
     if os.path.splitext(args.output)[1].lower() not in (".ply", ".obj"):
         return fail(f"-o {args.output}: expected a .ply or .obj file name", EXIT_BAD_INPUT)

@@ -18,6 +18,7 @@ from raybundle.cli._common import (
     positive_int,
     write_json,
 )
+from raybundle.cli.mesh import add_mesh_arguments, mesh_stage
 
 PRESET_NAMES = ("fast", "default", "accurate")  # raybundle.sfm.pipeline.PRESETS, without importing it for --help
 
@@ -63,6 +64,7 @@ def add_parser(sub) -> None:
     cams.add_argument("--single-camera", action="store_true",
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
+    add_mesh_arguments(p)
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -114,6 +116,8 @@ def run_sfm(args) -> int:
     from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
 
     say = message_channel(args.quiet or args.json)
+    if args.mesh and not getattr(args, "dense", False):
+        return fail("--mesh needs --dense: the mesh is made from the dense stage's fused cloud", EXIT_BAD_INPUT)
     try:
         paths = list_images(args.images)
         calibration = read_calibration(args.calibration) if args.calibration else None
@@ -151,6 +155,14 @@ def run_sfm(args) -> int:
     report = _report(result, args, options)
     try:
         written = _write_models(mapping, args.output, plot=not args.no_plot)
+    except OSError as exc:
+        return fail(f"could not write the results: {exc}", EXIT_FAILURE)
+    if args.mesh:  # after the dense stage, which writes OUTPUT/dense
+        code, report["mesh"] = mesh_stage(os.path.join(args.output, "dense"), os.path.join(args.output, "mesh.ply"),
+                                          args.mesh_method, say)
+        if code != EXIT_OK:
+            return code
+    try:
         write_json(os.path.join(args.output, "report.json"), report)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
