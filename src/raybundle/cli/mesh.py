@@ -127,6 +127,14 @@ def mesh_workspace(dense: str, output: str, args, say) -> dict | int:
 
     method = args.method
     try:
+        import maxflow  # noqa: F401
+        import open3d  # noqa: F401
+    except ImportError as exc:
+        return fail(
+            f"raybundle mesh needs the [dense] extra ({exc.name} is missing): pip install 'raybundle[dense]'",
+            EXIT_FAILURE,
+        )
+    try:
         data = read_dense_workspace(dense, need_visibility=method == "delaunay", need_cameras=method == "delaunay")
     except InputError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)

@@ -14,6 +14,7 @@ __all__ = [
     "SMOOTHERS",
     "PostprocessOptions",
     "decimate",
+    "face_components",
     "from_open3d",
     "postprocess",
     "remove_small_components",
@@ -60,12 +61,26 @@ def _drop_unused(mesh: Mesh, faces: np.ndarray) -> Mesh:
     )
 
 
+def face_components(mesh: Mesh) -> np.ndarray:
+    """(F,) the connected component of each face, faces joined where they share a vertex (scipy's
+    ``connected_components`` on the face–vertex incidence graph; no Open3D import)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n, v = mesh.num_faces, mesh.num_vertices
+    rows = np.repeat(np.arange(n), 3)
+    cols = n + mesh.faces.ravel()
+    graph = coo_matrix((np.ones(3 * n, dtype=np.int8), (rows, cols)), shape=(n + v, n + v))
+    _, labels = connected_components(graph, directed=False)
+    return labels[:n]
+
+
 def remove_small_components(mesh: Mesh, min_fraction: float = 0.1) -> Mesh:
-    """The mesh without its edge-connected components of fewer faces than ``min_fraction`` of the largest's."""
+    """The mesh without its connected components of fewer faces than ``min_fraction`` of the largest's."""
     if mesh.num_faces == 0 or min_fraction <= 0:
         return mesh
-    labels, counts, _ = to_open3d(mesh).cluster_connected_triangles()
-    labels, counts = np.asarray(labels), np.asarray(counts)
+    labels = face_components(mesh)
+    counts = np.bincount(labels)
     keep = counts[labels] >= min_fraction * counts.max()
     return mesh if keep.all() else _drop_unused(mesh, mesh.faces[keep])
 
