@@ -46,8 +46,9 @@ class DelaunayOptions:
     sigma: the soft-visibility scale σ, world units; None (default): 2 × the voxel size.
     visibility_weight: the weight of one ray (default 1.0).
     sink_distance: how far behind its point, in units of σ, a ray ties its tetrahedron to the inside (default 0.5).
-    smoothness: the weight of a face, in rays per ray that crosses a face of its size on a surface seen as often as
-        the average point (area / voxel² · rays per point), added to the weights of the rays (default 0.1).
+    smoothness: the weight of a face, as a fraction of the rays that cross a face of its size on a surface seen as
+        often as the average point (area / spacing² · rays per point, spacing: the distance from its corners to
+        their 4th nearest neighbours), added to the weights of the rays (default 0.1).
     min_views: points seen by fewer images are dropped before merging (default 1).
     min_component_fraction: components with fewer faces than this fraction of the largest are removed (0.1).
     max_steps: the longest ray walk, in tetrahedra, before it is given up (default 100000).
@@ -234,9 +235,13 @@ def delaunay(
     ci, ck, cj = ci[once], ck[once], cj[once]
     back = np.argmax(neighbors[cj] == ci[:, None], axis=1)
     area = _face_areas(vertices, simplices, ci, ck)
-    # Per face, about (views per point) · area / voxel² rays cross the surface: the smoothness weight scales with
-    # that, so one value suits sparse and dense clouds and any σ.
-    reg = options.smoothness * (len(origins) / max(len(merged), 1)) * area / voxel**2
+    # About (views per point) · area / spacing² rays cross a face of the surface, with spacing the local distance
+    # between points: the smoothness weight scales with that, so one value suits dense and sparse clouds and any σ.
+    # The spacing is the smallest at the face's corners, so that a spike from an outlier to the surface, whose
+    # base lies among close points, pays for its area.
+    spacing = _local_spacing(merged, vertices)
+    corner_spacing = spacing[_face_vertices(simplices, ci, ck)].min(axis=1)
+    reg = options.smoothness * (len(origins) / max(len(merged), 1)) * area / corner_spacing**2
     import maxflow
 
     graph = maxflow.GraphFloat()
@@ -268,6 +273,16 @@ def delaunay(
         "faces": mesh.num_faces,
     }
     return SurfaceResult(mesh, "delaunay", seconds, stats)
+
+
+def _local_spacing(points: np.ndarray, vertices: np.ndarray, k: int = 4) -> np.ndarray:
+    """(V,) for each point, the distance to its k-th nearest other point; the box corners after them get the box's
+    size (their faces cost next to nothing)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(points).query(points, k=k + 1)
+    spacing = np.maximum(d[:, -1], 1e-12)
+    return np.concatenate([spacing, np.full(len(vertices) - len(points), np.ptp(vertices, axis=0).max())])
 
 
 def _face_areas(vertices, simplices, cells, faces) -> np.ndarray:
