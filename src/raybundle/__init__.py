@@ -1,8 +1,8 @@
 """raybundle: photogrammetry in Python — cameras and 3D structure from photographs.
 
 The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
-``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``). They load on first
-use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
+``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``mesh``). They load on
+first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ _EXPORTS = {
     "Gauge": "raybundle.optim.config",
     "IterationRecord": "raybundle.optim.summary",
     "Loss": "raybundle.robust.loss",
+    "Mesh": "raybundle.scene.mesh",
     "Observations": "raybundle.scene.bundle_problem",
     "Reconstruction": "raybundle.scene.reconstruction",
     "SfmOptions": "raybundle.sfm.pipeline",
@@ -27,12 +28,14 @@ _EXPORTS = {
     "Termination": "raybundle.optim.summary",
     "bundle_adjust": "raybundle.optim.bundle",
     "calibrate_camera": "raybundle.calibration.calibrate",
+    "delaunay": "raybundle.mesh.delaunay",
     "estimate_absolute_pose": "raybundle.geometry.absolute_pose",
     "estimate_essential": "raybundle.geometry.two_view",
     "estimate_fundamental": "raybundle.geometry.two_view",
     "estimate_homography": "raybundle.geometry.two_view",
     "estimate_similarity": "raybundle.registration.umeyama",
     "icp": "raybundle.registration.icp",
+    "poisson": "raybundle.mesh.poisson",
     "read_bal": "raybundle.io.bal",
     "read_model": "raybundle.io.colmap",
     "reconstruct_images": "raybundle.sfm.pipeline",
