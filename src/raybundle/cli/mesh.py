@@ -14,7 +14,6 @@ from raybundle.cli._common import (
     message_channel,
     nonnegative_float,
     positive_int,
-    prepare_output,
     write_json,
 )
 
@@ -99,33 +98,37 @@ def run_mesh(args) -> int:
         return fail(f"--trim must be below 1, got {args.trim}", EXIT_BAD_INPUT)
     if args.min_component > 1:
         return fail(f"--min-component must lie in [0, 1], got {args.min_component}", EXIT_BAD_INPUT)
-    for flag, path in (("-o", args.output), ("--report", args.report)):
-        if path and (problem := prepare_output(flag, path)):
-            return fail(problem, EXIT_BAD_INPUT)
     say = message_channel(args.quiet or args.json)
-    report = mesh_workspace(args.dense, args.output, args, say)
+    report = mesh_workspace(args.dense, args.output, args, say, report_path=args.report)
     if isinstance(report, int):
         return report
-    if args.report:
-        write_json(args.report, report, say)
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK
 
 
-def mesh_workspace(dense: str, output: str, args, say) -> dict | int:
+def mesh_workspace(dense: str, output: str, args, say, report_path: str | None = None) -> dict | int:
     """Mesh the workspace ``dense`` into ``output`` with the options of parsed ``args`` (the ``mesh`` subcommand's
-    names; ``raybundle sfm --mesh`` passes its own). Returns the JSON-ready report, or an exit code on failure
-    (the message already printed)."""
+    names; ``raybundle sfm --mesh`` passes its own). The mesh, its picture (``output`` with .png, unless
+    ``args.no_render``) and the JSON report (``report_path``, if given) appear together or not at all
+    (``io.transaction.OutputFiles``). Returns the JSON-ready report, or an exit code on failure (the message
+    already printed)."""
     import dataclasses
 
     from raybundle.errors import DegenerateConfigurationError, InputError
     from raybundle.io.mesh import write_mesh
+    from raybundle.io.transaction import OutputFiles, check_output_paths
     from raybundle.mesh import DelaunayOptions, PoissonOptions, PostprocessOptions, delaunay, poisson, postprocess
     from raybundle.mesh.render import render_views
     from raybundle.mesh.workspace import read_dense_workspace
 
     method = args.method
+    png = None if args.no_render else os.path.splitext(output)[0] + ".png"
+    outputs = {"-o": output, "picture": png, "--report": report_path}
+    try:
+        check_output_paths(outputs)  # before any work
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
     try:
         import maxflow  # noqa: F401
         import open3d  # noqa: F401
@@ -170,24 +173,11 @@ def mesh_workspace(dense: str, output: str, args, say) -> dict | int:
         return fail(f"{data.cloud_path}: {exc}", EXIT_BAD_INPUT)
     if mesh.num_faces == 0:
         return fail(f"{data.cloud_path}: the {method} mesher produced no faces", EXIT_FAILURE)
-    try:
-        write_mesh(output, mesh)
-        written = [output]
-        if not args.no_render:
-            png = os.path.splitext(output)[0] + ".png"
-            up = _up_direction(data)
-            render_views(mesh, png, up=up, title=f"{method}: {mesh.num_vertices} vertices, {mesh.num_faces} faces")
-            written.append(png)
-    except OSError as exc:
-        return fail(f"could not write the mesh: {exc}", EXIT_FAILURE)
-    say(result.brief_report() + (f"; {mesh.num_faces} faces after post-processing" if mesh is not result.mesh else ""))
-    for path in written:
-        say(f"wrote {path}")
-    return {
+    report = {
         "dense": dense,
         "method": method,
         "output": output,
-        "written": written,
+        "written": [p for p in (output, png, report_path) if p],
         "options": dataclasses.asdict(options),
         "postprocess": dataclasses.asdict(post),
         "vertices": mesh.num_vertices,
@@ -195,6 +185,21 @@ def mesh_workspace(dense: str, output: str, args, say) -> dict | int:
         "seconds": result.seconds,
         "stats": result.stats,
     }
+    try:
+        with OutputFiles(outputs) as files:
+            write_mesh(files.path("-o"), mesh)
+            if png:
+                title = f"{method}: {mesh.num_vertices} vertices, {mesh.num_faces} faces"
+                render_views(mesh, files.path("picture"), up=_up_direction(data), title=title)
+            if report_path:
+                write_json(files.path("--report"), report)
+            written = files.commit()
+    except (OSError, InputError) as exc:
+        return fail(f"could not write the mesh: {exc}", EXIT_FAILURE)
+    say(result.brief_report() + (f"; {mesh.num_faces} faces after post-processing" if mesh is not result.mesh else ""))
+    for path in written:
+        say(f"wrote {path}")
+    return report
 
 
 def _up_direction(data):

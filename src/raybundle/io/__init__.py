@@ -1,5 +1,6 @@
 """File formats: BAL problems, COLMAP models, nerfstudio transforms, PLY point clouds (and camera frustums), pose
-and point lists, image files, calibrations, matches, track matrices and Middlebury cameras; ``atomic_write``."""
+and point lists, image files, calibrations, matches, track matrices, Middlebury cameras, triangle meshes and
+``fused.ply.vis``; ``atomic_write``."""
 
 from raybundle._lazy import lazy_namespace
 
@@ -22,6 +23,7 @@ _EXPORTS = {
     "list_images": "raybundle.io.images",
     "read_bal": "raybundle.io.bal",
     "read_calibration": "raybundle.io.calibration",
+    "read_fused_vis": "raybundle.io.mesh",
     "read_image": "raybundle.io.images",
     "read_matching_folder": "raybundle.io.matching_txt",
     "read_matching_txt": "raybundle.io.matching_txt",
@@ -34,6 +36,8 @@ _EXPORTS = {
     "read_xyz": "raybundle.io.xyz",
     "to_bal_problem": "raybundle.io.export",
     "write_bal": "raybundle.io.bal",
+    "write_fused_vis": "raybundle.io.mesh",
+    "write_mesh": "raybundle.io.mesh",
     "write_model": "raybundle.io.colmap",
     "write_ply": "raybundle.io.ply",
     "write_pose_txt": "raybundle.io.pose_txt",
@@ -58,6 +62,7 @@ __all__ = [
     "list_images",
     "read_bal",
     "read_calibration",
+    "read_fused_vis",
     "read_image",
     "read_matching_folder",
     "read_matching_txt",
@@ -70,6 +75,8 @@ __all__ = [
     "read_xyz",
     "to_bal_problem",
     "write_bal",
+    "write_fused_vis",
+    "write_mesh",
     "write_model",
     "write_ply",
     "write_pose_txt",
