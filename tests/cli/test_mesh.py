@@ -117,6 +117,7 @@ def test_the_sfm_mesh_stage(tmp_path, sample, capsys):
     ws = _workspace(tmp_path / "out" / "dense", sample, vis=False)
     code, report = mesh_stage(str(ws), str(tmp_path / "out" / "mesh.ply"), "poisson", lambda _: None)
     assert code == EXIT_OK and report["faces"] > 1000 and (tmp_path / "out" / "mesh.png").is_file()
+    assert json.loads((tmp_path / "out" / "mesh.json").read_text())["faces"] == report["faces"]
     code, report = mesh_stage(str(ws), str(tmp_path / "out" / "mesh.ply"), "delaunay", lambda _: None)
     assert code == EXIT_BAD_INPUT and report is None
     # Without the dense stage there is no cloud to mesh: refused before any work.

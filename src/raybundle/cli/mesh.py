@@ -74,20 +74,22 @@ def add_parser(sub) -> None:
 def add_mesh_arguments(p) -> None:
     """``--mesh`` and ``--mesh-method`` for ``raybundle sfm``, which then meshes its dense workspace."""
     p.add_argument(
-        "--mesh", action="store_true", help="after --dense, mesh the fused cloud into OUTPUT/mesh.ply (and mesh.png)"
+        "--mesh",
+        action="store_true",
+        help="after --dense, mesh the fused cloud into OUTPUT/mesh.ply (with mesh.png and mesh.json)",
     )
     p.add_argument("--mesh-method", choices=METHODS, default="poisson", help="surface method for --mesh")
 
 
 def mesh_stage(dense: str, output: str, method: str, say) -> tuple[int, dict | None]:
     """The mesh stage of ``raybundle sfm --dense --mesh``: (exit code, report or None), with the ``mesh``
-    subcommand's defaults."""
+    subcommand's defaults; the report is also written beside the mesh (``output`` with .json)."""
     import argparse
 
     parser = argparse.ArgumentParser()
     add_parser(parser.add_subparsers())
     args = parser.parse_args(["mesh", dense, "-o", output, "--method", method])
-    report = mesh_workspace(dense, output, args, say)
+    report = mesh_workspace(dense, output, args, say, report_path=os.path.splitext(output)[0] + ".json")
     return (report, None) if isinstance(report, int) else (EXIT_OK, report)
 
 

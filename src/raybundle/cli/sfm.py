@@ -155,14 +155,6 @@ def run_sfm(args) -> int:
     report = _report(result, args, options)
     try:
         written = _write_models(mapping, args.output, plot=not args.no_plot)
-    except OSError as exc:
-        return fail(f"could not write the results: {exc}", EXIT_FAILURE)
-    if args.mesh:  # after the dense stage, which writes OUTPUT/dense
-        code, report["mesh"] = mesh_stage(os.path.join(args.output, "dense"), os.path.join(args.output, "mesh.ply"),
-                                          args.mesh_method, say)
-        if code != EXIT_OK:
-            return code
-    try:
         write_json(os.path.join(args.output, "report.json"), report)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
@@ -172,6 +164,11 @@ def run_sfm(args) -> int:
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
     for path in [*written, os.path.join(args.output, "report.json")]:
         say(f"wrote {path}")
+    if args.mesh:  # after the dense stage, which writes OUTPUT/dense
+        code, _ = mesh_stage(os.path.join(args.output, "dense"), os.path.join(args.output, "mesh.ply"),
+                             args.mesh_method, say)
+        if code != EXIT_OK:
+            return code
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK
