@@ -312,6 +312,56 @@ def build_standin(folder: Path, temple: Path) -> None:
     print(f"wrote a stand-in workspace with {len(X)} points to {folder}")
 
 
+def scaling(data, depth: int, fractions=(0.25, 0.5, 1.0)) -> list[dict]:
+    """In-process wall seconds of raybundle's two methods on seeded subsets of the cloud (kernels already loaded by
+    a first small run), for how the cost grows with the number of points."""
+    from raybundle.mesh import PoissonOptions, delaunay, poisson
+    from raybundle.scene import PointVisibility
+
+    rng = np.random.default_rng(1)
+    order = rng.permutation(len(data.points))
+    few = np.sort(order[:200])
+    delaunay(data.points[few], PointVisibility.from_lists([data.visibility[i] for i in few]), data.camera_centers)
+    rows = []
+    for fraction in fractions:
+        keep = np.sort(order[: max(100, int(fraction * len(order)))])
+        vis = PointVisibility.from_lists([data.visibility[i] for i in keep])
+        normals = None if data.normals is None else data.normals[keep]
+        t0 = time.perf_counter()
+        p = poisson(
+            data.points[keep],
+            normals,
+            None,
+            PoissonOptions(depth=depth, threads=THREADS),
+            cameras=data.camera_centers,
+            visibility=vis,
+        )
+        t1 = time.perf_counter()
+        d = delaunay(data.points[keep], vis, data.camera_centers)
+        t2 = time.perf_counter()
+        rows.append(
+            {
+                "points": len(keep),
+                "poisson_seconds": t1 - t0,
+                "poisson_faces": p.mesh.num_faces,
+                "delaunay_seconds": t2 - t1,
+                "delaunay_faces": d.mesh.num_faces,
+                "delaunay_steps": d.seconds,
+                "load": os.getloadavg(),
+            }
+        )
+    return rows
+
+
+def _exponent(rows: list[dict], key: str) -> float | None:
+    """The slope of log(seconds) against log(points): cost ∝ points^slope."""
+    if len(rows) < 2:
+        return None
+    x = np.log([r["points"] for r in rows])
+    y = np.log([max(r[key], 1e-6) for r in rows])
+    return float(np.polyfit(x, y, 1)[0])
+
+
 def render(report: dict) -> str:
     env = report["environment"]
     lines = [
@@ -332,6 +382,24 @@ def render(report: dict) -> str:
             f"| {fmt(r.get('accuracy'), '.5f')} | {fmt(r.get('completeness'), '.5f')} | "
             f"{fmt(r.get('iou_mean'), '.3f')} | {fmt(r.get('iou_min'), '.3f')} |"
         )
+    if report.get("scaling"):
+        lines += [
+            "",
+            "## Cost against cloud size (raybundle, in-process, kernels loaded)",
+            "",
+            "| points | Poisson s | Poisson faces | Delaunay s | Delaunay faces | load |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in report["scaling"]:
+            lines.append(
+                f"| {r['points']} | {r['poisson_seconds']:.2f} | {r['poisson_faces']} | "
+                f"{r['delaunay_seconds']:.2f} | {r['delaunay_faces']} | {r['load'][0]:.2f} |"
+            )
+        lines += [
+            "",
+            f"Fitted growth: Poisson ∝ N^{fmt(report['poisson_exponent'], '.2f')}, Delaunay ∝ "
+            f"N^{fmt(report['delaunay_exponent'], '.2f')} (N fused points).",
+        ]
     lines += ["", *targets_table(report["targets"], 300), "", *notes_list(report["notes"], 600), ""]
     return "\n".join(lines)
 
@@ -344,6 +412,7 @@ def main(argv=None) -> int:
     p.add_argument("--threshold", type=int, default=25, help="silhouette: brightest channel above this")
     p.add_argument("--timeout", type=float, default=1800.0)
     p.add_argument("--standin", help="write a sparse development stand-in workspace here and exit")
+    p.add_argument("--no-scaling", action="store_true", help="skip the in-process runs on subsets of the cloud")
     args = p.parse_args(argv)
     temple = datasets_dir(TEMPLE)
     if args.standin:
@@ -379,6 +448,7 @@ def main(argv=None) -> int:
     )
     with tempfile.TemporaryDirectory() as tmp:
         results = [score(r, data, gt, masks, sim, sample) for r in runs(ws, Path(tmp), args.depth, args.timeout)]
+    rows = [] if args.no_scaling else scaling(data, args.depth)
     by = {(r["tool"], r["method"]): r for r in results}
     targets = Targets()
     for method in ("poisson", "delaunay"):
@@ -415,11 +485,13 @@ def main(argv=None) -> int:
     notes += [f"{r['label']} failed (exit {r['returncode']}): {r['tail']}" for r in results if r.get("faces") is None]
     report = {
         "environment": env,
-        "workspace_kind": args.workspace
-        and ("stand-in (sparse, development only)" if (ws / "STANDIN").exists() else "dense"),
+        "workspace_kind": "stand-in (sparse, development only)" if (ws / "STANDIN").exists() else "dense",
         "points": len(data.points),
         "colmap": colmap,
         "results": [{k: v for k, v in r.items() if k not in ("mesh",)} for r in results],
+        "scaling": rows,
+        "poisson_exponent": _exponent(rows, "poisson_seconds"),
+        "delaunay_exponent": _exponent(rows, "delaunay_seconds"),
         "targets": targets,
         "notes": notes,
     }
