@@ -16,7 +16,7 @@ Each mesh is scored by its face count, the Chamfer distance to the fused cloud (
 mesh area samples to the nearest cloud point, cloud points to the mesh, and their mean), and the silhouette IoU: for
 each of the 16 views the mesh is ray-cast with the ground-truth camera (templeSR_par.txt, read by
 ``raybundle.io.middlebury``) into a mask, compared with the object's silhouette in the photograph (the background
-is black: pixels whose brightest channel exceeds ``--threshold`` after a 5-pixel median filter, holes filled). If
+is black but for a grey cloth in some views: tan pixels, red above blue by ``--threshold``, see ``silhouettes``). If
 the workspace's model is not in the ground-truth frame (an SfM model), the meshes are mapped into it by the
 similarity that best aligns the camera centres (Umeyama), named by image.
 
@@ -182,16 +182,21 @@ def runs(ws: Path, tmp: Path, depth: int, timeout: float) -> list[dict]:
 
 
 def silhouettes(temple: Path, threshold: int) -> dict[str, np.ndarray]:
-    """{image name: (H, W) bool}: the photograph's pixels brighter than the black background."""
+    """{image name: (H, W) bool}: the temple's pixels. The background is black but for a dark grey cloth that
+    shows at the side of some views, so a pixel is the (tan) temple where red exceeds blue by ``threshold`` and its
+    brightest channel exceeds 30; a 5-px median filter, then holes under 400 px filled and specks under 200 px
+    dropped (skimage), keep the gaps between the columns open."""
     from scipy import ndimage
+    from skimage.morphology import remove_small_holes, remove_small_objects
 
     from raybundle.io.images import read_image
 
     masks = {}
     for path in sorted(temple.glob("templeSR*.png")):
-        image = np.asarray(read_image(str(path)))
-        bright = ndimage.median_filter(image.max(axis=2) if image.ndim == 3 else image, size=5) > threshold
-        masks[path.name] = ndimage.binary_fill_holes(bright)
+        image = read_image(str(path), grayscale=False).astype(np.int32)
+        tan = ((image[..., 0] - image[..., 2]) > threshold) & (image.max(axis=2) > 30)
+        tan = ndimage.median_filter(tan.astype(np.uint8), size=5).astype(bool)
+        masks[path.name] = remove_small_objects(remove_small_holes(tan, max_size=399), max_size=199)
     return masks
 
 
@@ -409,7 +414,7 @@ def main(argv=None) -> int:
     p.add_argument("workspace", nargs="?", default=os.environ.get(WORKSPACE_VAR))
     p.add_argument("--out", default=str(HERE / "results"))
     p.add_argument("--depth", type=int, default=9, help="raybundle's Poisson depth")
-    p.add_argument("--threshold", type=int, default=25, help="silhouette: brightest channel above this")
+    p.add_argument("--threshold", type=int, default=25, help="silhouette: red minus blue above this")
     p.add_argument("--timeout", type=float, default=1800.0)
     p.add_argument("--standin", help="write a sparse development stand-in workspace here and exit")
     p.add_argument("--no-scaling", action="store_true", help="skip the in-process runs on subsets of the cloud")
@@ -474,7 +479,8 @@ def main(argv=None) -> int:
         else:
             targets.add(f"{method}: IoU and time against COLMAP's", None, "no COLMAP result to compare with")
     notes = [
-        f"Silhouettes: brightest channel > {args.threshold} after a 5-px median filter, holes filled; the "
+        f"Silhouettes: red − blue > {args.threshold} and brightest channel > 30 (the temple is tan, the background "
+        "black with a grey cloth in some views), 5-px median, holes < 400 px filled, specks < 200 px dropped; the "
         "mesh is ray-cast at every pixel centre with the ground-truth K, R, t.",
         f"Frame: similarity to the ground truth from camera centres: scale {sim[0]:.4g}, largest centre residual "
         f"{sim[3]:.3g} (0 when the workspace is already in the ground-truth frame).",
