@@ -367,6 +367,48 @@ def _exponent(rows: list[dict], key: str) -> float | None:
     return float(np.polyfit(x, y, 1)[0])
 
 
+def temple_box(temple: Path) -> np.ndarray | None:
+    """(2, 3) the temple's tight bounding box as the dataset's README.txt states it, or None."""
+    import re
+
+    text = (temple / "README.txt").read_text(errors="replace") if (temple / "README.txt").is_file() else ""
+    rows = re.findall(r"\(\s*([-\d.]+)\s+([-\d.]+)\s+([-\d.]+)\s*\)", text)
+    return np.array(rows[:2], dtype=np.float64) if len(rows) >= 2 else None
+
+
+def _write_cloud(path: Path, points, normals, colors) -> None:
+    """A fused.ply as COLMAP writes it: float x y z, float nx ny nz, uchar red green blue."""
+    fields = [(a, "<f4") for a in ("x", "y", "z", "nx", "ny", "nz")] + [(a, "u1") for a in ("red", "green", "blue")]
+    rows = np.empty(len(points), dtype=fields)
+    for i, a in enumerate("xyz"):
+        rows[a] = points[:, i]
+        rows["n" + a] = normals[:, i]
+    for i, a in enumerate(("red", "green", "blue")):
+        rows[a] = colors[:, i]
+    head = "".join(f"property {'float' if t == '<f4' else 'uchar'} {a}\n" for a, t in fields)
+    path.write_bytes(
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(points)}\n{head}end_header\n".encode()
+        + rows.tobytes()
+    )
+
+
+def cropped_workspace(ws: Path, data, box: np.ndarray, margin: float, folder: Path):
+    """A copy of the workspace whose fused cloud keeps the points inside ``box`` grown by ``margin`` (with their
+    visibility); sparse/ and images/ are linked. Returns the folder and the number of points kept."""
+    from raybundle.io.mesh import write_fused_vis
+    from raybundle.scene import PointVisibility
+
+    keep = np.all((data.points >= box[0] - margin) & (data.points <= box[1] + margin), axis=1)
+    idx = np.flatnonzero(keep)
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_cloud(folder / "fused.ply", data.points[idx], data.normals[idx], data.colors[idx])
+    write_fused_vis(folder / "fused.ply.vis", PointVisibility.from_lists([data.visibility[i] for i in idx]))
+    for name in ("sparse", "images"):
+        if (ws / name).exists():
+            os.symlink((ws / name).resolve(), folder / name)
+    return folder, len(idx)
+
+
 def render(report: dict) -> str:
     env = report["environment"]
     lines = [
@@ -374,7 +416,13 @@ def render(report: dict) -> str:
         "",
         f"- **Date**: {env['date']}; git {env['git_commit']}{' (dirty)' if env['git_dirty'] else ''}",
         machine_line(env),
-        f"- **Workspace**: {report['workspace_kind']}; {report['points']} fused points",
+        f"- **Workspace**: {report['workspace_kind']}; {report['points']} fused points"
+        + (
+            f" inside the temple's box from README.txt (grown by {report['crop_margin']}), of "
+            f"{report['points_before_crop']}"
+            if report.get("crop_box")
+            else " (not cropped)"
+        ),
         f"- **COLMAP**: {report['colmap']}",
         "",
         "| mesher | seconds | load before | faces | Chamfer (mean) | accuracy | completeness | mean IoU | min IoU |",
@@ -418,6 +466,12 @@ def main(argv=None) -> int:
     p.add_argument("--timeout", type=float, default=1800.0)
     p.add_argument("--standin", help="write a sparse development stand-in workspace here and exit")
     p.add_argument("--no-scaling", action="store_true", help="skip the in-process runs on subsets of the cloud")
+    p.add_argument(
+        "--no-crop",
+        action="store_true",
+        help="mesh the whole fused cloud (by default it is cropped to the temple's box from README.txt)",
+    )
+    p.add_argument("--crop-margin", type=float, default=0.005, help="grow the box by this much (world units)")
     args = p.parse_args(argv)
     temple = datasets_dir(TEMPLE)
     if args.standin:
@@ -430,6 +484,14 @@ def main(argv=None) -> int:
 
     ws = Path(args.workspace)
     data = read_dense_workspace(ws, need_visibility=True, need_cameras=True)
+    total_points = len(data.points)
+    box = None if args.no_crop else temple_box(temple)
+    crop_dir = tempfile.TemporaryDirectory()
+    if box is not None:
+        # The fused cloud holds the dark cloth the temple stands on as well; the silhouettes are the temple's. Every
+        # mesher gets the same cropped cloud, as Middlebury's evaluation crops to this box.
+        ws, _ = cropped_workspace(ws, data, box, args.crop_margin, Path(crop_dir.name) / "cropped")
+        data = read_dense_workspace(ws, need_visibility=True, need_cameras=True)
     gt = read_middlebury_par(temple / "templeSR_par.txt")
     sim = to_ground_truth_frame(data, gt)
     masks = silhouettes(temple, args.threshold)
@@ -493,6 +555,9 @@ def main(argv=None) -> int:
         "environment": env,
         "workspace_kind": "stand-in (sparse, development only)" if (ws / "STANDIN").exists() else "dense",
         "points": len(data.points),
+        "points_before_crop": total_points,
+        "crop_box": None if box is None else box.tolist(),
+        "crop_margin": args.crop_margin,
         "colmap": colmap,
         "results": [{k: v for k, v in r.items() if k not in ("mesh",)} for r in results],
         "scaling": rows,
