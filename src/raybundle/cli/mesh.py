@@ -46,7 +46,7 @@ def add_parser(sub) -> None:
         type=nonnegative_float,
         default=None,
         metavar="Q",
-        help="Poisson: remove the fraction Q of vertices with the lowest density (default 0: closed)",
+        help="Poisson: remove the fraction Q of vertices with the lowest density (default 0.05; 0: closed)",
     )
     p.add_argument(
         "--voxel-size",
@@ -149,7 +149,11 @@ def mesh_workspace(dense: str, output: str, args, say, report_path: str | None =
     )
     try:
         if method == "poisson":
-            given = {"depth": args.depth, "point_weight": args.point_weight, "trim": args.trim}
+            given = {
+                "depth": args.depth,
+                "point_weight": args.point_weight,
+                "trim": 0.05 if args.trim is None else args.trim,
+            }
             options = PoissonOptions(**{k: v for k, v in given.items() if v is not None})
             if data.normals is None:
                 say("the cloud has no normals: estimating them, turned towards the cameras")

@@ -48,7 +48,8 @@ class DelaunayOptions:
     sink_distance: how far behind its point, in units of σ, a ray ties its tetrahedron to the inside (default 0.5).
     smoothness: the weight of a face, as a fraction of the rays that cross a face of its size on a surface seen as
         often as the average point (area / spacing² · rays per point, spacing: the distance from its corners to
-        their 4th nearest neighbours), added to the weights of the rays (default 0.1).
+        their 4th nearest neighbours), added to the weights of the rays (default 0.5; 0.1 to 0.6 all keep the synthetic
+        tests' bounds, and the temple's silhouettes improve up to 0.6).
     min_views: points seen by fewer images are dropped before merging (default 1).
     min_component_fraction: components with fewer faces than this fraction of the largest are removed (0.1).
     max_steps: the longest ray walk, in tetrahedra, before it is given up (default 100000).
@@ -59,7 +60,7 @@ class DelaunayOptions:
     sigma: float | None = None
     visibility_weight: float = 1.0
     sink_distance: float = 0.5
-    smoothness: float = 0.1
+    smoothness: float = 0.5
     min_views: int = 1
     min_component_fraction: float = 0.1
     max_steps: int = 100_000
