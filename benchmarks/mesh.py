@@ -124,21 +124,24 @@ def runs(ws: Path, tmp: Path, depth: int, timeout: float) -> list[dict]:
         out.append(
             {**_run(f"raybundle {method}", cmd, timeout), "tool": "raybundle", "method": method, "mesh": str(target)}
         )
-    target = tmp / "pycolmap_poisson.ply"
-    code = (
-        "import sys, pycolmap\n"
-        "o = pycolmap.PoissonMeshingOptions()\n"
-        f"o.num_threads = {THREADS}\n"
-        "pycolmap.poisson_meshing(sys.argv[1], sys.argv[2], o)\n"
-    )
-    out.append(
-        {
-            **_run("pycolmap poisson_meshing", [py, "-c", code, str(ws / "fused.ply"), str(target)], timeout),
-            "tool": "pycolmap",
-            "method": "poisson",
-            "mesh": str(target),
-        }
-    )
+    # pycolmap's defaults (depth 13, trim 10) trim every vertex of this cloud away; depth 9 with trim 5 is the setting
+    # that gives it a surface here, run as well so that the comparison has a mesh to compare with.
+    for name, depth_, trim in (("defaults", None, None), ("depth 9, trim 5", 9, 5.0)):
+        target = tmp / f"pycolmap_poisson_{depth_}.ply"
+        code = "import sys, pycolmap\no = pycolmap.PoissonMeshingOptions()\n" + f"o.num_threads = {THREADS}\n"
+        if depth_ is not None:
+            code += f"o.depth = {depth_}\no.trim = {trim}\n"
+        code += "pycolmap.poisson_meshing(sys.argv[1], sys.argv[2], o)\n"
+        out.append(
+            {
+                **_run(
+                    f"pycolmap poisson_meshing ({name})", [py, "-c", code, str(ws / "fused.ply"), str(target)], timeout
+                ),
+                "tool": "pycolmap",
+                "method": "poisson",
+                "mesh": str(target),
+            }
+        )
     binary = _colmap_binary()
     if _pycolmap_has_delaunay():
         target = tmp / "pycolmap_delaunay.ply"
@@ -526,7 +529,8 @@ def main(argv=None) -> int:
             None if iou is None else iou >= IOU_TARGET,
             f"{fmt(iou, '.3f')}",
         )
-        peer = by.get(("pycolmap", method)) or by.get(("colmap", method))
+        peers = [r for r in results if r["tool"] != "raybundle" and r["method"] == method and r.get("faces")]
+        peer = max(peers, key=lambda r: r["iou_mean"]) if peers else None
         if peer and peer.get("iou_mean") is not None and iou is not None:
             targets.add(
                 f"{method}: IoU ≥ {peer['label']}'s",
