@@ -1,8 +1,9 @@
 """raybundle: photogrammetry in Python — cameras and 3D structure from photographs.
 
 The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
-``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``mesh``). They load on
-first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
+``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``dense``,
+``mesh``). They load on first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib
+until a name needs them).
 """
 
 from __future__ import annotations
@@ -16,11 +17,14 @@ _EXPORTS = {
     "BundleProblem": "raybundle.scene.bundle_problem",
     "BundleSummary": "raybundle.optim.summary",
     "Camera": "raybundle.camera.camera",
+    "FusionOptions": "raybundle.dense.fusion",
     "Gauge": "raybundle.optim.config",
     "IterationRecord": "raybundle.optim.summary",
     "Loss": "raybundle.robust.loss",
+    "MvsOptions": "raybundle.dense.pipeline",
     "Mesh": "raybundle.scene.mesh",
     "Observations": "raybundle.scene.bundle_problem",
+    "PatchMatchOptions": "raybundle.dense.patch_match",
     "Reconstruction": "raybundle.scene.reconstruction",
     "SfmOptions": "raybundle.sfm.pipeline",
     "SolverOptions": "raybundle.optim.options",
@@ -33,15 +37,20 @@ _EXPORTS = {
     "estimate_fundamental": "raybundle.geometry.two_view",
     "estimate_homography": "raybundle.geometry.two_view",
     "estimate_similarity": "raybundle.registration.umeyama",
+    "fuse": "raybundle.dense.fusion",
+    "global_mapping": "raybundle.sfm.global_mapper",
     "icp": "raybundle.registration.icp",
+    "patch_match": "raybundle.dense.patch_match",
     "poisson": "raybundle.mesh.poisson",
     "read_bal": "raybundle.io.bal",
     "read_model": "raybundle.io.colmap",
+    "reconstruct_dense": "raybundle.dense.pipeline",
     "reconstruct_images": "raybundle.sfm.pipeline",
     "triangulate_points": "raybundle.geometry.triangulation",
     "umeyama": "raybundle.registration.umeyama",
     "write_bal": "raybundle.io.bal",
     "write_model": "raybundle.io.colmap",
+    "write_report": "raybundle.report.html",
 }
 
 __all__ = sorted(_EXPORTS, key=lambda name: (not name[0].isupper(), name))
