@@ -1,8 +1,9 @@
 """raybundle: photogrammetry in Python — cameras and 3D structure from photographs.
 
 The names below are the entry points of the subpackages (``raybundle.scene``, ``camera``, ``geometry``, ``robust``,
-``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``dense``). They load
-on first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib until a name needs them).
+``optim``, ``io``, ``features``, ``sfm``, ``registration``, ``calibration``, ``synthetic``, ``dense``,
+``mesh``). They load on first use, so that ``import raybundle`` stays cheap (no numba, OpenCV or matplotlib
+until a name needs them).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ _EXPORTS = {
     "MatchDatabase": "raybundle.io.database",
     "Loss": "raybundle.robust.loss",
     "MvsOptions": "raybundle.dense.pipeline",
+    "Mesh": "raybundle.scene.mesh",
     "Observations": "raybundle.scene.bundle_problem",
     "PatchMatchOptions": "raybundle.dense.patch_match",
     "Reconstruction": "raybundle.scene.reconstruction",
@@ -30,6 +32,7 @@ _EXPORTS = {
     "Termination": "raybundle.optim.summary",
     "bundle_adjust": "raybundle.optim.bundle",
     "calibrate_camera": "raybundle.calibration.calibrate",
+    "delaunay": "raybundle.mesh.delaunay",
     "estimate_absolute_pose": "raybundle.geometry.absolute_pose",
     "estimate_essential": "raybundle.geometry.two_view",
     "estimate_fundamental": "raybundle.geometry.two_view",
@@ -39,6 +42,7 @@ _EXPORTS = {
     "global_mapping": "raybundle.sfm.global_mapper",
     "icp": "raybundle.registration.icp",
     "patch_match": "raybundle.dense.patch_match",
+    "poisson": "raybundle.mesh.poisson",
     "read_bal": "raybundle.io.bal",
     "read_model": "raybundle.io.colmap",
     "reconstruct_dense": "raybundle.dense.pipeline",

@@ -19,6 +19,7 @@ from raybundle.cli._common import (
     strict_report,
     write_json,
 )
+from raybundle.cli.mesh import add_mesh_arguments, mesh_stage
 
 PRESET_NAMES = ("fast", "default", "accurate")  # raybundle.sfm.pipeline.PRESETS, without importing it for --help
 MATCHER_NAMES = ("exhaustive", "sequential", "retrieval", "retrieval+sequential")  # pipeline.MATCHERS, likewise
@@ -89,6 +90,7 @@ def add_parser(sub) -> None:
     cams.add_argument("--single-camera", action="store_true",
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
+    add_mesh_arguments(p)
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
     p.add_argument("--no-report", action="store_true", help="do not write report.html (see raybundle report)")
     p.add_argument("--dense", action="store_true", help="then run `raybundle mvs` on the best model into OUTPUT/dense")
@@ -165,6 +167,8 @@ def run_sfm(args) -> int:
     from raybundle.io.transaction import RunTransaction
 
     say = message_channel(args.quiet or args.json)
+    if args.mesh and not getattr(args, "dense", False):
+        return fail("--mesh needs --dense: the mesh is made from the dense stage's fused cloud", EXIT_BAD_INPUT)
     try:
         paths = list_images(args.images)
         calibration = read_calibration(args.calibration) if args.calibration else None
@@ -267,6 +271,11 @@ def _run_locked(args, paths, calibration, options, txn, engine, say) -> int:
 
         dense_args = default_dense_args(threads=args.threads, no_pictures=args.no_plot, quiet=args.quiet or args.json)
         code, _ = run_dense(mapping.models[0], args.images, os.path.join(args.output, "dense"), dense_args, say)
+        if code != EXIT_OK:
+            return code
+    if args.mesh:  # after the dense stage, which writes OUTPUT/dense
+        code, _ = mesh_stage(os.path.join(args.output, "dense"), os.path.join(args.output, "mesh.ply"),
+                             args.mesh_method, say)
         if code != EXIT_OK:
             return code
     if args.json:
