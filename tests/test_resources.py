@@ -2,18 +2,27 @@
 
 from __future__ import annotations
 
+import os
 import resource
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from raybundle._resources import peak_rss_mb
 
 
+def _current_rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="needs Linux's /proc to size the allocation")
 def test_peak_grows_with_an_allocation_and_counts_finished_workers():
     before = peak_rss_mb()
-    block = np.ones(40 * 2**20 // 8)  # 40 MiB, touched
+    # Earlier tests in this process may have peaked higher than it now holds: allocate past that peak.
+    block = np.ones(int((before["process"] - _current_rss_mb() + 40) * 2**20) // 8)  # touched
     after = peak_rss_mb()
     assert after["process"] >= before["process"] + 35
     assert after["process"] == round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
