@@ -260,7 +260,7 @@ def build_standin(folder: Path, temple: Path) -> None:
 
     from raybundle.camera import Camera
     from raybundle.io.colmap import write_model
-    from raybundle.io.mesh import write_fused_vis
+    from raybundle.io.colmap_dense import write_visibility
     from raybundle.io.middlebury import read_middlebury_par
     from raybundle.scene import PointVisibility, Reconstruction
 
@@ -303,7 +303,7 @@ def build_standin(folder: Path, temple: Path) -> None:
         "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
     )
     (folder / "fused.ply").write_bytes(head.encode() + rows.tobytes())
-    write_fused_vis(folder / "fused.ply.vis", PointVisibility.from_lists(lists))
+    write_visibility(folder / "fused.ply.vis", PointVisibility.from_lists(lists))
     rec = Reconstruction()
     h, w = images[0].shape[:2]
     for k, n in enumerate(names):
@@ -398,14 +398,14 @@ def _write_cloud(path: Path, points, normals, colors) -> None:
 def cropped_workspace(ws: Path, data, box: np.ndarray, margin: float, folder: Path):
     """A copy of the workspace whose fused cloud keeps the points inside ``box`` grown by ``margin`` (with their
     visibility); sparse/ and images/ are linked. Returns the folder and the number of points kept."""
-    from raybundle.io.mesh import write_fused_vis
+    from raybundle.io.colmap_dense import write_visibility
     from raybundle.scene import PointVisibility
 
     keep = np.all((data.points >= box[0] - margin) & (data.points <= box[1] + margin), axis=1)
     idx = np.flatnonzero(keep)
     folder.mkdir(parents=True, exist_ok=True)
     _write_cloud(folder / "fused.ply", data.points[idx], data.normals[idx], data.colors[idx])
-    write_fused_vis(folder / "fused.ply.vis", PointVisibility.from_lists([data.visibility[i] for i in idx]))
+    write_visibility(folder / "fused.ply.vis", PointVisibility.from_lists([data.visibility[i] for i in idx]))
     for name in ("sparse", "images"):
         if (ws / name).exists():
             os.symlink((ws / name).resolve(), folder / name)

@@ -11,7 +11,7 @@ from raybundle.camera import Camera
 from raybundle.cli import EXIT_BAD_INPUT, EXIT_OK, main
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io.colmap import write_model
-from raybundle.io.mesh import write_fused_vis
+from raybundle.io.colmap_dense import write_visibility
 from raybundle.scene import Reconstruction
 from raybundle.synthetic import sample_surface
 from raybundle.synthetic.two_view import look_at
@@ -45,7 +45,7 @@ def _workspace(folder, sample, normals=True, vis=True):
     colors = np.tile(np.array([[200, 150, 100]], np.uint8), (len(sample.points), 1))
     _write_cloud(folder / "fused.ply", sample.points, sample.normals if normals else None, colors)
     if vis:
-        write_fused_vis(folder / "fused.ply.vis", sample.visibility)
+        write_visibility(folder / "fused.ply.vis", sample.visibility)
     rec = Reconstruction()
     cid = rec.add_camera(Camera("SIMPLE_PINHOLE", [300.0, 160.0, 120.0], 320, 240))
     for k, c in enumerate(sample.camera_centers):

@@ -89,3 +89,10 @@ def test_fused_ply_and_visibility_round_trip(tmp_path):
     cloud = o3d.io.read_point_cloud(str(tmp_path / "fused.ply"))
     np.testing.assert_allclose(np.asarray(cloud.points), pts, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(cloud.normals), nrm, rtol=1e-6)
+
+
+def test_a_visibility_header_beyond_its_body_is_refused_before_allocating(tmp_path):
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(np.uint64(10**15).tobytes() + np.array([1, 0], "<u4").tobytes())
+    with pytest.raises(InputError, match="announces 1000000000000000 points"):
+        read_visibility(path)

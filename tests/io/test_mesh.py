@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from raybundle.errors import InputError, MissingInputError
-from raybundle.io.mesh import read_fused_vis, write_fused_vis, write_mesh
+from raybundle.io.colmap_dense import read_visibility, write_visibility
+from raybundle.io.mesh import write_mesh
 from raybundle.io.ply import read_ply
 from raybundle.scene import Mesh, PointVisibility
 
@@ -52,22 +53,22 @@ def test_read_ply_reads_normals(tmp_path):
 def test_vis_round_trip_and_the_colmap_layout(tmp_path):
     vis = PointVisibility.from_lists([[3, 1], [], [0, 1, 2]])
     path = tmp_path / "fused.ply.vis"
-    write_fused_vis(path, vis)
+    write_visibility(path, vis)
     raw = path.read_bytes()
     assert np.frombuffer(raw[:8], "<u8")[0] == 3
     assert np.frombuffer(raw[8:], "<u4").tolist() == [2, 3, 1, 0, 3, 0, 1, 2]
-    back = read_fused_vis(path, num_points=3)
+    back = read_visibility(path, num_points=3)
     assert back.offsets.tolist() == vis.offsets.tolist()
     assert back.image_indices.tolist() == vis.image_indices.tolist()
 
 
 def test_vis_bad_files(tmp_path):
     with pytest.raises(MissingInputError):
-        read_fused_vis(tmp_path / "none.vis")
+        read_visibility(tmp_path / "none.vis")
     path = tmp_path / "bad.vis"
     path.write_bytes(np.uint64(2).tobytes() + np.array([1, 5], "<u4").tobytes())
     with pytest.raises(InputError, match="point 1 of 2 has no count"):
-        read_fused_vis(path)
-    write_fused_vis(path, PointVisibility.from_lists([[1]]))
+        read_visibility(path)
+    write_visibility(path, PointVisibility.from_lists([[1]]))
     with pytest.raises(InputError, match="the cloud has 4"):
-        read_fused_vis(path, num_points=4)
+        read_visibility(path, num_points=4)

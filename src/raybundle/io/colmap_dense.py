@@ -19,12 +19,14 @@ count and that many uint32 image indices (the position of the image in the works
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
 import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import InputError, MissingInputError
 from raybundle.io.atomic import atomic_write
+from raybundle.scene.visibility import PointVisibility
 
 __all__ = ["read_array", "read_fused_ply", "read_visibility", "write_array", "write_fused_ply", "write_visibility"]
 
@@ -128,37 +130,61 @@ def read_fused_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.
     return points, normals, np.column_stack([v["red"], v["green"], v["blue"]])
 
 
-def write_visibility(path: str | os.PathLike, visibility: list[np.ndarray]) -> None:
-    """Write ``fused.ply.vis``: per point the indices of the images that see it (a list of (K_i,) int arrays)."""
-    parts = [np.array([len(visibility)], dtype="<u8").tobytes()]
-    for images in visibility:
-        idx = np.asarray(images, dtype=np.int64)
-        if idx.ndim != 1 or np.any(idx < 0):
-            raise ValueError("each visibility entry must be a 1-D array of non-negative image indices")
-        parts.append(np.concatenate([[idx.size], idx]).astype("<u4").tobytes())
+def write_visibility(path: str | os.PathLike, visibility: PointVisibility | Sequence[np.ndarray]) -> None:
+    """Write ``visibility`` (a PointVisibility, or per point the (K_i,) indices of the images that see it) in
+    COLMAP's ``fused.ply.vis`` layout, atomically."""
+    if not isinstance(visibility, PointVisibility):
+        visibility = PointVisibility.from_lists(visibility)  # checks for negative indices
+    counts = visibility.counts()
+    n = len(visibility)
+    words = np.empty(n + len(visibility.image_indices), dtype="<u4")
+    heads = visibility.offsets[:-1] + np.arange(n)
+    words[heads] = counts
+    body = np.ones(len(words), dtype=bool)
+    body[heads] = False
+    words[body] = visibility.image_indices
     with atomic_write(path, "wb") as fh:
-        fh.write(b"".join(parts))
+        fh.write(np.uint64(n).astype("<u8").tobytes())
+        fh.write(words.tobytes())
 
 
-def read_visibility(path: str | os.PathLike) -> list[np.ndarray]:
-    """The per-point image indices of a ``fused.ply.vis`` file, as (K_i,) int64 arrays."""
+def read_visibility(path: str | os.PathLike, num_points: int | None = None) -> PointVisibility:
+    """Read COLMAP's ``fused.ply.vis``: the images that see each fused point.
+
+    num_points: the number of points of the cloud the file belongs to, checked against its header when given.
+    Raises MissingInputError for a missing file and InputError naming the file for a short or inconsistent one.
+    """
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise MissingInputError(path)
-    data = np.fromfile(path, dtype=np.uint8)
-    if data.size < 8:
-        raise InputError(path, "too short for a visibility file")
-    count = int(data[:8].view("<u8")[0])
-    words = data[8:].view("<u4") if (data.size - 8) % 4 == 0 else None
-    if words is None:
-        raise InputError(path, "the body is not a whole number of uint32 values")
-    out, k = [], 0
-    for _ in range(count):
-        if k >= words.size or k + 1 + int(words[k]) > words.size:
-            raise InputError(path, f"truncated after {len(out)} of {count} points")
-        n = int(words[k])
-        out.append(words[k + 1:k + 1 + n].astype(np.int64))
-        k += 1 + n
-    if k != words.size:
-        raise InputError(path, f"{words.size - k} values left after {count} points")
-    return out
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except FileNotFoundError:
+        raise MissingInputError(path) from None
+    except OSError as exc:
+        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+    if len(data) < 8:
+        raise InputError(path, f"too short for the uint64 point count ({len(data)} bytes)")
+    n = int(np.frombuffer(data, "<u8", 1)[0])
+    if num_points is not None and n != num_points:
+        raise InputError(path, f"lists {n} points, but the cloud has {num_points}")
+    words = np.frombuffer(data, "<u4", (len(data) - 8) // 4, 8)
+    if (len(data) - 8) % 4:
+        raise InputError(path, "the body is not a whole number of uint32 words")
+    if n > len(words):  # every point takes at least its count word; also bounds the arrays below
+        raise InputError(path, f"announces {n} points, but holds only {len(words)} uint32 words")
+    # Walk the counts: each point's block is its count followed by that many indices.
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    starts = np.empty(n, dtype=np.int64)
+    pos = 0
+    for i in range(n):
+        if pos >= len(words):
+            raise InputError(path, f"ends early: point {i} of {n} has no count")
+        k = int(words[pos])
+        starts[i] = pos + 1
+        offsets[i + 1] = offsets[i] + k
+        pos += 1 + k
+    if pos != len(words):
+        raise InputError(path, f"ends early or has trailing data: {len(words)} words, the counts need {pos}")
+    counts = np.diff(offsets)
+    take = np.repeat(starts, counts) + (np.arange(offsets[-1]) - np.repeat(offsets[:-1], counts))
+    return PointVisibility(offsets, words[take].astype(np.int64))

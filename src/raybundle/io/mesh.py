@@ -15,12 +15,10 @@ import os
 
 import numpy as np
 
-from raybundle.errors import InputError, MissingInputError
 from raybundle.io.atomic import atomic_write
 from raybundle.scene.mesh import Mesh
-from raybundle.scene.visibility import PointVisibility
 
-__all__ = ["read_fused_vis", "write_fused_vis", "write_mesh", "write_mesh_obj", "write_mesh_ply"]
+__all__ = ["write_mesh", "write_mesh_obj", "write_mesh_ply"]
 
 
 def write_mesh(path, mesh: Mesh, *, binary: bool = True) -> None:
@@ -104,60 +102,3 @@ def write_mesh_obj(path, mesh: Mesh) -> None:
             np.savetxt(fh, np.repeat(f, 2, axis=1), fmt="f %d//%d %d//%d %d//%d")
         else:
             np.savetxt(fh, mesh.faces + 1, fmt="f %d %d %d")
-
-
-def read_fused_vis(path, num_points: int | None = None) -> PointVisibility:
-    """Read COLMAP's ``fused.ply.vis``: the images that see each fused point.
-
-    num_points: the number of points of the cloud the file belongs to, checked against its header when given.
-    Raises MissingInputError for a missing file and InputError naming the file for a short or inconsistent one.
-    """
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
-    if len(data) < 8:
-        raise InputError(path, f"too short for the uint64 point count ({len(data)} bytes)")
-    n = int(np.frombuffer(data, "<u8", 1)[0])
-    if num_points is not None and n != num_points:
-        raise InputError(path, f"lists {n} points, but the cloud has {num_points}")
-    words = np.frombuffer(data, "<u4", (len(data) - 8) // 4, 8)
-    if (len(data) - 8) % 4:
-        raise InputError(path, "the body is not a whole number of uint32 words")
-    # Walk the counts: each point's block is its count followed by that many indices.
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    starts = np.empty(n, dtype=np.int64)
-    pos = 0
-    for i in range(n):
-        if pos >= len(words):
-            raise InputError(path, f"ends early: point {i} of {n} has no count")
-        k = int(words[pos])
-        starts[i] = pos + 1
-        offsets[i + 1] = offsets[i] + k
-        pos += 1 + k
-    if pos != len(words):
-        raise InputError(path, f"ends early or has trailing data: {len(words)} words, the counts need {pos}")
-    counts = np.diff(offsets)
-    take = np.repeat(starts, counts) + (np.arange(offsets[-1]) - np.repeat(offsets[:-1], counts))
-    return PointVisibility(offsets, words[take].astype(np.int64))
-
-
-def write_fused_vis(path, visibility: PointVisibility) -> None:
-    """Write ``visibility`` in COLMAP's ``fused.ply.vis`` layout, atomically."""
-    if not isinstance(visibility, PointVisibility):
-        raise TypeError(f"visibility must be a PointVisibility, got {type(visibility).__name__}")
-    counts = visibility.counts()
-    n = len(visibility)
-    words = np.empty(n + len(visibility.image_indices), dtype="<u4")
-    heads = visibility.offsets[:-1] + np.arange(n)
-    words[heads] = counts
-    body = np.ones(len(words), dtype=bool)
-    body[heads] = False
-    words[body] = visibility.image_indices
-    with atomic_write(path, "wb") as fh:
-        fh.write(np.uint64(n).astype("<u8").tobytes())
-        fh.write(words.tobytes())

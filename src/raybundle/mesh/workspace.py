@@ -51,7 +51,7 @@ def read_dense_workspace(folder, *, need_visibility: bool = False, need_cameras:
     file that does not match the cloud, or indices past the model's images.
     """
     from raybundle.io.colmap import read_model
-    from raybundle.io.mesh import read_fused_vis
+    from raybundle.io.colmap_dense import read_visibility
     from raybundle.io.ply import read_ply
 
     folder = os.fspath(folder)
@@ -70,7 +70,7 @@ def read_dense_workspace(folder, *, need_visibility: bool = False, need_cameras:
     vis_path = cloud_path + ".vis"
     visibility = None
     if os.path.isfile(vis_path):
-        visibility = read_fused_vis(vis_path, len(cloud.points))
+        visibility = read_visibility(vis_path, len(cloud.points))
     elif need_visibility:
         raise MissingInputError(vis_path, f"no such file: {VIS_HELP}")
     sparse = os.path.join(folder, "sparse")
