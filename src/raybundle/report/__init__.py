@@ -7,11 +7,10 @@ in the page, so it opens offline. Importing this package costs no plotly import.
 
 from raybundle.report.figures import plot_point_views, plot_reconstruction
 from raybundle.report.html import SECTIONS, ReportOptions, ReportSummary, build_report, write_report
-from raybundle.report.run import Mesh, RunOutputs, load_run
+from raybundle.report.run import RunOutputs, load_run
 
 __all__ = [
     "SECTIONS",
-    "Mesh",
     "ReportOptions",
     "ReportSummary",
     "RunOutputs",

@@ -256,7 +256,7 @@ def _scene(page: _Page) -> None:
         dense = (dpts[keep], dcol[keep] if dcol is not None else None)
     mesh = run.mesh
     if mesh is not None and len(mesh.faces) > options.max_mesh_faces:
-        from raybundle.report.run import Mesh
+        from raybundle.scene.mesh import Mesh
 
         mesh = Mesh(mesh.vertices, mesh.faces[plots.subsample(len(mesh.faces), options.max_mesh_faces,
                                                               options.seed)], mesh.colors)

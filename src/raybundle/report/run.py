@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from raybundle.errors import InputError, MissingInputError
+from raybundle.scene.mesh import Mesh
 from raybundle.scene.reconstruction import Reconstruction
 
 log = logging.getLogger(__name__)
@@ -30,15 +31,6 @@ NERF_DIRS = ("nerf", ".")
 # not worth parsing to find out).
 _MAX_JSON_BYTES = 50_000_000
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-
-@dataclass
-class Mesh:
-    """vertices (V, 3) float64, faces (F, 3) int64, vertex colours (V, 3) uint8 or None."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    colors: np.ndarray | None = None
 
 
 @dataclass
@@ -123,7 +115,10 @@ def _read_mesh(path: Path) -> Mesh:
         raise InputError(path, "holds no triangles")
     colors = (np.clip(np.asarray(mesh.vertex_colors) * 255.0, 0, 255).round().astype(np.uint8)
               if mesh.has_vertex_colors() else None)
-    return Mesh(vertices, faces, colors)
+    try:
+        return Mesh(vertices, faces, colors)
+    except ValueError as exc:  # non-finite vertices, faces naming missing vertices
+        raise InputError(path, str(exc)) from None
 
 
 def load_run(folder: str | os.PathLike) -> RunOutputs:
