@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Callable
 
 from raybundle._version import __version__
-from raybundle.cli import align, ba, calibrate, factorize, sfm, warmup
+from raybundle.cli import align, ba, calibrate, factorize, nerf, sfm, warmup
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, Callable] = {
     "factorize": factorize.add_parser,
     "calibrate": calibrate.add_parser,
     "warmup": warmup.add_parser,
+    "nerf": nerf.add_parser,
 }
 
 
