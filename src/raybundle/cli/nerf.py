@@ -61,6 +61,19 @@ def add_parser(sub) -> None:
     )
     t.add_argument("--background", choices=["white", "black"], default="white", help="colour under transparent pixels")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument(
+        "--eval-minutes",
+        default="1,2,5,10,20",
+        metavar="M,M,...",
+        help="training-time marks at which the held-out views are evaluated (the clock pauses)",
+    )
+    t.add_argument(
+        "--eval-views",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="evaluate at most N held-out views at each mark (default all)",
+    )
     t.add_argument("--json", action="store_true", help="print the report on standard output")
     t.add_argument("--quiet", action="store_true", help="print nothing but errors")
     t.set_defaults(run=run_train)
@@ -165,7 +178,19 @@ def run_train(args) -> int:
     steps, minutes = args.steps, args.max_minutes
     if steps is None and minutes is None:
         minutes = 5.0
-    topt = TrainOptions(steps=steps, max_minutes=minutes, threads=args.threads, device=str(device), seed=args.seed)
+    try:
+        marks = tuple(float(m) for m in args.eval_minutes.split(",") if m.strip())
+    except ValueError:
+        return fail(f"--eval-minutes {args.eval_minutes}: expected numbers separated by commas", EXIT_BAD_INPUT)
+    topt = TrainOptions(
+        steps=steps,
+        max_minutes=minutes,
+        threads=args.threads,
+        device=str(device),
+        seed=args.seed,
+        eval_minutes=marks,
+        eval_views=args.eval_views,
+    )
     total = steps if steps is not None else 1000
     with Progress(total, f"nerf {args.method}", enabled=not (args.quiet or args.json), stream=sys.stderr) as bar:
 
