@@ -151,6 +151,7 @@ def run_sfm(args) -> int:
     report = _report(result, args, options)
     try:
         written = _write_models(mapping, args.output, plot=not args.no_plot)
+        written.append(_write_transforms(mapping.models[0], args.images, args.output))
         write_json(os.path.join(args.output, "report.json"), report)
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
@@ -163,6 +164,16 @@ def run_sfm(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     return EXIT_OK
+
+
+def _write_transforms(rec, images: str, output: str) -> str:
+    """OUTPUT/transforms.json of the best model (nerfstudio / instant-ngp), its file paths relative to OUTPUT."""
+    from raybundle.io.nerf import write_transforms_json
+
+    path = os.path.join(output, "transforms.json")
+    folder = os.path.relpath(os.path.abspath(images), os.path.abspath(output)).replace(os.sep, "/")
+    write_transforms_json(rec, path, image_folder=folder)
+    return path
 
 
 def _write_models(mapping, output: str, plot: bool) -> list[str]:

@@ -399,22 +399,27 @@ def load_dataset(
         os.path.isfile(os.path.join(path, n)) for n in ("transforms_train.json", "transforms.json")
     )
     model = _sfm_model_dir(path)
-    if model is not None and (image_dir is not None or not has_transforms):
+    # A raybundle sfm output has both sparse/ and transforms.json: read the model, whose points give the box.
+    sfm_output = os.path.isfile(os.path.join(path, "report.json")) and os.path.isdir(os.path.join(path, "sparse"))
+    if model is not None and (image_dir is not None or not has_transforms or sfm_output) and options.transforms is None:
         return load_sparse_model(model, image_dir or _sfm_image_dir(path), options, box)
     return load_transforms(path, options, box)
 
 
 def _sfm_image_dir(folder: str) -> str:
+    """The image folder of a ``raybundle sfm`` output: ``images_dir`` in its report.json, else an images/ beside."""
     import json
 
     report = os.path.join(folder, "report.json")
     try:
         with open(report, encoding="utf-8") as fh:
-            images = json.load(fh).get("images")
-    except (OSError, ValueError):
+            images = json.load(fh).get("images_dir")
+    except (OSError, ValueError, AttributeError):
         images = None
-    if isinstance(images, str) and os.path.isdir(images):
-        return images
+    if isinstance(images, str):
+        for candidate in (images, os.path.join(folder, images)):
+            if os.path.isdir(candidate):
+                return candidate
     if os.path.isdir(os.path.join(folder, "images")):
         return os.path.join(folder, "images")
     raise InputError(folder, "a sparse model without its images: pass the image folder (--images DIR)")

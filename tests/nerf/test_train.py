@@ -1,0 +1,61 @@
+"""raybundle.nerf.train: a short training on the downscaled lego subset beats a fixed held-out PSNR, resume
+continues exactly where a run stopped, and a non-finite loss stops cleanly with the last good checkpoint kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from raybundle.nerf.data import DataOptions, load_transforms  # noqa: E402
+from raybundle.nerf.models import FieldConfig  # noqa: E402
+from raybundle.nerf.train import NonFiniteLossError, TrainOptions, load_checkpoint, train  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def lego25(test_data):
+    return load_transforms(str(test_data / "lego_tiny"), DataOptions(downscale=4)).split(8)
+
+
+def _opts(steps, **kw):
+    return TrainOptions(steps=steps, batch_samples=4096, eval_minutes=(), threads=2, **kw)
+
+
+def test_short_grid_training_beats_a_fixed_psnr(lego25):
+    train_ds, held = lego25
+    result = train(train_ds, FieldConfig.for_method("grid", 25), _opts(150), held)
+    # A constant grey guess scores about 11 dB on these views; 150 steps of the grid reach about 20.
+    mean_guess = float(np.mean((held.images - train_ds.images.mean()) ** 2))
+    assert -10 * np.log10(mean_guess) < 13.0
+    assert result.psnr > 18.0 and result.ssim > 0.6
+    assert result.steps == 150 and result.stop_reason == "steps"
+    assert result.curve[-1]["psnr"] == result.psnr
+
+
+def test_resume_continues_exactly(lego25, tmp_path):
+    train_ds, _ = lego25
+    cfg = FieldConfig.for_method("grid", 25)
+    # A constant learning rate, so that the schedule does not depend on the budget (12 then 24 against 24).
+    lr = {"lr": 5e-3, "lr_final": 5e-3}
+    straight = train(train_ds, cfg, _opts(24, **lr), checkpoint=str(tmp_path / "a.pt"))
+    train(train_ds, cfg, _opts(12, **lr), checkpoint=str(tmp_path / "b.pt"))
+    resumed = train(train_ds, cfg, _opts(24, **lr), checkpoint=str(tmp_path / "b.pt"), resume=True)
+    assert resumed.steps == 24
+    for (name, a), (_, b) in zip(straight.field.state_dict().items(), resumed.field.state_dict().items(), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5, msg=name)
+    _, cfg2, payload = load_checkpoint(str(tmp_path / "b.pt"))
+    assert cfg2 == cfg and payload["state"]["step"] == 24
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(lego25, tmp_path):
+    train_ds, _ = lego25
+    cfg = FieldConfig.for_method("grid", 25)
+    ckpt = tmp_path / "run.pt"
+    train(train_ds, cfg, _opts(4), checkpoint=str(ckpt))
+    before = ckpt.read_bytes()
+    bad = train_ds.subset(range(len(train_ds)))
+    bad.images = np.full_like(bad.images, np.nan)
+    with pytest.raises(NonFiniteLossError, match="at step 4"):
+        train(bad, cfg, _opts(8), checkpoint=str(ckpt), resume=True)
+    assert ckpt.read_bytes() == before
