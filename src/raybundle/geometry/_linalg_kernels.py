@@ -22,8 +22,15 @@ def jacobi_svd(A):
     """One-sided Jacobi SVD of A (n, m), n ≥ m: singular values s (m,) in descending order and V (m, m) with the right
     singular vectors as columns, and W = A·V (n, m), whose column j is s_j times the left singular vector."""
     n, m = A.shape
-    W = A.copy()
-    V = np.eye(m)
+    # Copies, the identity and the final permutation are explicit loops: numba compiles them several times faster
+    # than A.copy(), np.eye, np.argsort and fancy indexing, and this kernel is compiled on every fresh install.
+    W = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            W[i, j] = A[i, j]
+    V = np.zeros((m, m))
+    for j in range(m):
+        V[j, j] = 1.0
     for _ in range(60):
         rotated = False
         for p in range(m - 1):
@@ -63,16 +70,36 @@ def jacobi_svd(A):
         for i in range(n):
             acc += W[i, j] * W[i, j]
         norms[j] = math.sqrt(acc)
-    order = np.argsort(-norms)
-    return norms[order], np.ascontiguousarray(V[:, order]), np.ascontiguousarray(W[:, order])
+    order = np.empty(m, dtype=np.int64)  # descending norms; insertion sort keeps ties in column order
+    for j in range(m):
+        k = j
+        while k > 0 and norms[order[k - 1]] < norms[j]:
+            order[k] = order[k - 1]
+            k -= 1
+        order[k] = j
+    s_sorted = np.empty(m)
+    V_sorted = np.empty((m, m))
+    W_sorted = np.empty((n, m))
+    for j in range(m):
+        o = order[j]
+        s_sorted[j] = norms[o]
+        for i in range(m):
+            V_sorted[i, j] = V[i, o]
+        for i in range(n):
+            W_sorted[i, j] = W[i, o]
+    return s_sorted, V_sorted, W_sorted
 
 
 @nb.njit(cache=True)
 def householder_qr(A):
     """A (m, n), m ≥ n, as Q·R by Householder reflections: Q (m, m) orthogonal, R (n, n) upper triangular."""
     m, n = A.shape
-    R = A.copy()
-    Q = np.eye(m)
+    R = np.empty((m, n))
+    Q = np.zeros((m, m))
+    for i in range(m):
+        Q[i, i] = 1.0
+        for j in range(n):
+            R[i, j] = A[i, j]
     v = np.empty(m)
     for k in range(n):
         alpha = 0.0
@@ -122,10 +149,20 @@ def right_singular_vectors(A):
     if n >= m:
         s, V, _ = jacobi_svd(A)
         return s, V
-    Q, R = householder_qr(np.ascontiguousarray(A.T))
-    sr, Vr, _ = jacobi_svd(np.ascontiguousarray(R.T))
+    # Transposes by explicit loops: numba compiles them several times faster than A.T + ascontiguousarray.
+    At = np.empty((m, n))
+    for i in range(n):
+        for j in range(m):
+            At[j, i] = A[i, j]
+    Q, R = householder_qr(At)
+    Rt = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Rt[j, i] = R[i, j]
+    sr, Vr, _ = jacobi_svd(Rt)
     s = np.zeros(m)
-    s[:n] = sr
+    for j in range(n):
+        s[j] = sr[j]
     V = np.zeros((m, m))
     for i in range(m):
         for j in range(n):
