@@ -13,7 +13,7 @@ import pytest
 import raybundle
 
 PACKAGES = ["scene", "camera", "geometry", "robust", "optim", "io", "features", "sfm", "registration",
-            "calibration", "synthetic"]
+            "calibration", "synthetic", "nerf"]
 SRC = str(Path(raybundle.__file__).resolve().parents[1])
 
 

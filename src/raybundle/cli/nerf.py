@@ -191,43 +191,57 @@ def run_train(args) -> int:
         eval_minutes=marks,
         eval_views=args.eval_views,
     )
+    from raybundle.io.transaction import RunTransaction
+
     total = steps if steps is not None else 1000
-    with Progress(total, f"nerf {args.method}", enabled=not (args.quiet or args.json), stream=sys.stderr) as bar:
-
-        def progress(step, info):
-            bar._bar.set_postfix(loss=f"{info['loss']:.4f}", psnr=f"{info['psnr']:.2f}")
-            bar(round(info["fraction"] * total))
-
-        try:
-            result = train(
-                train_ds,
-                cfg,
-                topt,
-                held_out,
-                checkpoint=ckpt,
-                resume=args.resume,
-                progress=progress,
-                meta=_run_meta(ds, args),
-            )
-        except NonFiniteLossError as exc:
-            return fail(f"{exc} ({ckpt})", EXIT_FAILURE)
-        except InputError as exc:
-            return fail(str(exc), EXIT_BAD_INPUT)
-    report = {
-        "method": args.method,
-        "data": args.data,
-        "device": str(device),
-        "threads": torch.get_num_threads(),
-        "views": {"train": len(train_ds), "held_out": 0 if held_out is None else len(held_out)},
-        "image_size": [ds.width, ds.height],
-        "downscale": args.downscale,
-        **result.to_dict(),
-    }
+    # report.json and psnr.png appear together through the run transaction (which also locks RUN against a second
+    # training); the checkpoint is kept out of it and written in place (atomically), so that an interrupted run
+    # can --resume from it.
     try:
-        write_json(os.path.join(args.output, "report.json"), report, say)
-        _plot_curve(os.path.join(args.output, "psnr.png"), result.curve, f"{args.method}: held-out PSNR")
-    except OSError as exc:
-        return fail(f"could not write the report: {exc}", EXIT_FAILURE)
+        txn = RunTransaction(args.output, keep=(CHECKPOINT,)).__enter__()
+    except InputError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    try:
+        with Progress(total, f"nerf {args.method}", enabled=not (args.quiet or args.json), stream=sys.stderr) as bar:
+
+            def progress(step, info):
+                bar._bar.set_postfix(loss=f"{info['loss']:.4f}", psnr=f"{info['psnr']:.2f}")
+                bar(round(info["fraction"] * total))
+
+            try:
+                result = train(
+                    train_ds,
+                    cfg,
+                    topt,
+                    held_out,
+                    checkpoint=ckpt,
+                    resume=args.resume,
+                    progress=progress,
+                    meta=_run_meta(ds, args),
+                )
+            except NonFiniteLossError as exc:
+                return fail(f"{exc} ({ckpt})", EXIT_FAILURE)
+            except InputError as exc:
+                return fail(str(exc), EXIT_BAD_INPUT)
+        report = {
+            "method": args.method,
+            "data": args.data,
+            "device": str(device),
+            "threads": torch.get_num_threads(),
+            "views": {"train": len(train_ds), "held_out": 0 if held_out is None else len(held_out)},
+            "image_size": [ds.width, ds.height],
+            "downscale": args.downscale,
+            **result.to_dict(),
+        }
+        try:
+            write_json(txn.path("report.json"), report)
+            _plot_curve(txn.path("psnr.png"), result.curve, f"{args.method}: held-out PSNR")
+            txn.commit()
+        except OSError as exc:
+            return fail(f"could not write the report: {exc}", EXIT_FAILURE)
+    finally:
+        txn.__exit__(None, None, None)
+    say(f"wrote {os.path.join(args.output, 'report.json')}")
     if result.psnr is not None:
         say(
             f"held-out PSNR {result.psnr:.2f} dB, SSIM {result.ssim:.4f} after {result.steps} steps "
