@@ -143,3 +143,31 @@ def test_bad_inputs_exit_2_with_a_message(tmp_path, test_data, capsys):
             == EXIT_BAD_INPUT
         )
         assert "no CUDA GPU" in capsys.readouterr().err
+
+
+def test_sfm_writes_transforms_json_that_nerf_reads_back(tmp_path):
+    from raybundle.camera.camera import Camera
+    from raybundle.cli.sfm import _write_transforms
+    from raybundle.geometry.rigid import Rigid3
+    from raybundle.io.nerf import read_transforms_json
+    from raybundle.scene.reconstruction import Reconstruction
+
+    images = tmp_path / "photos"
+    images.mkdir()
+    rec = Reconstruction()
+    cid = rec.add_camera(Camera("SIMPLE_RADIAL", [30.0, 15.5, 11.5, 0.01], 32, 24))
+    poses = {}
+    for k in range(2):
+        from PIL import Image
+
+        Image.fromarray(np.zeros((24, 32, 3), np.uint8)).save(images / f"p{k}.png")
+        poses[f"p{k}.png"] = Rigid3.from_rotvec([0.0, 0.2 * k, 0.0], [0.1 * k, 0.0, 2.0])
+        rec.add_image(f"p{k}.png", cid, np.zeros((0, 2)), cam_from_world=poses[f"p{k}.png"])
+    (tmp_path / "out").mkdir()  # raybundle sfm creates OUTPUT before writing into it
+    path = _write_transforms(rec, str(images), str(tmp_path / "out"))
+    doc = json.loads(Path(path).read_text())
+    assert doc["frames"][0]["file_path"] == "../photos/p0.png"
+    frames = read_transforms_json(path)
+    for name, frame in frames.items():
+        np.testing.assert_allclose(frame.cam_from_world.matrix(), poses[name].matrix(), atol=1e-12)
+        assert (Path(path).parent / doc["frames"][0]["file_path"]).is_file()
