@@ -126,6 +126,8 @@ def render(report: dict) -> str:
             f"{hit.get('load', 0):.1f} — {'met' if ok else 'NOT met'}"
         )
     lines += ["", "## Not run", ""] + [f"- {x}" for x in report.get("not_run", [])]
+    if report.get("notes"):
+        lines += ["", "## Notes", ""] + [f"- {x}" for x in report["notes"]]
     return "\n".join(lines) + "\n"
 
 
