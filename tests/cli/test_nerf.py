@@ -164,7 +164,7 @@ def test_sfm_writes_transforms_json_that_nerf_reads_back(tmp_path):
         poses[f"p{k}.png"] = Rigid3.from_rotvec([0.0, 0.2 * k, 0.0], [0.1 * k, 0.0, 2.0])
         rec.add_image(f"p{k}.png", cid, np.zeros((0, 2)), cam_from_world=poses[f"p{k}.png"])
     (tmp_path / "out").mkdir()  # raybundle sfm creates OUTPUT before writing into it
-    path = _write_transforms(rec, str(images), str(tmp_path / "out"))
+    path = _write_transforms(rec, str(images), str(tmp_path / "out" / "transforms.json"), str(tmp_path / "out"))
     doc = json.loads(Path(path).read_text())
     assert doc["frames"][0]["file_path"] == "../photos/p0.png"
     frames = read_transforms_json(path)

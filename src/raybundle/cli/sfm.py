@@ -16,6 +16,7 @@ from raybundle.cli._common import (
     nonnegative_int,
     positive_float,
     positive_int,
+    strict_report,
     write_json,
 )
 
@@ -26,15 +27,20 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sfm", help="incremental structure from motion on a folder of images",
                        description="Recover cameras and a sparse 3D model from a folder of photographs. Writes "
                                    "OUTPUT/sparse/N/ (COLMAP binary and text), OUTPUT/points.ply, "
-                                   "OUTPUT/reconstruction.png and OUTPUT/report.json.")
+                                   "OUTPUT/reconstruction.png, OUTPUT/report.json and OUTPUT/report.html.")
     p.add_argument("images", help="folder of images (.jpg, .png, ...)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--camera-model", default=None,
                    help="SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL (default), RADIAL or OPENCV")
     p.add_argument("--calibration", help="file with a known K (3 rows of 3 numbers); held fixed unless "
                                          "--refine-calibration")
+    p.add_argument("--calibration-size", type=positive_int, nargs=2, metavar=("W", "H"),
+                   help="the image size the --calibration K was made for; it is rescaled to the images' size")
     p.add_argument("--refine-calibration", action="store_true", help="refine the --calibration K in BA")
     p.add_argument("--matcher", default="exhaustive", choices=["exhaustive", "sequential"])
+    p.add_argument("--mapper", default="incremental", choices=["incremental", "global"],
+                   help="incremental (default) or global: rotation averaging, global positioning, then one "
+                        "bundle adjustment (GLOMAP's pipeline)")
     p.add_argument("--overlap", type=positive_int, default=10, help="sequential matcher: images matched ahead")
     p.add_argument("--preset", choices=PRESET_NAMES, default="default",
                    help="fast: 4096 keypoints, detection at most 1600 px wide, shorter bundle adjustments; accurate: "
@@ -64,6 +70,8 @@ def add_parser(sub) -> None:
                       help="one camera for all images (they must have one size), even with different EXIF focal "
                            "lengths; by default images share a camera when size and EXIF focal length agree")
     p.add_argument("--no-plot", action="store_true", help="do not render reconstruction.png")
+    p.add_argument("--no-report", action="store_true", help="do not write report.html (see raybundle report)")
+    p.add_argument("--dense", action="store_true", help="then run `raybundle mvs` on the best model into OUTPUT/dense")
     p.add_argument("--json", action="store_true", help="print the report on standard output")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run_sfm)
@@ -91,10 +99,34 @@ def sfm_options(args):
                                   sequential_overlap=args.overlap,
                                   features=dataclasses.replace(options.features, **features),
                                   refine_calibration=args.refine_calibration, shared_camera=shared,
-                                  focal_from_pairs=args.focal_from_pairs,
+                                  focal_from_pairs=args.focal_from_pairs, mapping=args.mapper,
                                   num_workers=args.threads or os.cpu_count() or 1)
     options.check()
     return options
+
+
+def _fit_calibration(args, K, paths):
+    """The --calibration K checked against the images' sizes (from their headers), rescaled from
+    --calibration-size when given. InputError naming the calibration file (or the odd image)."""
+    from raybundle.errors import InputError
+    from raybundle.io.calibration import check_calibration, scale_calibration
+    from raybundle.io.images import image_size
+
+    sizes = {}
+    for path in paths:
+        size = image_size(path)
+        if size is not None:
+            sizes.setdefault(size, path)
+    if args.calibration_size:
+        if len(sizes) > 1:
+            (a, first), (b, odd) = list(sizes.items())[:2]
+            raise InputError(odd, f"is {b[0]} × {b[1]}, {first} is {a[0]} × {a[1]}: --calibration-size rescales K "
+                                  "to one image size")
+        if sizes:
+            K = scale_calibration(K, tuple(args.calibration_size), next(iter(sizes)))
+    for size in sizes:
+        check_calibration(args.calibration, K, size)
+    return K
 
 
 def _progress_factory(enabled: bool):
@@ -107,11 +139,10 @@ def _progress_factory(enabled: bool):
 
 
 def run_sfm(args) -> int:
-    from raybundle._warmup import compile_kernels
     from raybundle.errors import InputError
     from raybundle.io.calibration import read_calibration
     from raybundle.io.images import list_images
-    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+    from raybundle.io.transaction import RunTransaction
 
     say = message_channel(args.quiet or args.json)
     try:
@@ -121,17 +152,42 @@ def run_sfm(args) -> int:
         return fail(str(exc), EXIT_BAD_INPUT)
     if len(paths) < 2:
         return fail(f"{args.images}: found {len(paths)} image(s); need at least two", EXIT_BAD_INPUT)
+    if args.calibration_size and not args.calibration:
+        return fail("--calibration-size needs --calibration", EXIT_BAD_INPUT)
+    if calibration is not None:
+        try:
+            calibration = _fit_calibration(args, calibration, paths)
+        except InputError as exc:
+            return fail(str(exc), EXIT_BAD_INPUT)
     if args.matches and not os.path.isdir(args.matches):
         return fail(f"--matches {args.matches}: no such folder", EXIT_BAD_INPUT)
-    try:
-        os.makedirs(args.output, exist_ok=True)
-    except OSError as exc:
-        return fail(f"-o {args.output}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
     try:
         options = sfm_options(args)
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
+    # One run, one transaction: OUT is locked for the whole run, the results are staged and swapped in at the end;
+    # the feature cache (OUT/workspace) is written in place so that an interrupted run resumes.
+    try:
+        with RunTransaction(args.output, keep=("workspace",)) as txn:
+            return _run_locked(args, paths, calibration, options, txn, say)
+    except InputError as exc:
+        return fail(f"-o {exc}" if exc.path == os.path.abspath(args.output) else str(exc), EXIT_BAD_INPUT)
+
+
+def _run_locked(args, paths, calibration, options, txn, say) -> int:
+    from raybundle._warmup import compile_kernels
+    from raybundle.errors import InputError
+    from raybundle.sfm.pipeline import reconstruct_from_matches, reconstruct_images
+
     workspace = args.workspace or os.path.join(args.output, "workspace")
+    if os.path.exists(workspace) and not os.path.isdir(workspace):
+        return fail(f"--workspace {workspace}: exists and is not a folder", EXIT_BAD_INPUT)
+    try:
+        os.makedirs(workspace, exist_ok=True)
+    except OSError as exc:
+        return fail(f"--workspace {workspace}: cannot create it ({exc.strerror or exc})", EXIT_BAD_INPUT)
+    if not os.access(workspace, os.W_OK):
+        return fail(f"--workspace {workspace}: not writable", EXIT_BAD_INPUT)
     # A first run compiles the numba kernels, several processes at once (later runs find them in the cache).
     compile_kernels(["sfm"], jobs=args.threads or os.cpu_count() or 1, say=say)
     try:
@@ -146,33 +202,80 @@ def run_sfm(args) -> int:
         return fail(str(exc), EXIT_FAILURE)
     mapping = result.mapping
     if not mapping.models:
-        return fail("no usable initial image pair: too few verified matches, or every pair is planar, a pure "
-                    "rotation or too narrow; the workspace is left as it is", EXIT_FAILURE)
+        return fail(f"no usable initial image pair: {_why_no_pair(result, options)}; the workspace is left as it is",
+                    EXIT_FAILURE)
     report = _report(result, args, options)
     try:
-        written = _write_models(mapping, args.output, plot=not args.no_plot)
-        written.append(_write_transforms(mapping.models[0], args.images, args.output))
-        write_json(os.path.join(args.output, "report.json"), report)
+        staged = [*_write_models(mapping, txn.staging, plot=not args.no_plot), txn.path("report.json")]
+        write_json(staged[-1], report)
+        staged.append(_write_transforms(mapping.models[0], args.images, txn.path("transforms.json"), args.output))
+        # The page is part of the run: written from the staged outputs, it is swapped in with them.
+        html = None if args.no_report else _write_html_report(txn.staging, txn.path("report.html"), args.output, say)
+        staged += [html] if html else []
+        written = [txn.final_path(os.path.relpath(p, txn.staging)) for p in staged]
+        txn.commit()
     except OSError as exc:
         return fail(f"could not write the results: {exc}", EXIT_FAILURE)
     best = report["models"][0]
     say(f"model: {best['registered_images']}/{len(result.image_paths)} images, {best['points']} points, "
         f"{best['observations']} observations, mean track length {best['mean_track_length']:.2f}, mean "
         f"reprojection error {best['mean_reprojection_error_px']:.3f} px")
-    for path in [*written, os.path.join(args.output, "report.json")]:
+    for path in written:
         say(f"wrote {path}")
+    if getattr(args, "dense", False):
+        from raybundle.cli.mvs import default_dense_args, run_dense
+
+        dense_args = default_dense_args(threads=args.threads, no_pictures=args.no_plot, quiet=args.quiet or args.json)
+        code, _ = run_dense(mapping.models[0], args.images, os.path.join(args.output, "dense"), dense_args, say)
+        if code != EXIT_OK:
+            return code
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK
 
 
-def _write_transforms(rec, images: str, output: str) -> str:
-    """OUTPUT/transforms.json of the best model (nerfstudio / instant-ngp), its file paths relative to OUTPUT."""
+def _write_transforms(rec, images: str, path: str, output: str) -> str:
+    """transforms.json of the best model (nerfstudio / instant-ngp) at ``path``, its file paths relative to the
+    final output folder ``output`` (``path`` is its staged copy)."""
     from raybundle.io.nerf import write_transforms_json
 
-    path = os.path.join(output, "transforms.json")
     folder = os.path.relpath(os.path.abspath(images), os.path.abspath(output)).replace(os.sep, "/")
     write_transforms_json(rec, path, image_folder=folder)
+    return path
+
+
+def _why_no_pair(result, options) -> str:
+    """Why no pair could start a model, with the counts: too few features, too few matches, or no baseline."""
+    stats = result.match_statistics
+    tried = stats.get("num_pairs_tried", stats.get("pairs_tried", 0))
+    verified = stats.get("num_pairs_verified", stats.get("pairs_verified", 0))
+    most = (stats.get("inliers") or {}).get("max", max(stats.get("inliers_per_pair") or [0]))
+    need = options.mapper.init_min_num_inliers
+    configs = {k: v for k, v in (stats.get("configurations") or {}).items() if v}
+    usable = len(result.image_paths)
+    if verified == 0:
+        return (f"too few matches: 0 of {tried} image pairs of the {usable} usable images verified (too few "
+                "features, or images that do not overlap)")
+    if most < need:
+        return f"too few matches: the best of {verified} verified pairs has {most} inliers, a first pair needs {need}"
+    shown = ", ".join(f"{n} {k}" for k, n in sorted(configs.items()))
+    return (f"no baseline: {verified} verified pairs ({shown}, best {most} inliers), but every one is planar, a pure "
+            "rotation or too narrow to triangulate")
+
+
+def _write_html_report(run_dir: str, path: str, shown_as: str, say) -> str | None:
+    """The HTML report of the run in ``run_dir`` (named ``shown_as`` in the page) at ``path``; a failure here
+    costs the run nothing but the report (it is said, not raised)."""
+    from raybundle.report import write_report
+
+    try:
+        write_report(run_dir, path, shown_as=shown_as)
+    except ImportError as exc:  # the [report] extra (plotly) is not installed
+        say(f"report.html not written: {exc} (pip install 'raybundle[report]')")
+        return None
+    except (OSError, ValueError) as exc:
+        say(f"report.html not written: {exc}")
+        return None
     return path
 
 
@@ -182,7 +285,7 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
 
     from raybundle.io.colmap import write_model
     from raybundle.io.ply import camera_frustum_wireframe, write_ply
-    from raybundle.sfm.plot import plot_reconstruction
+    from raybundle.report.figures import plot_reconstruction
 
     written = []
     for k, rec in enumerate(mapping.models):
@@ -217,11 +320,25 @@ def _write_models(mapping, output: str, plot: bool) -> list[str]:
     return written
 
 
+def _bundle_record(summary) -> dict:
+    """A global adjustment in report.json: its size, costs and the cost at each iteration (for the report's
+    convergence plot)."""
+    return {"num_images": summary.num_images, "num_points": summary.num_points,
+            "num_observations": summary.num_observations, "initial_cost": summary.initial_cost,
+            "final_cost": summary.final_cost, "termination": summary.termination.value,
+            "seconds": summary.total_seconds,
+            "history": [[r.iteration, r.cost, r.elapsed_seconds] for r in summary.iterations]}
+
+
 def _report(result, args, options) -> dict:
     import dataclasses
 
+    names = [os.path.basename(p) for p in result.image_paths]
+    mapping = result.mapping
     models = []
-    for rec in result.mapping.models:
+    for k, rec in enumerate(mapping.models):
+        order = mapping.registration_order[k] if k < len(mapping.registration_order) else []
+        adjustments = mapping.global_adjustments[k] if k < len(mapping.global_adjustments) else []
         models.append({
             "registered_images": rec.num_registered_images,
             "images": [rec.images[i].name for i in rec.registered_image_ids()],
@@ -231,13 +348,17 @@ def _report(result, args, options) -> dict:
             "mean_reprojection_error_px": rec.mean_reprojection_error,
             "cameras": {str(c): {"model": cam.model, "params": cam.params.tolist(), "width": cam.width,
                                  "height": cam.height} for c, cam in rec.cameras.items()},
+            "registration_order": [names[i] for i in order],
+            "global_bundle_adjustments": [_bundle_record(s) for s in adjustments],
         })
-    names = [os.path.basename(p) for p in result.image_paths]
     return {
         "images_dir": args.images,
+        "images_dir_absolute": os.path.abspath(args.images),
         "preset": args.preset,
         "feature_options": dataclasses.asdict(options.feature_options()),
         "num_images": len(result.image_paths),
+        "image_names": names,
+        "num_keypoints": list(result.num_keypoints),
         "failed_images": result.failed_images,
         "unregistered_images": [names[i] for i in result.mapping.unregistered],
         "unregistered_reasons": {names[i]: why for i, why in result.mapping.unregistered_reasons.items()},
@@ -245,4 +366,5 @@ def _report(result, args, options) -> dict:
         "match_graph": result.match_statistics,
         "seconds": result.seconds,
         "total_seconds": sum(v for k, v in result.seconds.items() if "/" not in k),
+        "peak_rss_mb": result.peak_rss_mb,
     }

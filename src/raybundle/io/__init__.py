@@ -1,5 +1,6 @@
 """File formats: BAL problems, COLMAP models, nerfstudio transforms, PLY point clouds (and camera frustums), pose
-and point lists, image files, calibrations, matches, track matrices and Middlebury cameras; ``atomic_write``."""
+and point lists, image files, calibrations, matches, track matrices and Middlebury cameras; ``atomic_write`` and
+the run transactions (``RunTransaction``, ``OutputFiles``) through which every command writes its outputs."""
 
 from raybundle._lazy import lazy_namespace
 
@@ -8,10 +9,13 @@ _EXPORTS = {
     "COLMAP_MODEL_NAMES": "raybundle.io.colmap",
     "IMAGE_EXTENSIONS": "raybundle.io.images",
     "MiddleburyCamera": "raybundle.io.middlebury",
+    "OutputFiles": "raybundle.io.transaction",
+    "OutputLockedError": "raybundle.io.transaction",
     "NERF_CAMERA_MODELS": "raybundle.io.nerf",
     "ONE_BASED_FORMATS": "raybundle.io.tracks",
     "PairMatches": "raybundle.io.matching_txt",
     "PointCloud": "raybundle.io.ply",
+    "RunTransaction": "raybundle.io.transaction",
     "TrackMatrix": "raybundle.io.tracks",
     "Wireframe": "raybundle.io.ply",
     "atomic_write": "raybundle.io.atomic",
@@ -19,6 +23,7 @@ _EXPORTS = {
     "camera_to_nerf": "raybundle.io.nerf",
     "detect_model_format": "raybundle.io.colmap",
     "exif_focal_length_px": "raybundle.io.images",
+    "image_size": "raybundle.io.images",
     "list_images": "raybundle.io.images",
     "read_bal": "raybundle.io.bal",
     "read_calibration": "raybundle.io.calibration",
@@ -46,8 +51,11 @@ __all__ = [
     "NERF_CAMERA_MODELS",
     "ONE_BASED_FORMATS",
     "MiddleburyCamera",
+    "OutputFiles",
+    "OutputLockedError",
     "PairMatches",
     "PointCloud",
+    "RunTransaction",
     "TrackMatrix",
     "Wireframe",
     "atomic_write",
@@ -55,6 +63,7 @@ __all__ = [
     "camera_to_nerf",
     "detect_model_format",
     "exif_focal_length_px",
+    "image_size",
     "list_images",
     "read_bal",
     "read_calibration",
