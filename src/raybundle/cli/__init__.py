@@ -12,7 +12,7 @@ import argparse
 from collections.abc import Callable
 
 from raybundle._version import __version__
-from raybundle.cli import align, ba, calibrate, factorize, mesh, mvs, report, sfm, triangulate, view, warmup
+from raybundle.cli import align, ba, calibrate, factorize, mesh, mvs, nerf, report, sfm, triangulate, view, warmup
 from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, fail
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILURE", "EXIT_INTERRUPTED", "EXIT_OK", "SUBCOMMANDS", "build_parser", "main"]
@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, Callable] = {
     "report": report.add_parser,
     "view": view.add_parser,
     "mesh": mesh.add_parser,
+    "nerf": nerf.add_parser,
 }
 
 

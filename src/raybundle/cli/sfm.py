@@ -253,6 +253,7 @@ def _run_locked(args, paths, calibration, options, txn, engine, say) -> int:
     try:
         staged = [*_write_models(mapping, txn.staging, plot=not args.no_plot), txn.path("report.json")]
         write_json(staged[-1], report)
+        staged.append(_write_transforms(mapping.models[0], args.images, txn.path("transforms.json"), args.output))
         # The page is part of the run: written from the staged outputs, it is swapped in with them.
         html = None if args.no_report else _write_html_report(txn.staging, txn.path("report.html"), args.output, say)
         staged += [html] if html else []
@@ -281,6 +282,16 @@ def _run_locked(args, paths, calibration, options, txn, engine, say) -> int:
     if args.json:
         print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK
+
+
+def _write_transforms(rec, images: str, path: str, output: str) -> str:
+    """transforms.json of the best model (nerfstudio / instant-ngp) at ``path``, its file paths relative to the
+    final output folder ``output`` (``path`` is its staged copy)."""
+    from raybundle.io.nerf import write_transforms_json
+
+    folder = os.path.relpath(os.path.abspath(images), os.path.abspath(output)).replace(os.sep, "/")
+    write_transforms_json(rec, path, image_folder=folder)
+    return path
 
 
 def _why_no_pair(result, options) -> str:
