@@ -101,7 +101,7 @@ def add_parser(sub) -> None:
 
     m = nsub.add_parser("mesh", help="marching cubes on the density, with vertex colours")
     m.add_argument("run_dir")
-    m.add_argument("-o", "--output", required=True, help="mesh file (.ply)")
+    m.add_argument("-o", "--output", required=True, help="mesh file (.ply or .obj)")
     m.add_argument("--resolution", type=positive_int, default=128)
     m.add_argument(
         "--level", type=positive_float, default=None, help="density level (default: opacity 1/2 over a grid cell)"
@@ -374,7 +374,9 @@ def run_mesh(args) -> int:
         return fail(str(exc), EXIT_BAD_INPUT)
     import numpy as np
 
-    from raybundle.nerf.export import extract_mesh, write_mesh_ply
+    from raybundle.io.mesh import write_mesh
+    from raybundle.nerf.export import extract_mesh
+    from raybundle.scene.mesh import Mesh
 
     meta = payload["meta"]
     try:
@@ -383,6 +385,9 @@ def run_mesh(args) -> int:
         return fail(str(exc), EXIT_FAILURE)
     # Back to world coordinates, where the cameras of the data are.
     world = verts * meta["half"] + np.asarray(meta["center"])
-    write_mesh_ply(args.output, world, faces, colors)
+    try:
+        write_mesh(args.output, Mesh(world, faces, colors))  # PLY or OBJ by the extension
+    except ValueError as exc:  # an extension that is neither
+        return fail(str(exc), EXIT_BAD_INPUT)
     say(f"wrote {args.output} ({len(world)} vertices, {len(faces)} faces)")
     return EXIT_OK

@@ -11,7 +11,7 @@ import torch
 from raybundle.camera.camera import Camera
 from raybundle.geometry.rigid import Rigid3
 
-__all__ = ["PATHS", "camera_path", "extract_mesh", "render_video", "write_mesh_ply"]
+__all__ = ["PATHS", "camera_path", "extract_mesh", "render_video"]
 
 PATHS = ("orbit", "spiral", "train")
 
@@ -134,24 +134,3 @@ def extract_mesh(
         colors.append(rgb.float().cpu())
     rgb = (torch.cat(colors).numpy() * 255).round().clip(0, 255).astype(np.uint8)
     return verts.astype(np.float64), faces.astype(np.int64), rgb
-
-
-def write_mesh_ply(path: str, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> None:
-    """Binary little-endian PLY of a triangle mesh: vertices (V, 3) float, faces (F, 3) int, colours (V, 3)
-    uint8; written atomically."""
-    from raybundle.io.atomic import atomic_write
-
-    header = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
-    )
-    vert = np.zeros(len(vertices), dtype=[("p", "<f4", 3), ("c", "u1", 3)])
-    vert["p"], vert["c"] = vertices, colors
-    face = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
-    face["n"], face["i"] = 3, faces
-    with atomic_write(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(vert.tobytes())
-        fh.write(face.tobytes())
