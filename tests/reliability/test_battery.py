@@ -346,8 +346,10 @@ def test_no_initial_pair_says_why_with_counts(tmp_path):
     code, _, err = run_cli("sfm", images, "-o", tmp_path / "OUT", "--threads", "1", "--no-plot", "--quiet")
     assert code == EXIT_FAILURE
     assert "no usable initial image pair: too few matches: 0 of 1 image pairs of the 2 usable images" in err
+    # The resumable caches (the feature workspace and the match database) are written in place, by design; every
+    # earlier output is untouched.
     assert snapshot(tmp_path / "OUT") == {
         **before,
-        **{k: v for k, v in snapshot(tmp_path / "OUT").items() if k.startswith("workspace/")},
+        **{k: v for k, v in snapshot(tmp_path / "OUT").items() if k.startswith("workspace/") or k == "database.db"},
     }
     assert leftovers(tmp_path) == []
