@@ -1,4 +1,5 @@
-"""Shared pieces of the text-file readers: reading the lines with a clear error, and telling numbers apart."""
+"""Shared pieces of the readers: reading a file's bytes, text or lines with a clear error, bounded decompression,
+and telling numbers apart."""
 
 from __future__ import annotations
 
@@ -7,16 +8,32 @@ import os
 from raybundle.errors import InputError, MissingInputError
 
 
-def read_lines(path: str | os.PathLike) -> list[str]:
-    """The lines of a UTF-8 text file; MissingInputError when it is absent, InputError when it cannot be read."""
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of a file; MissingInputError when it is absent, InputError naming it when it cannot be read (a
+    folder, no permission)."""
     path = os.fspath(path)
     try:
-        with open(path, encoding="utf-8") as fh:
-            return fh.read().splitlines()
+        with open(path, "rb") as fh:
+            return fh.read()
     except FileNotFoundError:
         raise MissingInputError(path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read as text: {exc}") from None
+    except IsADirectoryError:
+        raise InputError(path, "is a folder, expected a file") from None
+    except OSError as exc:
+        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """The text of a UTF-8 file; errors as ``read_bytes``, and InputError when it is not UTF-8."""
+    try:
+        return read_bytes(path).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(os.fspath(path), f"cannot read as text: {exc}") from None
+
+
+def read_lines(path: str | os.PathLike) -> list[str]:
+    """The lines of a UTF-8 text file (errors as ``read_text``)."""
+    return read_text(path).splitlines()
 
 
 def is_float(text: str) -> bool:

@@ -31,7 +31,7 @@ from raybundle.camera.models import CAMERA_MODELS, CameraModel
 from raybundle.errors import InputError, MissingInputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import matrix_to_quaternion, quaternion_to_matrix
-from raybundle.io._text import is_float
+from raybundle.io._text import is_float, read_bytes
 from raybundle.io.atomic import atomic_write
 from raybundle.scene.reconstruction import Image, Point3D, Reconstruction
 
@@ -121,20 +121,11 @@ class _Images:
 # ----------------------------------------------------------------------------------------------- reading
 
 
-def _read_bytes(path: Path) -> bytes:
-    try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except IsADirectoryError:
-        raise InputError(path, "is a directory, expected a COLMAP model file") from None
-    except OSError as e:
-        raise InputError(path, f"cannot read: {e.strerror or e}") from e
 
 
 def _text_lines(path: Path):
     """(line number, stripped line) of the file's lines, comments and blank lines included."""
-    text = _read_bytes(path).decode("utf-8", errors="replace")
+    text = read_bytes(path).decode("utf-8", errors="replace")
     return [(n, line.strip()) for n, line in enumerate(text.splitlines(), start=1)]
 
 
@@ -277,7 +268,7 @@ class _Reader:
 
     def __init__(self, path: Path) -> None:
         self.path = str(path)
-        self.data = _read_bytes(path)
+        self.data = read_bytes(path)
         self.pos = 0
         self.where = _Where(self.path, True)
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import InputError, MissingInputError
+from raybundle.io._text import read_bytes
 from raybundle.io.atomic import atomic_write
 from raybundle.scene.visibility import PointVisibility
 
@@ -155,13 +156,7 @@ def read_visibility(path: str | os.PathLike, num_points: int | None = None) -> P
     Raises MissingInputError for a missing file and InputError naming the file for a short or inconsistent one.
     """
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(path)
     if len(data) < 8:
         raise InputError(path, f"too short for the uint64 point count ({len(data)} bytes)")
     n = int(np.frombuffer(data, "<u8", 1)[0])

@@ -27,9 +27,10 @@ import numpy as np
 
 from raybundle.camera.camera import Camera
 from raybundle.camera.models import GENERAL_PARAMS, get_camera_model
-from raybundle.errors import InputError, MissingInputError
+from raybundle.errors import InputError
 from raybundle.geometry.rigid import Rigid3
 from raybundle.io._rotation import rotation_from_file
+from raybundle.io._text import read_text
 from raybundle.io.atomic import atomic_write
 from raybundle.io.images import IMAGE_EXTENSIONS
 from raybundle.scene.reconstruction import Reconstruction
@@ -128,13 +129,7 @@ def _load_json_with_lines(path: str) -> tuple[object, Callable[[object], int | N
 
     The pure-Python scanner is used so that each object's offset can be recorded; transforms.json files are small.
     """
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read as text: {exc}") from None
+    text = read_text(path)
     starts: dict[int, tuple[object, int]] = {}
     decoder = json.JSONDecoder()
     parse_object = decoder.parse_object

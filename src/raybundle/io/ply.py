@@ -19,8 +19,9 @@ import numpy as np
 from raybundle._validation import as_array, check_indices
 from raybundle.camera.camera import Camera
 from raybundle.camera.projection import unproject
-from raybundle.errors import InputError, MissingInputError
+from raybundle.errors import InputError
 from raybundle.geometry.rigid import Rigid3
+from raybundle.io._text import read_bytes
 from raybundle.io.atomic import atomic_write
 
 __all__ = ["PointCloud", "Wireframe", "camera_frustum_wireframe", "read_ply", "write_ply"]
@@ -272,13 +273,7 @@ def read_ply(path) -> PointCloud:
     or non-finite coordinates.
     """
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError(path) from None
-    except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(path)
     fmt, elements, offset, first_line = _parse_header(path, data)
     vertex = next((el for el in elements if el.name == "vertex"), None)
     if vertex is None:
