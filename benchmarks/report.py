@@ -218,11 +218,11 @@ def render(report: dict) -> str:
     notes.append("Cost per point drawn: three float32 coordinates and three colour bytes, base64-encoded: 20 bytes, "
                  "so 200k points add 4.0 MB to the 4.8 MB of plotly.js and the page's few hundred kB (thumbnails "
                  "are ~5 kB an image). An earlier, interrupted full run measured 5.9 MB at 50k points (load 31).")
-    notes.append("Opening is far from the 3 s target on this machine, and the load explains most of it: in the same "
-                 "session a page holding plotly.js and one bar chart took 13-17 s to draw at load ~12 (measured by "
-                 "hand, not by this script). raybundle's page draws six figures where the peer's draws one, and "
-                 "turns the colour bytes into strings in the browser; it opens 1.3-1.6x slower than the peer's "
-                 "single figure. The open-time target needs a rerun on a quiet machine.")
+    notes.append("Opening misses the 3 s target even on a quiet machine (load below 2): headless Chromium draws "
+                 "WebGL in software (SwiftShader) on 2 cores, and plotly's own single-figure page of the same "
+                 "points takes about half as long as raybundle's. raybundle's page draws six figures where the "
+                 "peer's draws one, and turns the colour bytes into strings in the browser. A browser with a GPU "
+                 "was not measured.")
     notes.append("The 3-D view is capped at 200k points (a seeded uniform sample, stated on the page), so the file "
                  "stays under the limit whatever the model's size.")
     lines += _common.notes_list(notes, 400)
