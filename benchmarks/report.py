@@ -5,10 +5,13 @@ Runs (each measurement beside the load average, since the machine is shared):
 - a synthetic 47-camera reconstruction at 50k, 100k and 200k points (the 47-image set of the issue is not shared:
   this has its camera count and the 200k-point limit), written as a bare sparse/0 model;
 - the committed templeSparseRing run (tests/data/report_templeSparseRing, 16 images with thumbnails).
-For each: ``raybundle report`` in a fresh process (what a user waits for), the HTML's size, and the time until
-headless Chromium has drawn every figure (the page's ``data-ready`` mark, from navigation start), the median of
-three loads. The peer is ``plotly.graph_objects.Figure.write_html`` (plotly.js inline) of the same points and
-frusta as one Scatter3d figure: the usual way to make such a page.
+For each: ``raybundle report`` in a fresh process (what a user waits for), the HTML's size, and three times from
+navigation start in headless Chromium, the median of three loads: the first paint of the page's content, the
+first view (every figure drawn, a large cloud with its first points: the page's ``data-ready`` mark) and the
+whole view (``data-complete``). Each load is of a copy of the file under a new name: a browser compiles a page's
+inline scripts faster on a second visit of the same address, and a user opens a new report. The peer is
+``plotly.graph_objects.Figure.write_html`` (plotly.js inline) of the same points and frusta as one Scatter3d
+figure: the usual way to make such a page.
 
     python benchmarks/report.py [--quick] [--render-only]
 """
@@ -105,24 +108,39 @@ def _driver():
 
 
 def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
-    """Seconds from navigation start until every figure is drawn, each load with the load average at its end."""
+    """Seconds from navigation start to the first contentful paint ("paint"), to data-ready ("seconds": the first
+    view) and to data-complete ("complete"; the first view where the page has no such mark), each load of a copy
+    of ``html`` under a new name, with the load average at its end."""
     out = []
     from selenium.common.exceptions import WebDriverException
 
-    for _ in range(repeats):
+    for k in range(repeats):
+        fresh = html.with_name(f"{html.stem}.visit{k}{html.suffix}")
+        shutil.copyfile(html, fresh)
         driver.get("about:blank")
         try:
-            driver.get(html.as_uri())
+            driver.get(fresh.as_uri())
         except WebDriverException as exc:  # recorded as not opened, with the load
             print(f"{html.name}: {type(exc).__name__}", flush=True)
-            out.append({"seconds": None, "load": os.getloadavg()[0]})
+            out.append({"seconds": None, "complete": None, "paint": None, "load": os.getloadavg()[0]})
             continue
         deadline = time.monotonic() + 900
-        ready = None
-        while time.monotonic() < deadline and not ready:
-            ready = driver.execute_script("return document.body && document.body.getAttribute('data-ready')")
+        marks = {}
+        while time.monotonic() < deadline:
+            marks = driver.execute_script(
+                "var b = document.body; if (!b) return {};"
+                "var p = performance.getEntriesByName('first-contentful-paint');"
+                "return {ready: b.getAttribute('data-ready'), complete: b.getAttribute('data-complete'),"
+                " paint: p.length ? p[0].startTime : null, staged: !!document.getElementById('rb-figures')};")
+            if marks.get("complete") or (marks.get("ready") and not marks.get("staged")):
+                break
             time.sleep(0.05)
-        out.append({"seconds": float(ready) / 1000 if ready else None, "load": os.getloadavg()[0]})
+        ready = marks.get("ready")
+        complete = marks.get("complete") or ready
+        out.append({"seconds": float(ready) / 1000 if ready else None,
+                    "complete": float(complete) / 1000 if complete else None,
+                    "paint": marks["paint"] / 1000 if marks.get("paint") else None, "load": os.getloadavg()[0]})
+        fresh.unlink(missing_ok=True)
     return out
 
 
@@ -169,8 +187,8 @@ def measure(quick: bool) -> dict:
             "quick": quick}
 
 
-def _median(samples: list[dict]) -> float | None:
-    values = [s["seconds"] for s in samples if s["seconds"] is not None]
+def _median(samples: list[dict], key: str = "seconds") -> float | None:
+    values = [s.get(key) for s in samples if s.get(key) is not None]
     return statistics.median(values) if values else None
 
 
@@ -182,26 +200,35 @@ def render(report: dict) -> str:
              f"- **Commit**: {env['git_commit']}{' (dirty)' if env['git_dirty'] else ''}; {env['date']}", "",
              "raybundle: `raybundle report RUN -o report.html` in a fresh process (wall time, start-up included). "
              "Peer: plotly's `Figure.write_html` of the same points and frusta (in-process, so without the "
-             "start-up). Open: headless Chromium (SwiftShader WebGL, no GPU) from navigation start until every "
-             "figure is drawn, median of the loads; each with the 1-minute load average (2 cores shared by eight "
-             "agents: above 2, every timing is stretched).", "",
-             "| case | raybundle: generate (s) | size (MB) | open (s) | load | plotly write_html: generate (s) | size "
-             "(MB) | open (s) |", "|---|---|---|---|---|---|---|---|"]
+             "start-up). Open: headless Chromium (SwiftShader WebGL, no GPU), a first visit of each file, from "
+             "navigation start to the first paint of the content, to the first view (every figure drawn; a "
+             "cloud above 10k points with 10k of them) and to the whole view (every point), median of the "
+             "loads; each with the 1-minute load average (2 cores: above 2, every timing is stretched).", "",
+             "| case | raybundle: generate (s) | size (MB) | content shown (s) | first view (s) | whole view (s) | "
+             "load | plotly write_html: generate (s) | size (MB) | content shown (s) | drawn (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         load = max([r["load_generate"], *[s["load"] for s in r["open"]]])
         lines.append(f"| {r['case']} | {_common.fmt(r['generate_seconds'], '.2f')} | {r['size_mb']:.1f} | "
-                     f"{_common.fmt(_median(r['open']), '.2f')} | {load:.1f} | "
+                     f"{_common.fmt(_median(r['open'], 'paint'), '.2f')} | "
+                     f"{_common.fmt(_median(r['open']), '.2f')} | "
+                     f"{_common.fmt(_median(r['open'], 'complete'), '.2f')} | {load:.1f} | "
                      f"{_common.fmt(r['peer_generate_seconds'], '.2f')} | {r['peer_size_mb']:.1f} | "
+                     f"{_common.fmt(_median(r['peer_open'], 'paint'), '.2f')} | "
                      f"{_common.fmt(_median(r['peer_open']), '.2f')} |")
     targets = _common.Targets()
     big = next((r for r in rows if "200,000" in r["case"]), None)
     if big:
         targets.add(f"file ≤ {MAX_MB:g} MB at 200k points", big["size_mb"] <= MAX_MB,
                     f"{big['size_mb']:.1f} MB (plotly write_html: {big['peer_size_mb']:.1f} MB)")
-        med = _median(big["open"])
+        med, whole = _median(big["open"]), _median(big["open"], "complete")
+        paint = _median(big["open"], "paint")
         loads = ", ".join(f"{s['load']:.1f}" for s in big["open"])
-        targets.add(f"opens in the browser in ≤ {MAX_OPEN_S:g} s (200k points)",
-                    None if med is None else med <= MAX_OPEN_S, f"{_common.fmt(med, '.2f')} s at load {loads}")
+        targets.add(f"opens in the browser in ≤ {MAX_OPEN_S:g} s (200k points): the 3-D view drawn",
+                    None if med is None else med <= MAX_OPEN_S,
+                    f"first view {_common.fmt(med, '.2f')} s, every point {_common.fmt(whole, '.2f')} s, the "
+                    f"content {_common.fmt(paint, '.2f')} s, at load {loads} (plotly write_html: "
+                    f"{_common.fmt(_median(big['peer_open']), '.2f')} s)")
     lines += ["", *_common.targets_table(targets, 300), ""]
     growth = [r for r in rows if r["case"].startswith("synthetic")]
     notes = []
@@ -218,11 +245,16 @@ def render(report: dict) -> str:
     notes.append("Cost per point drawn: three float32 coordinates and three colour bytes, base64-encoded: 20 bytes, "
                  "so 200k points add 4.0 MB to the 4.8 MB of plotly.js and the page's few hundred kB (thumbnails "
                  "are ~5 kB an image). An earlier, interrupted full run measured 5.9 MB at 50k points (load 31).")
-    notes.append("Opening misses the 3 s target even on a quiet machine (load below 2): headless Chromium draws "
-                 "WebGL in software (SwiftShader) on 2 cores, and plotly's own single-figure page of the same "
-                 "points takes about half as long as raybundle's. raybundle's page draws six figures where the "
-                 "peer's draws one, and turns the colour bytes into strings in the browser. A browser with a GPU "
-                 "was not measured.")
+    notes.append("Where the time goes (Chrome's profiler, 200k points, before the changes of this benchmark's "
+                 "commit): plotly.js draws each 3-D marker as the triangles of its glyph, 19 for a circle, so 200k "
+                 "points were 11.4 million vertices per frame in software WebGL; two frames, 13 s. The points are "
+                 "now diamonds (5 triangles, the same at 1.5 px), the page draws a 10k-point sample first and the "
+                 "rest once it is up, the camera names and colour bar come with the rest, and plotly.js sits "
+                 "after the content, so tables and thumbnails show while it compiles.")
+    notes.append("The floor under the first view: a first visit compiles plotly.js's 4.8 MB (about 2 s here; a "
+                 "second visit of the same address about 0.3 s), and plotly's 3-D scene takes 1.3-3 s to set up "
+                 "its WebGL programs in SwiftShader before any point is drawn. A browser with a GPU was not "
+                 "measured.")
     notes.append("The 3-D view is capped at 200k points (a seeded uniform sample, stated on the page), so the file "
                  "stays under the limit whatever the model's size.")
     lines += _common.notes_list(notes, 400)

@@ -84,13 +84,16 @@ def temple_report(tmp_path_factory) -> Path:
 
 
 def _open(driver, path: Path) -> float:
-    """Load the page and wait until every figure is drawn; returns the page's ready time in seconds."""
+    """Load the page and wait until every figure is drawn in full (data-complete: a large cloud is drawn in two
+    steps); returns the page's first-view time (data-ready) in seconds."""
     driver.get_log("browser")  # drop what earlier pages logged
     driver.get(path.as_uri())
     deadline = time.monotonic() + READY_TIMEOUT_S
     while time.monotonic() < deadline:
-        ready = driver.execute_script("return document.body && document.body.getAttribute('data-ready')")
-        if ready:
+        done = driver.execute_script("return document.body && document.body.getAttribute('data-complete')")
+        if done:
+            ready = driver.execute_script("return document.body.getAttribute('data-ready')")
+            assert ready is not None and float(ready) <= float(done)
             return float(ready) / 1000.0
         time.sleep(0.1)
     raise AssertionError(f"{path.name}: the figures were not drawn in {READY_TIMEOUT_S} s")
@@ -130,3 +133,37 @@ def test_report_opens_without_errors_and_its_3d_view_turns(browser, which, reque
     after = _pixels(scene)
     assert before.shape == after.shape
     assert np.mean(np.abs(after - before)) > 0.5, "dragging did not turn the 3-D view"
+
+
+def test_a_large_cloud_is_drawn_first_in_part_then_whole(browser, tmp_path):
+    """With fewer points drawn first than the model holds, the page first draws that many (a uniform sample),
+    then every point, and the camera names and colour bar arrive with them."""
+    from selenium.webdriver.common.by import By
+
+    from raybundle.io.colmap import read_model
+    from raybundle.report import ReportOptions, write_report
+
+    from .conftest import TEMPLE_RUN
+
+    out = tmp_path / "run"
+    shutil.copytree(TEMPLE_RUN, out)
+    model = read_model(out / "sparse" / "0")
+    path = Path(write_report(out, options=ReportOptions(first_points=500)).path)
+    # Count the points in each drawing of the scene: the first (data-ready) and the last.
+    browser.get_log("browser")
+    browser.get(path.as_uri())
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not browser.execute_script("return document.body && document.body.getAttribute('data-complete')"):
+        assert time.monotonic() < deadline, "the full cloud was not drawn"
+        time.sleep(0.1)
+    assert not [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    data = browser.execute_script(
+        "var d = document.getElementById('fig-scene').data;"
+        "return d.map(function (t) { return {name: t.name, n: t.x.length, text: t.text ? t.text.length : 0,"
+        " scale: !!(t.marker && t.marker.showscale), colors: t.marker && Array.isArray(t.marker.color) ?"
+        " t.marker.color.length : 0}; });")
+    points = next(t for t in data if t["name"].startswith("sparse points"))
+    assert points["n"] == model.num_points and points["colors"] == model.num_points
+    centres = next(t for t in data if t["name"] == "camera centres")
+    assert centres["text"] == len(model.images) and centres["scale"]
+    assert browser.find_elements(By.CSS_SELECTOR, "#fig-scene .colorbar")

@@ -81,6 +81,32 @@ def test_points_are_subsampled_and_a_bare_model_is_a_run(temple_run, tmp_path):
     assert status["match-graph"] == status["failures"] == status["convergence"] == "missing"
 
 
+def test_a_large_cloud_is_shuffled_so_that_its_first_points_are_a_sample(temple_run, tmp_path):
+    from raybundle.io.colmap import read_model
+
+    model = read_model(temple_run / "sparse" / "0")
+    xyz = np.array([p.xyz for p in model.points.values()], dtype=np.float32)
+    rgb = np.array([p.color for p in model.points.values()], dtype=np.uint8)
+    whole = _figures(build_report(load_run(temple_run))[0])["fig-scene"]["data"]
+    parts = _figures(build_report(load_run(temple_run), ReportOptions(first_points=500))[0])["fig-scene"]["data"]
+    assert not any("rbFirst" in t or "rbLater" in t for t in whole)  # small enough: drawn at once
+    points = next(t for t in parts if t["name"].startswith("sparse points"))
+    assert points["rbFirst"] == 500 and points["marker"]["symbol"] == "diamond"
+    shown = np.stack([_decode(points[a]) for a in "xyz"], axis=1)
+    colours = np.frombuffer(base64.b64decode(points["marker"]["color"]["rgb"]), np.uint8).reshape(-1, 3)
+    # The same points with their own colours, in another order.
+    assert not np.array_equal(shown, xyz)
+    order = np.lexsort(xyz.T[::-1])
+    shown_order = np.lexsort(shown.T[::-1])
+    np.testing.assert_array_equal(shown[shown_order], xyz[order])
+    np.testing.assert_array_equal(colours[shown_order], rgb[order])
+    # The first 500 spread over the cloud like the whole: their centroid within a few percent of its extent.
+    extent = np.ptp(xyz, axis=0).max()
+    assert np.abs(shown[:500].mean(axis=0) - xyz.mean(axis=0)).max() < 0.05 * extent
+    centres = next(t for t in parts if t["name"] == "camera centres")
+    assert centres["hoverinfo"] == "skip" and len(centres["rbLater"]["text"]) == len(model.images)
+
+
 def test_calibration_section_and_its_distortion_field_match_opencv(tmp_path):
     cv2 = pytest.importorskip("cv2")
     from raybundle.camera.camera import Camera

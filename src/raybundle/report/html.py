@@ -44,6 +44,8 @@ class ReportOptions:
     max_points: sparse points drawn (a seeded uniform sample above it; 200k). max_dense_points: dense-cloud points
     drawn (150k). max_mesh_faces: mesh triangles drawn (a sample of faces above it; 300k). thumbnail_px: the long
     side of the per-image thumbnails (160); thumbnail_quality: their JPEG quality (70). seed: of the samples.
+    first_points: points of the sparse and dense clouds together that the page draws first (10k, a uniform
+    sample); the rest follow once the page is up.
     """
 
     max_points: int = 200_000
@@ -52,10 +54,11 @@ class ReportOptions:
     thumbnail_px: int = 160
     thumbnail_quality: int = 70
     seed: int = 0
+    first_points: int = 10_000
 
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
-        for name in ("max_points", "max_dense_points", "max_mesh_faces", "thumbnail_px"):
+        for name in ("max_points", "max_dense_points", "max_mesh_faces", "thumbnail_px", "first_points"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -269,7 +272,7 @@ def _scene(page: _Page) -> None:
     for key, what in (("dense", "dense cloud"), ("mesh", "mesh")):
         if key in run.missing:
             notes.append(f"no {what} ({_e(run.missing[key])})")
-    fig = plots.scene_figure(points, colors, cameras, poses, names, dense, mesh)
+    fig = plots.scene_figure(points, colors, cameras, poses, names, dense, mesh, first=options.first_points)
     hint = "Drag to orbit, scroll to zoom, right-drag to pan; click a legend entry to hide it."
     page.present("scene", page.figure("fig-scene", fig, "plot scene")
                  + f'<p class="note">{_e(hint)}' + (f" Note: {_e('; '.join(notes))}." if notes else "") + "</p>")
@@ -502,15 +505,24 @@ padding:10px}
 """
 
 # Decodes the colour blocks, draws every figure and marks the page ready (data-ready on <body>, for tests and for
-# the timing of the benchmark).
+# the timing of the benchmark). A trace with ``rbFirst`` (the large point clouds) is drawn first with that many of
+# its points, which are in a seeded random order, so that any prefix is a uniform sample; the whole cloud follows
+# once the page is up, and data-complete marks that. Software WebGL (no GPU) needs seconds for 200k points, and
+# the page should not stay blank for them.
 _LOADER = """
 (function () {
-  function rgb(b64) {
-    var bin = atob(b64), n = bin.length / 3, out = new Array(n);
-    for (var k = 0; k < n; k++) {
-      out[k] = 'rgb(' + bin.charCodeAt(3 * k) + ',' + bin.charCodeAt(3 * k + 1) + ',' + bin.charCodeAt(3 * k + 2) + ')';
-    }
+  function bytes(b64) {
+    var bin = atob(b64), n = bin.length, out = new Uint8Array(n);
+    for (var k = 0; k < n; k++) out[k] = bin.charCodeAt(k);
     return out;
+  }
+  function rgb(b64) {
+    var b = bytes(b64), n = b.length / 3, out = new Array(n);
+    for (var k = 0; k < n; k++) out[k] = 'rgb(' + b[3 * k] + ',' + b[3 * k + 1] + ',' + b[3 * k + 2] + ')';
+    return out;
+  }
+  function floats(v) {
+    return (v && v.dtype === 'f4' && typeof v.bdata === 'string') ? new Float32Array(bytes(v.bdata).buffer) : v;
   }
   function walk(node) {
     if (Array.isArray(node)) { for (var i = 0; i < node.length; i++) node[i] = walk(node[i]); return node; }
@@ -521,14 +533,52 @@ _LOADER = """
     }
     return node;
   }
+  function mark(name) { document.body.setAttribute(name, String(performance.now())); }
+  // What a trace shows only once the page is up: the rest of a cloud (rbFirst: the points drawn at first) and
+  // the attributes in rbLater; a list of [trace index, restyle update] for each figure.
+  function head(fig) {
+    var jobs = [];
+    fig.data.forEach(function (tr, i) {
+      var later = tr.rbLater || {}, k = tr.rbFirst;
+      delete tr.rbLater;
+      delete tr.rbFirst;
+      if (k) {
+        var x = floats(tr.x), y = floats(tr.y), z = floats(tr.z), c = tr.marker && tr.marker.color;
+        later.x = x; later.y = y; later.z = z;
+        tr.x = x.subarray(0, k); tr.y = y.subarray(0, k); tr.z = z.subarray(0, k);
+        if (Array.isArray(c)) { later['marker.color'] = c; tr.marker.color = c.slice(0, k); }
+      }
+      if (Object.keys(later).length) jobs.push([i, later]);
+    });
+    return jobs;
+  }
+  // One restyle for all of a figure's traces, so that the scene is rebuilt once: each attribute gets one value
+  // per trace, undefined (left as it is) where that trace does not change it.
+  function restyle(el, jobs) {
+    var update = {}, index = jobs.map(function (job) { return job[0]; });
+    jobs.forEach(function (job, n) {
+      Object.keys(job[1]).forEach(function (key) {
+        if (!update[key]) update[key] = jobs.map(function () { return undefined; });
+        update[key][n] = job[1][key];
+      });
+    });
+    return Plotly.restyle(el, update, index);
+  }
   var figures = JSON.parse(document.getElementById('rb-figures').textContent);
   var config = {responsive: true, displaylogo: false};
+  var later = [];
   var pending = Object.keys(figures).map(function (id) {
-    var fig = walk(figures[id]);
-    return Plotly.newPlot(document.getElementById(id), fig.data, fig.layout, config);
+    var fig = walk(figures[id]), jobs = head(fig), el = document.getElementById(id);
+    if (jobs.length) later.push([el, jobs]);
+    return Plotly.newPlot(el, fig.data, fig.layout, config);
   });
   Promise.all(pending).then(function () {
-    document.body.setAttribute('data-ready', String(performance.now()));
+    mark('data-ready');
+    // A moment for the browser to paint the first view before the full clouds keep it busy.
+    setTimeout(function () {
+      Promise.all(later.map(function (job) { return restyle(job[0], job[1]); }))
+        .then(function () { mark('data-complete'); });
+    }, 30);
   });
 })();
 """
@@ -549,10 +599,13 @@ def _render(page: _Page, title: str, subtitle: str) -> str:
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
         f"<link rel=\"icon\" href=\"data:,\"><title>{_e(title)}</title><style>{_CSS}</style>"
-        f"<script>{get_plotlyjs()}</script></head><body>"
+        "</head><body>"
         f"<header><h1>{_e(title)}</h1><div class=\"sub\">{_e(subtitle)}</div></header><nav>{nav}</nav>"
         f"<main>{sections}</main><footer>raybundle {_e(__version__)} · one self-contained file, no network "
         "needed</footer>"
+        # plotly.js after the content: the browser shows the tables and thumbnails while it compiles the 4.8 MB
+        # script (about two seconds on a first visit on a slow machine), then the figures fill in.
+        f"<script>{get_plotlyjs()}</script>"
         f"<script type=\"application/json\" id=\"rb-figures\">{figures}</script><script>{_LOADER}</script>"
         "</body></html>\n")
 

@@ -98,13 +98,31 @@ def _xyz(points: np.ndarray) -> dict:
     return {"x": typed(points[:, 0]), "y": typed(points[:, 1]), "z": typed(points[:, 2])}
 
 
+def _progressive(trace: dict, arrays: list[np.ndarray | None], first: int) -> list[np.ndarray | None]:
+    """Shuffle a cloud's arrays (each (N, ...)) with one seeded permutation, so that any prefix is a uniform
+    sample, and mark the trace to be drawn first with ``first`` points (the page's loader reads ``rbFirst``)."""
+    n = len(arrays[0])
+    if n <= first:
+        return arrays
+    order = np.random.default_rng(0).permutation(n)
+    trace["rbFirst"] = int(first)
+    return [None if a is None else a[order] for a in arrays]
+
+
 def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Camera], poses: list[Rigid3],
                  names: list[str], dense: tuple[np.ndarray, np.ndarray | None] | None = None,
-                 mesh=None) -> dict:
+                 mesh=None, first: int = 10_000) -> dict:
     """The 3-D view: camera frusta coloured by registration order (cameras, poses and names in that order), the
     sparse points (N, 3) in their colours (N, 3) uint8, and the dense cloud and mesh when given (already
-    subsampled by the caller)."""
+    subsampled by the caller).
+
+    ``first``: points of the two clouds together drawn before the rest, shared in proportion to their sizes.
+    Points are diamonds: plotly.js draws each 3-D marker as triangles of its glyph, and the diamond's 5 are a
+    quarter of the circle's 19, which at 1.5-2.6 px looks the same.
+    """
     data = []
+    clouds = len(points) + (len(dense[0]) if dense is not None else 0)
+    share = (lambda n: max(1, first * n // clouds)) if clouds else (lambda n: n)
     centers = np.array([p.inverse().translation for p in poses]) if poses else np.zeros((0, 3))
     if mesh is not None:
         trace = {"type": "mesh3d", "name": "mesh", **_xyz(mesh.vertices), "i": typed(mesh.faces[:, 0], "i4"),
@@ -117,16 +135,23 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
             trace["color"] = "#b8c2cc"
         data.append(trace)
     if dense is not None and len(dense[0]):
-        dpts, dcol = dense
-        data.append({"type": "scatter3d", "mode": "markers", "name": f"dense cloud ({len(dpts):,} shown)",
-                     **_xyz(dpts), "hoverinfo": "skip",
-                     "marker": {"size": 1.2, "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}})
+        trace = {"type": "scatter3d", "mode": "markers", "name": f"dense cloud ({len(dense[0]):,} shown)",
+                 "hoverinfo": "skip"}
+        dpts, dcol = _progressive(trace, list(dense), share(len(dense[0])))
+        trace.update(_xyz(dpts))
+        trace["marker"] = {"size": 1.2, "symbol": "diamond",
+                           "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}
+        data.append(trace)
     if len(points):
         # Larger dots for sparser clouds, so that a few thousand points still read as a shape.
-        marker = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5,
-                  "color": rgb_block(colors) if colors is not None else "#d0d0d0"}
-        data.append({"type": "scatter3d", "mode": "markers", "name": f"sparse points ({len(points):,} shown)",
-                     **_xyz(points), "marker": marker, "hoverinfo": "skip"})
+        trace = {"type": "scatter3d", "mode": "markers", "name": f"sparse points ({len(points):,} shown)",
+                 "hoverinfo": "skip"}
+        shown, shown_colors = _progressive(trace, [points, colors], share(len(points)))
+        trace.update(_xyz(shown))
+        trace["marker"] = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5,
+                           "symbol": "diamond",
+                           "color": rgb_block(shown_colors) if shown_colors is not None else "#d0d0d0"}
+        data.append(trace)
     if poses:
         size = frustum_size(points if len(points) else centers, centers)
         segments, owner = frusta_segments(cameras, poses, size)
@@ -138,11 +163,21 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
                      **_xyz(segments), "connectgaps": False, "hoverinfo": "skip",
                      "line": {"width": 3, "color": typed(line_color), "colorscale": PLASMA, "cmin": 0,
                               "cmax": n}})
-        data.append({"type": "scatter3d", "mode": "markers", "name": "camera centres", **_xyz(centers),
-                     "text": [f"#{k + 1} {name}" for k, name in enumerate(names)], "hoverinfo": "text",
-                     "showlegend": False,
-                     "marker": {"size": 3, "color": list(range(len(poses))), "colorscale": PLASMA, "cmin": 0,
-                                "cmax": n, "colorbar": colorbar}})
+        centres = {"type": "scatter3d", "mode": "markers", "name": "camera centres", **_xyz(centers),
+                   "showlegend": False,
+                   "marker": {"size": 3, "color": list(range(len(poses))), "colorscale": PLASMA, "cmin": 0,
+                              "cmax": n}}
+        extras = {"text": [f"#{k + 1} {name}" for k, name in enumerate(names)], "hoverinfo": "text",
+                  "marker.colorbar": colorbar, "marker.showscale": True}
+        if any("rbFirst" in trace for trace in data):
+            # The hover names and the colour bar cost a software-WebGL page most of a second: a large scene
+            # gets them with the rest of its points (the loader's rbLater), once the page is up.
+            centres["hoverinfo"] = "skip"
+            centres["rbLater"] = extras
+        else:
+            centres.update({k: v for k, v in extras.items() if not k.startswith("marker.")})
+            centres["marker"].update({"colorbar": colorbar, "showscale": True})
+        data.append(centres)
     axis = {"visible": False, "showbackground": False}
     everything = np.vstack([a for a in (points, centers) if len(a)]) if len(points) or len(centers) else None
     camera = {"up": dict(zip("xyz", scene_up(poses).tolist(), strict=True))}
