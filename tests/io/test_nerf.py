@@ -216,3 +216,17 @@ def test_bad_documents(tmp_path):
         read_transforms_json(path)
     with pytest.raises(MissingInputError):
         read_transforms_json(tmp_path / "missing.json")
+
+
+
+def test_the_json_is_strict(tmp_path):
+    """Cameras and poses refuse NaN when made; a value changed in place afterwards is refused on writing, and
+    the earlier file is left as it was."""
+    rec = _rec()
+    write_transforms_json(rec, tmp_path / "t.json")
+    before = (tmp_path / "t.json").read_bytes()
+    rec.cameras[1].params[0] = np.inf
+    with np.errstate(invalid="ignore"), pytest.raises(ValueError, match=r"t\.json: not written, a camera or pose"):
+        write_transforms_json(rec, tmp_path / "t.json")
+    assert (tmp_path / "t.json").read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["t.json"]

@@ -71,6 +71,9 @@ def add_parser(sub) -> None:
                    help="SIFT keypoints kept per image, the strongest (default 8192)")
     p.add_argument("--max-image-size", type=nonnegative_int, default=None, metavar="N",
                    help="detect features on a copy at most N px wide or high (default 3200; 0: full size)")
+    p.add_argument("--max-worker-memory", type=nonnegative_int, default=None, metavar="MB",
+                   help="memory each feature or matching worker process may allocate; an image that needs more is "
+                        "skipped by name (default 4096, or RAYBUNDLE_WORKER_MEMORY_MB; 0: no limit)")
     p.add_argument("--sift-peak-threshold", type=nonnegative_float, default=None, metavar="T",
                    help="SIFT contrast threshold in OpenCV's units (default 0.02, COLMAP's 0.02/3 per layer)")
     p.add_argument("--sift-edge-threshold", type=positive_float, default=None, metavar="R",
@@ -189,6 +192,9 @@ def run_sfm(args) -> int:
         options = sfm_options(args)
     except ValueError as exc:
         return fail(str(exc), EXIT_BAD_INPUT)
+    if args.max_worker_memory is not None:
+        # Read by each worker process as it starts (they inherit the environment), Dask's local workers too.
+        os.environ["RAYBUNDLE_WORKER_MEMORY_MB"] = str(args.max_worker_memory)
     engine = None
     if args.scheduler or args.workers:
         try:

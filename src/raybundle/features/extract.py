@@ -272,6 +272,15 @@ class _Outcome:
 MIN_IMAGE_SIDE = 16
 
 
+def _out_of_memory() -> str:
+    from raybundle.features._parallel import worker_memory_mb
+
+    limit = worker_memory_mb()
+    return ("ran out of memory" + (f" (a worker may use {limit} MB; RAYBUNDLE_WORKER_MEMORY_MB or "
+                                   "--max-worker-memory raises it, --max-image-size lowers the need)" if limit else "")
+            + "; skipped")
+
+
 def _extract_one(path: str, options: FeatureOptions, workspace: str | None, known: Fingerprint | None) -> _Outcome:
     """One image: from the cache when its fingerprint and the options match, else decoded, detected and stored."""
     cache = FeatureCache(workspace) if workspace is not None else None
@@ -294,7 +303,11 @@ def _extract_one(path: str, options: FeatureOptions, workspace: str | None, know
                                    "skipped")
         keypoints = detect_features(image, options)
         focal = exif_focal_length_px(path, width, height)
+    except MemoryError:
+        return _Outcome(None, None, _out_of_memory())
     except _IMAGE_ERRORS as exc:
+        if isinstance(exc, cv2.error) and "Insufficient memory" in str(exc):
+            return _Outcome(None, None, _out_of_memory())
         message = exc.what if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
         return _Outcome(None, None, message)
     if cache is not None:

@@ -83,8 +83,9 @@ def write_transforms_json(rec: Reconstruction, path: str | os.PathLike, image_fo
     """Write the registered images of ``rec`` to ``path`` as a nerfstudio/instant-ngp transforms.json, atomically.
 
     image_folder: prefix of each ``file_path`` (posix, relative to the json file; "" for bare names).
-    Frames are in image-id order and carry ``colmap_im_id``. ValueError if no image is registered or a
-    camera cannot be exported (see ``camera_to_nerf``).
+    Frames are in image-id order and carry ``colmap_im_id``. ValueError if no image is registered, a camera
+    cannot be exported (see ``camera_to_nerf``) or a value is not finite (cameras and poses refuse NaN when they
+    are made; the JSON is strict all the same, and nothing is written then).
     """
     ids = rec.registered_image_ids()
     if not ids:
@@ -104,9 +105,13 @@ def write_transforms_json(rec: Reconstruction, path: str | os.PathLike, image_fo
             frame.update(intrinsics[img.camera_id])
         frames.append(frame)
     doc["frames"] = frames
+    try:
+        text = json.dumps(doc, indent=2, allow_nan=False)
+    except ValueError as exc:
+        raise ValueError(f"{os.fspath(path)}: not written, a camera or pose holds a non-finite value ({exc})") \
+            from None
     with atomic_write(path, "w") as f:
-        json.dump(doc, f, indent=2)
-        f.write("\n")
+        f.write(text + "\n")
 
 
 # ------------------------------------------------------------------------------------------------------ reading
