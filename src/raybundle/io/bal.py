@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import re
-from itertools import chain
 
 import numpy as np
 
@@ -37,22 +36,100 @@ _BZ2_MAGIC = b"BZh"
 _INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
-class _Tokens:
-    """The whitespace-separated tokens of a text with the 1-based line of each."""
+# ASCII whitespace (what bytes.split() splits on), and the bytes an integer token may hold.
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[list(b" \t\n\r\v\f")] = True
+_NOT_INTEGER = ~_WHITESPACE.copy()
+_NOT_INTEGER[list(b"0123456789+-")] = False
 
-    def __init__(self, path: str, text: str) -> None:
-        self.path = path
-        per_line = [line.split() for line in text.split("\n")]
-        self.counts = np.fromiter(map(len, per_line), dtype=np.int64, count=len(per_line))
-        self.tokens: list[str] = list(chain.from_iterable(per_line))
-        self.line = np.repeat(np.arange(1, len(per_line) + 1), self.counts)
+
+class _Tokens:
+    """The whitespace-separated tokens of a file's bytes: where each starts, and how many each line holds.
+
+    Positions are a numpy array rather than a list of strings: a file of tiny tokens ("0 1 0 1 ...") would cost
+    about 60 bytes a token as Python strings (3 GB for 88 MB of text); here it costs 4, plus 8 for its value.
+    """
+
+    _BLOCK = 1 << 23  # bytes scanned at a time, so that no temporary is as large as the file
+
+    def __init__(self, path: str, raw: bytes) -> None:
+        self.path, self.raw = path, raw
+        b = np.frombuffer(raw, dtype=np.uint8)
+        index = np.int32 if len(raw) < 2**31 - 1 else np.int64
+        begins = []
+        for a in range(0, len(b), self._BLOCK):
+            ws = _WHITESPACE[b[max(a - 1, 0):a + self._BLOCK]]
+            edge = ~ws[1:] & ws[:-1] if a else np.concatenate(([not ws[0]], ~ws[1:] & ws[:-1]))
+            begins.append((np.flatnonzero(edge) + (a if a else 0)).astype(index))
+        self.starts = np.concatenate(begins) if begins else np.zeros(0, dtype=index)
+        del begins
+        line_starts = np.flatnonzero(b == ord("\n")).astype(index)
+        line_starts += 1
+        first = np.searchsorted(self.starts, np.concatenate(([0], line_starts))).astype(index)
+        del line_starts
+        self.counts = np.diff(np.append(first, len(self.starts)))  # tokens on each line (0-based)
 
     def __len__(self) -> int:
-        return len(self.tokens)
+        return len(self.starts)
+
+    def text(self, k: int) -> str:
+        start = int(self.starts[k])
+        stop = start + len(self.raw[start:start + 4096].split(None, 1)[0])
+        return self.raw[start:stop].decode("utf-8", errors="replace")
+
+    def line(self, k: int) -> int:
+        """The 1-based line of token ``k``."""
+        return self.raw.count(b"\n", 0, int(self.starts[k])) + 1
 
     def error(self, k: int, what: str) -> InputError:
         """An InputError at the line of token ``k``."""
-        return InputError(self.path, what, int(self.line[k]))
+        return InputError(self.path, what, self.line(k))
+
+    def _span(self, a: int, b: int) -> bytes:
+        """The text of tokens [a, b)."""
+        return self.raw[self.starts[a]:self.starts[b] if b < len(self) else len(self.raw)]
+
+    def floats(self, first: int) -> np.ndarray | int:
+        """Tokens from ``first`` on as float64, or the index of the first that is not a number."""
+        stop = len(self)
+        try:
+            # The whole text, header included, so that no copy of it is made; the header's 3 values are dropped.
+            values = np.fromstring(self.raw, dtype=np.float64, sep=" ")
+            if len(values) == stop:
+                return values[first:]
+        except ValueError:
+            pass
+        values = None
+        chunk = 1 << 16
+        for a in range(first, stop, chunk):  # find the culprit: chunk by chunk, then token by token
+            b = min(a + chunk, stop)
+            try:
+                if len(np.fromstring(self._span(a, b), sep=" ")) == b - a:
+                    continue
+            except ValueError:
+                pass
+            for k in range(a, b):
+                try:
+                    if len(np.fromstring(self._span(k, k + 1), sep=" ")) == 1:
+                        continue
+                except ValueError:
+                    pass
+                return k
+        raise AssertionError("unreachable: a chunk failed but none of its tokens")
+
+    def integer_like(self, ks: np.ndarray) -> np.ndarray:
+        """Whether each token of ``ks`` (K,), none of them the last, holds only digits and signs, (K,) bool."""
+        if len(ks) == 0:
+            return np.zeros(0, dtype=bool)
+        bad = _NOT_INTEGER[np.frombuffer(self.raw, dtype=np.uint8)]
+        out = np.empty(len(ks), dtype=bool)
+        for a in range(0, len(ks), 1 << 20):
+            part = ks[a:a + (1 << 20)]
+            # From each token's start to the next one's: the whitespace between is not "bad".
+            bounds = np.empty(2 * len(part), dtype=np.int64)
+            bounds[0::2], bounds[1::2] = self.starts[part], self.starts[part + 1]
+            out[a:a + len(part)] = ~np.logical_or.reduceat(bad, bounds)[0::2]
+        return out
 
 
 class _Layout:
@@ -79,7 +156,7 @@ class _Layout:
         return f"point {j // 3} {_POINT_FIELDS[j % 3]}"
 
 
-def _read_text(path: str) -> str:
+def _read_bytes(path: str) -> bytes:
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -91,7 +168,7 @@ def _read_text(path: str) -> str:
         raise InputError(path, f"cannot read: {e.strerror or e}") from e
     if compression_of(path, raw):
         raw = decompress_bounded(path, raw, _implied_size)
-    return raw.decode("utf-8", errors="replace")
+    return raw
 
 
 # No BAL value needs more than this many characters with its separator (a %.17g double takes 24).
@@ -114,7 +191,7 @@ def _parse_header(tok: _Tokens) -> _Layout:
     path = tok.path
     if len(tok) == 0:
         raise InputError(path, "empty file: expected a header 'num_cameras num_points num_observations'")
-    header_line = int(tok.line[0])
+    header_line = tok.line(0)
     n_fields = int(tok.counts[header_line - 1])
     if n_fields != 3:
         raise InputError(
@@ -123,7 +200,7 @@ def _parse_header(tok: _Tokens) -> _Layout:
             header_line,
         )
     counts = []
-    for name, s in zip(_HEADER, tok.tokens[:3], strict=True):
+    for name, s in zip(_HEADER, (tok.text(k) for k in range(min(3, len(tok)))), strict=True):
         if not _INTEGER.fullmatch(s):
             raise InputError(path, f"header: expected an integer {name}, found {s!r}", header_line)
         if int(s) < 0:
@@ -136,7 +213,7 @@ def _check_observation_lines(tok: _Tokens, lay: _Layout) -> None:
     """When the observations are laid out one per line (most of their lines hold 4 fields), check each."""
     if lay.M == 0 or len(tok) <= lay.obs0:
         return
-    first = int(tok.line[lay.obs0]) - 1  # 0-based index of the first observation line
+    first = tok.line(lay.obs0) - 1  # 0-based index of the first observation line
     following = tok.counts[first:]
     line_idx = first + np.flatnonzero(following > 0)[: lay.M]
     fields = tok.counts[line_idx]
@@ -167,50 +244,45 @@ def _check_count(tok: _Tokens, lay: _Layout) -> None:
     if n > lay.end:
         raise tok.error(
             lay.end,
-            f"unexpected value {tok.tokens[lay.end]!r} after the last point: the header implies {implied}, "
+            f"unexpected value {tok.text(lay.end)!r} after the last point: the header implies {implied}, "
             f"found {n}",
         )
 
 
-def _parse_indices(tok: _Tokens, lay: _Layout, field: int, upper: int) -> np.ndarray:
-    start = lay.obs0 + field
-    strs = tok.tokens[start : lay.cam0 : 4]
-    name = _OBS_FIELDS[field].replace("_", " ")
-    try:
-        idx = np.array(strs, dtype=np.int64)
-    except (ValueError, OverflowError):
-        for j, s in enumerate(strs):
-            try:
-                np.int64(int(s))
-            except (ValueError, OverflowError):
-                what = f"observation {j}: expected an integer {name}, found {s!r}"
-                raise tok.error(start + 4 * j, what) from None
-        raise
-    bad = np.flatnonzero((idx < 0) | (idx >= upper))
-    if bad.size:
-        j = int(bad[0])
-        raise tok.error(start + 4 * j, f"observation {j}: {name} {int(idx[j])} is out of range [0, {upper})")
-    return idx
-
-
 def _parse_values(tok: _Tokens, lay: _Layout) -> np.ndarray:
-    """All tokens after the header as floats, (end - 3,); rejects non-numbers, NaN and inf."""
-    strs = tok.tokens[lay.obs0 : lay.end]
-    try:
-        values = np.array(strs, dtype=np.float64)
-    except ValueError:
-        for j, s in enumerate(strs):
-            try:
-                float(s)
-            except ValueError:
-                k = lay.obs0 + j
-                raise tok.error(k, f"expected a number for {lay.describe(k)}, found {s!r}") from None
-        raise
+    """All tokens after the header as floats, (end - 3,); rejects non-numbers (an index that is not a number as
+    an integer expected), NaN and inf."""
+    values = tok.floats(lay.obs0)
+    if not isinstance(values, np.ndarray):
+        k, s = values, tok.text(values)
+        if k < lay.cam0 and (k - lay.obs0) % 4 < 2:
+            j, field = divmod(k - lay.obs0, 4)
+            name = _OBS_FIELDS[field].replace("_", " ")
+            raise tok.error(k, f"observation {j}: expected an integer {name}, found {s!r}")
+        raise tok.error(k, f"expected a number for {lay.describe(k)}, found {s!r}")
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         k = lay.obs0 + int(bad[0])
-        raise tok.error(k, f"non-finite value {tok.tokens[k]!r} for {lay.describe(k)}")
+        raise tok.error(k, f"non-finite value {tok.text(k)!r} for {lay.describe(k)}")
     return values
+
+
+def _parse_indices(tok: _Tokens, lay: _Layout, values: np.ndarray, field: int, upper: int) -> np.ndarray:
+    """The camera (field 0) or point (field 1) index of each observation, (M,) int64, from the parsed values."""
+    start = lay.obs0 + field
+    name = _OBS_FIELDS[field].replace("_", " ")
+    raw = values[field : 4 * lay.M : 4]
+    ks = np.arange(start, lay.cam0, 4)
+    bad = np.flatnonzero(~tok.integer_like(ks) | (raw != np.floor(raw)))
+    if bad.size:
+        j = int(bad[0])
+        found = tok.text(start + 4 * j)
+        raise tok.error(start + 4 * j, f"observation {j}: expected an integer {name}, found {found!r}")
+    bad = np.flatnonzero((raw < 0) | (raw >= upper))
+    if bad.size:
+        j = int(bad[0])
+        raise tok.error(start + 4 * j, f"observation {j}: {name} {int(raw[j])} is out of range [0, {upper})")
+    return raw.astype(np.int64)
 
 
 def _check_all_observed(tok: _Tokens, lay: _Layout, cam_idx: np.ndarray, pt_idx: np.ndarray) -> None:
@@ -235,13 +307,18 @@ def _check_duplicates(tok: _Tokens, lay: _Layout, cam_idx, pt_idx, values) -> No
     if same.size == 0:
         return
     xy = values[: 4 * lay.M].reshape(lay.M, 4)[:, 2:4]
-    first, second = order[same], order[same + 1]
-    conflict = np.flatnonzero(np.any(xy[first] != xy[second], axis=1))
-    if conflict.size:
-        a, b = int(first[conflict[0]]), int(second[conflict[0]])
+    found = None
+    for c in range(0, len(same), 1 << 20):  # in blocks: a file of nothing but repeats must not double its memory
+        first, second = order[same[c:c + (1 << 20)]], order[same[c:c + (1 << 20)] + 1]
+        conflict = np.flatnonzero(np.any(xy[first] != xy[second], axis=1))
+        if conflict.size:
+            found = int(first[conflict[0]]), int(second[conflict[0]])
+            break
+    if found is not None:
+        a, b = found
         a, b = min(a, b), max(a, b)
         raise tok.error(lay.obs0 + 4 * b, f"observation {b} repeats camera {int(cam_idx[b])} and point "
-                        f"{int(pt_idx[b])} of observation {a} (line {int(tok.line[lay.obs0 + 4 * a])}) at another "
+                        f"{int(pt_idx[b])} of observation {a} (line {tok.line(lay.obs0 + 4 * a)}) at another "
                         f"pixel ({xy[b, 0]:g}, {xy[b, 1]:g} against {xy[a, 0]:g}, {xy[a, 1]:g})")
 
 
@@ -257,13 +334,13 @@ def read_bal(path: str | os.PathLike) -> BundleProblem:
     is decompressed in a stream, refused past what its header implies (a decompression bomb fails fast).
     """
     path = os.fspath(path)
-    tok = _Tokens(path, _read_text(path))
+    tok = _Tokens(path, _read_bytes(path))
     lay = _parse_header(tok)
     _check_observation_lines(tok, lay)
     _check_count(tok, lay)
-    cam_idx = _parse_indices(tok, lay, 0, lay.C)
-    pt_idx = _parse_indices(tok, lay, 1, lay.P)
     values = _parse_values(tok, lay)
+    cam_idx = _parse_indices(tok, lay, values, 0, lay.C)
+    pt_idx = _parse_indices(tok, lay, values, 1, lay.P)
     _check_all_observed(tok, lay, cam_idx, pt_idx)
     _check_duplicates(tok, lay, cam_idx, pt_idx, values)
 
