@@ -473,3 +473,22 @@ def test_input_error_format_and_pickle():
     assert (type(again), str(again), again.line) == (InputError, str(err), 7)
     missing = pickle.loads(pickle.dumps(MissingInputError("x.txt")))
     assert isinstance(missing, FileNotFoundError) and str(missing) == "x.txt: no such file"
+
+
+def test_tiny_tokens_cost_bytes_not_objects(tmp_path):
+    """A file of one-character tokens costs the reader about 12 bytes a token (its start and its value), not the
+    ~60 of a Python string: 10 MB of bz2 could otherwise hold 120 MB of text and take 3 GB."""
+    import tracemalloc
+
+    m = 250_000  # observations of one point by one camera, every one a repeat: 1M tokens, 2 MB of text
+    path = tmp_path / "tiny.txt"
+    path.write_text(f"1 1 {m}\n" + "0 0 1 1\n" * m + "1 0 0 0 0 0 1 0 0\n0 0 1\n")
+    tracemalloc.start()
+    try:
+        problem = read_bal(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(problem.observations.xy) == m
+    tokens = 3 + 4 * m + 12
+    assert peak < 40 * tokens, f"{peak / tokens:.0f} bytes a token"
