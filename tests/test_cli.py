@@ -284,6 +284,21 @@ def test_malformed_bal(tmp_path, capsys, make, what):
     assert sorted(os.listdir(tmp_path)) == ["bad.txt"]
 
 
+def test_a_problem_larger_than_the_memory_is_refused_before_solving(tmp_path, capsys, monkeypatch):
+    from raybundle.optim import estimate_memory_mb
+
+    need = estimate_memory_mb(read_bal(DUBROVNIK))
+    monkeypatch.setenv("RAYBUNDLE_MEMORY_MB", str(need / 2))
+    out = tmp_path / "out.txt"
+    code = main(["ba", str(DUBROVNIK), "-o", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == EXIT_BAD_INPUT
+    assert f"{DUBROVNIK}: solving needs about" in captured.err and "MB is available" in captured.err
+    assert not out.exists()
+    monkeypatch.setenv("RAYBUNDLE_MEMORY_MB", str(need * 2))
+    assert main(["ba", str(DUBROVNIK), "-o", str(out), "--quiet", "--max-iterations", "2"]) == EXIT_OK
+
+
 def test_missing_file(tmp_path, capsys):
     missing = tmp_path / "nope.txt"
     out = tmp_path / "out.txt"

@@ -18,7 +18,7 @@ try:
 except ImportError:  # Windows
     resource = None
 
-__all__ = ["StagePeak", "children_peak_rss_mb", "peak_rss_mb", "stage_peak"]
+__all__ = ["StagePeak", "available_memory_mb", "children_peak_rss_mb", "peak_rss_mb", "stage_peak"]
 
 _STATUS = "/proc/self/status"
 _CLEAR_REFS = "/proc/self/clear_refs"
@@ -38,6 +38,27 @@ def peak_rss_mb() -> dict[str, float | None]:
     if resource is None:
         return {"process": None, "workers": None}
     return {"process": _maxrss_mb(resource.RUSAGE_SELF), "workers": _maxrss_mb(resource.RUSAGE_CHILDREN)}
+
+
+def available_memory_mb() -> float | None:
+    """Memory this process may still take, in MiB: ``RAYBUNDLE_MEMORY_MB`` when set, else the kernel's estimate
+    of what can be allocated without swapping (``MemAvailable`` in /proc/meminfo); None where neither is known."""
+    import os
+
+    text = os.environ.get("RAYBUNDLE_MEMORY_MB", "").strip()
+    if text:
+        try:
+            return float(text)
+        except ValueError:
+            pass
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 def children_peak_rss_mb() -> float | None:

@@ -144,3 +144,23 @@ def test_bundle_adjust_leaves_numbas_thread_count_unchanged():
     for threads in (others[0], None):
         bundle_adjust(problem.copy(), options=SolverOptions(max_num_iterations=3, num_threads=threads))
         assert numba.get_num_threads() == before
+
+
+@pytest.mark.parametrize(("cameras", "points", "track"), [(4, 20000, (2, 2)), (10, 2000, (3, 5)), (20, 600, (8, 12))])
+def test_the_memory_estimate_errs_high_but_not_wildly(cameras, points, track):
+    """The estimate that ``raybundle ba`` checks against the free memory, against the solver's traced peak."""
+    import tracemalloc
+
+    from raybundle.optim import estimate_memory_mb
+    from raybundle.synthetic.bundle import make_problem
+
+    problem = make_problem(num_cameras=cameras, num_points=points, min_track=track[0], max_track=track[1],
+                           camera_model="BAL", seed=2).problem
+    estimate = estimate_memory_mb(problem)
+    tracemalloc.start()
+    try:
+        bundle_adjust(problem, options=SolverOptions(max_num_iterations=2))
+        peak = tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+    assert peak <= estimate <= 4 * peak + 8, (peak, estimate)

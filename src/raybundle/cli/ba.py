@@ -74,12 +74,12 @@ def run_ba(args) -> int:
     import numba
     import numpy as np
 
-    from raybundle._resources import peak_rss_mb
+    from raybundle._resources import available_memory_mb, peak_rss_mb
     from raybundle._warmup import bundle_adjustment_kernels, load_in_background
     from raybundle.errors import InputError
     from raybundle.io.bal import read_bal, write_bal
     from raybundle.io.transaction import OutputFiles
-    from raybundle.optim.bundle import bundle_adjust
+    from raybundle.optim.bundle import bundle_adjust, estimate_memory_mb
     from raybundle.optim.options import SolverOptions
     from raybundle.optim.summary import TABLE_HEADER, Termination, format_iteration
     from raybundle.robust.loss import Loss
@@ -125,6 +125,13 @@ def run_ba(args) -> int:
     elif behind.any():
         _warn(f"{int(behind.sum())} of {problem.num_points} points lie behind a camera that observes them; "
               "--drop-behind removes them before solving")
+    # Refused before it starts rather than killed by the kernel half-way: the solve's memory grows with the
+    # observations, and a few MB of bz2 can describe millions.
+    need, have = estimate_memory_mb(problem), available_memory_mb()
+    if have is not None and need > have:
+        return fail(f"{args.input}: solving needs about {need:,.0f} MB ({problem.num_observations:,} observations, "
+                    f"{problem.num_points:,} points) and {have:,.0f} MB is available (RAYBUNDLE_MEMORY_MB sets the "
+                    "figure)", EXIT_BAD_INPUT)
     last = [0.0]
 
     def show(rec) -> None:

@@ -26,6 +26,24 @@ MINIMIZERS = {
 }
 
 
+# Bytes the solver holds at its peak per observation, point and pair of observations that share a point (the
+# Schur complement's couplings): a fit to tracemalloc peaks of two-iteration solves, from tracks of one (2.3M
+# observations, 1.9 GB) to tracks of twelve, rounded up by about a third so that it errs high; and what any solve
+# holds whatever its size (the structures' small arrays, the history), which dominates below ~10k observations.
+_BYTES_PER_OBSERVATION, _BYTES_PER_POINT, _BYTES_PER_PAIR = 300.0, 800.0, 170.0
+_BYTES_ANY_SOLVE = 8 * 2**20
+
+
+def estimate_memory_mb(problem: BundleProblem) -> float:
+    """The memory ``bundle_adjust`` will take for ``problem`` at its peak, in MiB (an estimate that errs high,
+    beside what the problem itself holds)."""
+    track = np.bincount(problem.observations.point, minlength=problem.num_points).astype(np.float64)
+    pairs = float(np.sum(track * (track - 1.0)) / 2.0)
+    total = (_BYTES_ANY_SOLVE + _BYTES_PER_OBSERVATION * problem.num_observations
+             + _BYTES_PER_POINT * problem.num_points + _BYTES_PER_PAIR * pairs)
+    return total / 2**20
+
+
 def reprojection_rms(evaluator: BundleEvaluator, state) -> float:
     """RMS reprojection error in pixels (unwhitened, no loss)."""
     cost, r = evaluator.residuals(state, Loss())
