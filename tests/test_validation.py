@@ -1,4 +1,4 @@
-"""Tests for raybundle._validation: the shared scalar checks ``is_int`` and ``is_real``."""
+"""Tests for raybundle._validation: the shared scalar checks ``is_int`` and ``is_real``, and ``check_indices``."""
 
 from __future__ import annotations
 
@@ -41,3 +41,14 @@ def test_against_the_numbers_tower():
         plain_bool = isinstance(value, bool | np.bool_)
         assert is_int(value) == (isinstance(value, numbers.Integral) and not plain_bool)
         assert is_real(value) == (isinstance(value, numbers.Real) and not plain_bool)
+
+
+def test_check_indices_names_the_first_bad_entry_in_any_shape():
+    from raybundle._validation import check_indices
+
+    check_indices("pairs", np.array([[0, 1], [2, 3]]), 4)
+    check_indices("empty", np.zeros((0, 2), dtype=int), 0)
+    with pytest.raises(ValueError, match=r"^ids\[2\] = 5 is out of range \[0, 5\)$"):
+        check_indices("ids", np.array([0, 4, 5, -1]), 5)
+    with pytest.raises(ValueError, match=r"^pairs\[1, 0\] = -1 is out of range \[0, 4\)$"):
+        check_indices("pairs", np.array([[0, 1], [-1, 3]]), 4)

@@ -23,10 +23,13 @@ def as_array(name: str, value, shape: tuple, dtype=np.float64, finite: bool = Tr
 
 
 def check_indices(name: str, idx: np.ndarray, upper: int) -> None:
-    """Raise ValueError if any entry of ``idx`` lies outside [0, upper)."""
+    """Raise ValueError if any entry of ``idx`` (any shape) lies outside [0, upper); the message names the first
+    by its index (``name[3]``, or ``name[3, 1]`` for a 2-D array)."""
+    idx = np.asarray(idx)
     if idx.size and (idx.min() < 0 or idx.max() >= upper):
-        bad = int(np.flatnonzero((idx < 0) | (idx >= upper))[0])
-        raise ValueError(f"{name}[{bad}] = {int(idx[bad])} is out of range [0, {upper})")
+        bad = tuple(int(i) for i in np.argwhere((idx < 0) | (idx >= upper))[0])
+        where = ", ".join(map(str, bad))
+        raise ValueError(f"{name}[{where}] = {int(idx[bad])} is out of range [0, {upper})")
 
 
 def is_int(value) -> bool:
