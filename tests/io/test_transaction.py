@@ -51,6 +51,42 @@ def test_commit_replaces_the_previous_run_and_keeps_other_files(tmp_path):
     assert sorted(n for n in os.listdir(out) if n.startswith(".")) == [".lock", ".outputs.json"]
 
 
+def test_entries_written_in_place_after_the_commit_go_with_their_run(tmp_path):
+    """sfm --dense writes OUT/dense and OUT/mesh.ply after its sparse outputs' swap and records them: a later run
+    that keeps dense (another --dense run) leaves it, one without it removes both, and a user's folder of the
+    same kind that no run recorded is left alone."""
+    out = tmp_path / "out"
+    with RunTransaction(out, keep=("workspace", "dense")) as txn:
+        with atomic_write(txn.path("report.json")) as fh:
+            fh.write("A")
+        txn.commit()
+        (out / "dense").mkdir()
+        (out / "dense" / "fused.ply").write_text("cloudA")
+        (out / "mesh.ply").write_text("meshA")
+        txn.record("dense", "mesh.ply")
+        with pytest.raises(ValueError, match="not top-level"):
+            txn.record("dense/fused.ply")
+    # --dense again, whose dense stage then fails (nothing recorded): the workspace stays for it, the mesh goes.
+    _run(out, {"report.json": "B"}, keep=("workspace", "dense"))
+    assert _tree(out) == {"report.json": "B", "dense/fused.ply": "cloudA"}
+    _run(out, {"report.json": "C"})  # no --dense: the dense workspace is still listed, and goes
+    assert _tree(out) == {"report.json": "C"}
+    with RunTransaction(out, keep=("workspace", "dense")) as txn:
+        with atomic_write(txn.path("report.json")) as fh:
+            fh.write("D")
+        txn.commit()
+        (out / "mesh.ply").write_text("meshD")
+        txn.record("mesh.ply")
+    _run(out, {"report.json": "D"})
+    assert _tree(out) == {"report.json": "D"}
+    (out / "dense").mkdir()
+    (out / "dense" / "mine.txt").write_text("user")
+    _run(out, {"report.json": "E"})
+    assert _tree(out) == {"report.json": "E", "dense/mine.txt": "user"}
+    with RunTransaction(out) as txn, pytest.raises(RuntimeError, match="after commit"):
+        txn.record("dense")
+
+
 def test_leaving_without_commit_keeps_the_old_outputs(tmp_path):
     out = tmp_path / "out"
     _run(out, RUN_A)

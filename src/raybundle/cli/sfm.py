@@ -210,7 +210,11 @@ def run_sfm(args) -> int:
     # the feature cache (OUT/workspace) and the match database are written in place while the run goes on, so
     # that an interrupted run leaves them for the next one to resume from.
     try:
-        with RunTransaction(args.output, keep=("workspace", "database.db")) as txn:
+        # With --dense, OUT/dense is written in place too (finished depth maps survive an interruption); without
+        # it, a dense workspace and mesh that an earlier --dense run left are removed at the swap: they belong to
+        # that run's model.
+        keep = ("workspace", "database.db", *(("dense",) if getattr(args, "dense", False) else ()))
+        with RunTransaction(args.output, keep=keep) as txn:
             return _run_locked(args, paths, calibration, options, txn, engine, say)
     except InputError as exc:
         return fail(f"-o {exc}" if exc.path == os.path.abspath(args.output) else str(exc), EXIT_BAD_INPUT)
@@ -280,11 +284,17 @@ def _run_locked(args, paths, calibration, options, txn, engine, say) -> int:
         code, _ = run_dense(mapping.models[0], args.images, os.path.join(args.output, "dense"), dense_args, say)
         if code != EXIT_OK:
             return code
+        txn.record("dense")
     if args.mesh:  # after the dense stage, which writes OUTPUT/dense
         code, _ = mesh_stage(os.path.join(args.output, "dense"), os.path.join(args.output, "mesh.ply"),
                              args.mesh_method, say)
         if code != EXIT_OK:
             return code
+        txn.record(*(n for n in ("mesh.ply", "mesh.png", "mesh.json") if os.path.exists(txn.final_path(n))))
+    if getattr(args, "dense", False) and not args.no_report:
+        # Again, now with the dense cloud and the mesh, which came after the sparse outputs' swap.
+        if _write_html_report(args.output, txn.final_path("report.html"), args.output, say):
+            say(f"wrote {txn.final_path('report.html')} (with the dense stage)")
     if args.json:
         print(json.dumps(strict_report(report), indent=2))
     return EXIT_OK

@@ -19,6 +19,9 @@ Every command that writes into an output folder does it through one :class:`RunT
 * **What the previous run left.** ``OUT/.outputs.json`` lists the top-level entries the last run wrote; those this
   run does not write are removed (old ``sparse/``, old pictures). Entries no run wrote (a user's own files) and the
   ``keep`` entries (the feature cache ``workspace``, which must survive an interrupted run) are never touched.
+  Entries a run writes in place after its commit (``sfm --dense``'s workspace and mesh) are listed by
+  :meth:`RunTransaction.record`, so that a later run without them removes them rather than leave them beside a
+  model they were not made from.
 
 For commands whose outputs are single files named by flags (``ba -o X --report Y``) :class:`OutputFiles` stages
 each file beside its target and renames them together, with the same signal deferral (not journaled: a crash in
@@ -242,6 +245,9 @@ class RunTransaction:
             "trash": f"{_TRASH_PREFIX}{os.path.basename(self.staging)[len(_STAGING_PREFIX) :]}",
             "new": new,
             "remove": remove,
+            # Recorded entries that this run keeps (a dense workspace it works on in place) stay listed, so that a
+            # later run that neither writes nor keeps them still removes them.
+            "carried": sorted({n for n in previous if isinstance(n, str) and n in self.keep} - set(new)),
         }
         with deferred_signals():
             with atomic_write(os.path.join(self.out_dir, JOURNAL_NAME)) as fh:
@@ -250,6 +256,20 @@ class RunTransaction:
             self._roll_forward(journal)
             self.committed = True
         return [os.path.join(self.out_dir, n) for n in new]
+
+    def record(self, *names: str) -> None:
+        """After :meth:`commit`, while the lock is held: list top-level entries this run wrote in place after the
+        swap (``sfm --dense``'s dense workspace, its mesh) among the run's outputs, so that the next run removes
+        them unless it writes (or keeps) them too."""
+        if not self.committed or self._lock_fd is None:
+            raise RuntimeError("RunTransaction.record after commit, inside the transaction")
+        bad = [n for n in names if not n or os.sep in n or n.startswith(".")]
+        if bad:
+            raise ValueError(f"{bad!r}: not top-level entries of the output folder")
+        path = os.path.join(self.out_dir, MANIFEST_NAME)
+        listed = _read_json(path) or []
+        with atomic_write(path) as fh:
+            json.dump(sorted({*listed, *names}), fh)
 
     def _roll_forward(self, journal: dict) -> None:
         """Carry out a journal's renames; safe to repeat after a crash at any point of an earlier attempt."""
@@ -267,7 +287,7 @@ class RunTransaction:
                 os.rename(os.path.join(out, name), os.path.join(trash, name))
         _fsync_folder(out)
         with atomic_write(os.path.join(out, MANIFEST_NAME)) as fh:
-            json.dump(journal["new"], fh)
+            json.dump(sorted({*journal["new"], *journal.get("carried", [])}), fh)
         os.remove(os.path.join(out, JOURNAL_NAME))
         _fsync_folder(out)
         _remove(trash)
