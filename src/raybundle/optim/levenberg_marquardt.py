@@ -89,6 +89,8 @@ def levenberg_marquardt(evaluator: BundleEvaluator, state: BundleState, options:
             radius = min(options.max_trust_region_radius, radius / max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3))
             decrease_factor = 2.0
             t0 = timer.elapsed()
+            # The old Jacobians go first: two sets at once would be the solve's peak memory.
+            lz = step = None
             lz = Linearized(evaluator, evaluator.linearize(state), options)
             timer.add("jacobian", timer.start + t0)
             records.append(make_record(it, cost, old_cost - cost, lz.gradient_max_norm, step_norm, radius,

@@ -59,6 +59,7 @@ def gauss_newton_line_search(evaluator: BundleEvaluator, state: BundleState, opt
         else:
             return done(Termination.CONVERGENCE, "the line search found no decrease")
         old_cost, state, cost = cost, candidate, new_cost
+        lz = None  # the old Jacobians go first: two sets at once would be the solve's peak memory
         lz = Linearized(evaluator, evaluator.linearize(state), options)
         records.append(make_record(len(records), cost, old_cost - cost, lz.gradient_max_norm, alpha * step.norm,
                                    alpha, step.linear_iterations, True, timer, options))

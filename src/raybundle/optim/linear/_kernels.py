@@ -83,21 +83,22 @@ def diagonals_and_gradients(jc, jp, r, bo_ptr, bo_obs, bo_side, bsize, boff, n, 
 
 
 @threaded_kernel
-def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z, linv, gp, obs_pt, obs_pos, bo_ptr,
+def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, q, z, linv, gp, obs_pt, obs_pos, bo_ptr,
                          bo_obs, bo_side, bsize, boff, row_ptr, col, slot, row_order, pair_ptr, pair_e, pair_f,
                          pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
     """Eliminate the points, then build the reduced camera system; False (and S unset) if some damped point block
     is not positive definite.
 
     First, per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p,
-    and y (M, 3, NC) holding Y_eᵀ. Then the reduced camera matrix S (block storage ``data``), its right-hand
-    side and the camera gradient: each block S_ab is accumulated in a local array, −Y_e·Y_fᵀ over the
-    observation pairs that couple a and b and Jc_eᵀ·Jc_e over the observations that touch both, then stored
-    once. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block rows so that
-    the upper-triangular work splits evenly between threads.
+    and q (M, 2, 3) holding Q_e = Jp_e·L⁻ᵀ, so that Y_e = Jc_eᵀ·Q_e. Then the reduced camera matrix S (block
+    storage ``data``), its right-hand side and the camera gradient: each block S_ab is accumulated in a local
+    array, −Y_e·Y_fᵀ = −Jc_eᵀ·(Q_e·Q_fᵀ)·Jc_f over the observation pairs that couple a and b and Jc_eᵀ·Jc_e over
+    the observations that touch both, then stored once. Q (6 numbers an observation) rather than Y (3 × NC, 27
+    for BAL cameras) is kept: Y would be most of the solver's memory, and the 2 × 2 product Q_e·Q_fᵀ makes each
+    pair cheaper too. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block
+    rows so that the upper-triangular work splits evenly between threads.
     """
     num_points = pt_ptr.shape[0] - 1
-    nc = jc.shape[2]
     ok = np.ones(num_points, dtype=np.bool_)
     for p in nb.prange(num_points):
         # V_p's lower triangle and g_p as scalars: no scratch arrays per point.
@@ -123,7 +124,7 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z,
             linv[p] = 0.0
             z[p] = 0.0
             for i in range(pt_ptr[p], pt_ptr[p + 1]):
-                y[i] = 0.0
+                q[i] = 0.0
             continue
         v00 += point_damp[p, 0]
         v11 += point_damp[p, 1]
@@ -161,21 +162,18 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z,
             z[p, a] = li[a, 0] * g0 + li[a, 1] * g1 + li[a, 2] * g2
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
-            # Y_e = Jcᵀ·Jp·L⁻ᵀ: row c of Jcᵀ·Jp, times Liᵀ.
-            # Q = Jp·L⁻ᵀ (2, 3), then Y_eᵀ = Qᵀ·Jc.
+            # Q = Jp·L⁻ᵀ (2, 3); Y_eᵀ = Qᵀ·Jc is formed where it is used.
             for a in range(3):
-                q0 = jp[e, 0, 0] * li[a, 0] + jp[e, 0, 1] * li[a, 1] + jp[e, 0, 2] * li[a, 2]
-                q1 = jp[e, 1, 0] * li[a, 0] + jp[e, 1, 1] * li[a, 1] + jp[e, 1, 2] * li[a, 2]
-                for c in range(nc):
-                    y[i, a, c] = q0 * jc[e, 0, c] + q1 * jc[e, 1, c]
+                q[i, 0, a] = jp[e, 0, 0] * li[a, 0] + jp[e, 0, 1] * li[a, 1] + jp[e, 0, 2] * li[a, 2]
+                q[i, 1, a] = jp[e, 1, 0] * li[a, 0] + jp[e, 1, 1] * li[a, 1] + jp[e, 1, 2] * li[a, 2]
     for p in range(num_points):
         if not ok[p]:
             return False
     max_size = 0
     for a in range(bsize.shape[0]):
         max_size = max(max_size, bsize[a])
-    for q in nb.prange(row_order.shape[0]):
-        a = row_order[q]
+    for ri in nb.prange(row_order.shape[0]):
+        a = row_order[ri]
         na = bsize[a]
         oa = boff[a]
         for i in range(na):
@@ -186,10 +184,13 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z,
             ca = 0 if bo_side[idx] == 0 else 6
             p = obs_pt[e]
             pe = obs_pos[e]
+            # Y_e·z_p = Jc_eᵀ·(Q_e·z_p)
+            w0 = q[pe, 0, 0] * z[p, 0] + q[pe, 0, 1] * z[p, 1] + q[pe, 0, 2] * z[p, 2]
+            w1 = q[pe, 1, 0] * z[p, 0] + q[pe, 1, 1] * z[p, 1] + q[pe, 1, 2] * z[p, 2]
             for i in range(na):
                 g = jc[e, 0, ca + i] * r[e, 0] + jc[e, 1, ca + i] * r[e, 1]
                 gc[oa + i] += g
-                rhs[oa + i] += y[pe, 0, ca + i] * z[p, 0] + y[pe, 1, ca + i] * z[p, 1] + y[pe, 2, ca + i] * z[p, 2] - g
+                rhs[oa + i] += jc[e, 0, ca + i] * w0 + jc[e, 1, ca + i] * w1 - g
         acc = np.empty(na * max_size)
         for k in range(row_ptr[a], row_ptr[a + 1]):
             nbk = bsize[col[k]]
@@ -197,15 +198,21 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z,
             for t in range(pair_ptr[k], pair_ptr[k + 1]):
                 pe = pair_e[t]
                 pf = pair_f[t]
+                e = pt_obs[pe]
+                f = pt_obs[pf]
                 ca = 0 if pair_side[t] < 2 else 6
                 cb = 0 if pair_side[t] % 2 == 0 else 6
+                # M = Q_e·Q_fᵀ (2, 2); then −Jc_eᵀ·M·Jc_f, row by row.
+                m00 = q[pe, 0, 0] * q[pf, 0, 0] + q[pe, 0, 1] * q[pf, 0, 1] + q[pe, 0, 2] * q[pf, 0, 2]
+                m01 = q[pe, 0, 0] * q[pf, 1, 0] + q[pe, 0, 1] * q[pf, 1, 1] + q[pe, 0, 2] * q[pf, 1, 2]
+                m10 = q[pe, 1, 0] * q[pf, 0, 0] + q[pe, 1, 1] * q[pf, 0, 1] + q[pe, 1, 2] * q[pf, 0, 2]
+                m11 = q[pe, 1, 0] * q[pf, 1, 0] + q[pe, 1, 1] * q[pf, 1, 1] + q[pe, 1, 2] * q[pf, 1, 2]
                 for i in range(na):
-                    y0 = y[pe, 0, ca + i]
-                    y1 = y[pe, 1, ca + i]
-                    y2 = y[pe, 2, ca + i]
+                    u0 = jc[e, 0, ca + i] * m00 + jc[e, 1, ca + i] * m10
+                    u1 = jc[e, 0, ca + i] * m01 + jc[e, 1, ca + i] * m11
                     base = i * nbk
                     for j in range(nbk):
-                        acc[base + j] -= y0 * y[pf, 0, cb + j] + y1 * y[pf, 1, cb + j] + y2 * y[pf, 2, cb + j]
+                        acc[base + j] -= u0 * jc[f, 0, cb + j] + u1 * jc[f, 1, cb + j]
             for t in range(self_ptr[k], self_ptr[k + 1]):
                 e = pt_obs[self_pos[t]]
                 ca = 0 if self_side[t] < 2 else 6
@@ -223,9 +230,10 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, y, z,
 
 
 @threaded_kernel
-def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp, jc, jp, r, obs_pt):
-    """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc; returns 0.5·Σ‖r + J·δ‖², the
-    cost predicted by the linear model for the step (dc, dp)."""
+def back_substitute(dc, q, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff, bsize, dp, jc, jp, r, obs_pt):
+    """Point steps dp (P, 3) = −L⁻ᵀ·(z_p + Σ_e Y_eᵀ·dc_e) from the camera step dc, with Y_eᵀ·dc_e =
+    Q_eᵀ·(Jc_e·dc_e) (q from ``eliminate_and_reduce``); returns 0.5·Σ‖r + J·δ‖², the cost predicted by the linear
+    model for the step (dc, dp)."""
     for p in nb.prange(pt_ptr.shape[0] - 1):
         if not point_var[p]:
             dp[p] = 0.0
@@ -233,6 +241,7 @@ def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
         t0, t1, t2 = z[p, 0], z[p, 1], z[p, 2]
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
+            v0 = v1 = 0.0
             for s in range(2):
                 b = obs_blocks[e, s]
                 if b < 0:
@@ -240,9 +249,11 @@ def back_substitute(dc, y, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
                 c0 = 0 if s == 0 else 6
                 for k in range(bsize[b]):
                     d = dc[boff[b] + k]
-                    t0 += y[i, 0, c0 + k] * d
-                    t1 += y[i, 1, c0 + k] * d
-                    t2 += y[i, 2, c0 + k] * d
+                    v0 += jc[e, 0, c0 + k] * d
+                    v1 += jc[e, 1, c0 + k] * d
+            t0 += q[i, 0, 0] * v0 + q[i, 1, 0] * v1
+            t1 += q[i, 0, 1] * v0 + q[i, 1, 1] * v1
+            t2 += q[i, 0, 2] * v0 + q[i, 1, 2] * v1
         li = linv[p]
         for a in range(3):
             dp[p, a] = -(li[0, a] * t0 + li[1, a] * t1 + li[2, a] * t2)

@@ -182,7 +182,7 @@ class ReducedSystem:
     rhs: np.ndarray
     gradient_cameras: np.ndarray
     gradient_points: np.ndarray
-    y: np.ndarray
+    q: np.ndarray  # (M, 2, 3): Q_e = Jp_e·L⁻ᵀ per observation, in the points' order (see eliminate_and_reduce)
     z: np.ndarray
     linv: np.ndarray
 
@@ -198,21 +198,21 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     """Eliminate the points and build S + diag(camera_damping); None if a damped point block is singular."""
     st = structure
     num_points = st.pt_ptr.shape[0] - 1
-    y = np.empty((jc.shape[0], 3, jc.shape[2]))
+    q = np.empty((jc.shape[0], 2, 3))
     z = np.empty((num_points, 3))
     linv = np.empty((num_points, 3, 3))
     gp = np.empty((num_points, 3))
     data = np.empty(st.storage_size)
     rhs = np.empty(st.n)
     gc = np.empty(st.n)
-    if not _kernels.eliminate_and_reduce(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, y, z, linv, gp,
+    if not _kernels.eliminate_and_reduce(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, q, z, linv, gp,
                                          st.obs_pt, st.obs_pos, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff,
                                          st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e,
                                          st.pair_f, st.pair_side, st.self_ptr, st.self_pos, st.self_side, data, rhs,
                                          gc):
         return None
     data[st.diag_index] += camera_damping
-    return ReducedSystem(st, data, rhs, gc, gp, y, z, linv)
+    return ReducedSystem(st, data, rhs, gc, gp, q, z, linv)
 
 
 def back_substitute(system: ReducedSystem, dc: np.ndarray, jc, jp, r) -> tuple[np.ndarray, float]:
@@ -220,6 +220,6 @@ def back_substitute(system: ReducedSystem, dc: np.ndarray, jc, jp, r) -> tuple[n
     predicts for the whole step."""
     st = system.structure
     dp = np.empty((st.pt_ptr.shape[0] - 1, 3))
-    model_cost = _kernels.back_substitute(dc, system.y, system.z, system.linv, st.obs_blocks, st.pt_ptr, st.pt_obs,
+    model_cost = _kernels.back_substitute(dc, system.q, system.z, system.linv, st.obs_blocks, st.pt_ptr, st.pt_obs,
                                           st.point_var, st.boff, st.bsize, dp, jc, jp, r, st.obs_pt)
     return dp, float(model_cost)
