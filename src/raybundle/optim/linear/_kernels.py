@@ -83,20 +83,21 @@ def diagonals_and_gradients(jc, jp, r, bo_ptr, bo_obs, bo_side, bsize, boff, n, 
 
 
 @threaded_kernel
-def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, q, z, linv, gp, obs_pt, obs_pos, bo_ptr,
+def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, q, z, linv, obs_pt, obs_pos, bo_ptr,
                          bo_obs, bo_side, bsize, boff, row_ptr, col, slot, row_order, pair_ptr, pair_e, pair_f,
                          pair_side, self_ptr, self_pos, self_side, data, rhs, gc):
     """Eliminate the points, then build the reduced camera system; False (and S unset) if some damped point block
     is not positive definite.
 
-    First, per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor linv, g_p, z_p,
-    and q (M, 2, 3) holding Q_e = Jp_e·L⁻ᵀ, so that Y_e = Jc_eᵀ·Q_e. Then the reduced camera matrix S (block
-    storage ``data``), its right-hand side and the camera gradient: each block S_ab is accumulated in a local
-    array, −Y_e·Y_fᵀ = −Jc_eᵀ·(Q_e·Q_fᵀ)·Jc_f over the observation pairs that couple a and b and Jc_eᵀ·Jc_e over
-    the observations that touch both, then stored once. Q (6 numbers an observation) rather than Y (3 × NC, 27
-    for BAL cameras) is kept: Y would be most of the solver's memory, and the 2 × 2 product Q_e·Q_fᵀ makes each
-    pair cheaper too. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block
-    rows so that the upper-triangular work splits evenly between threads.
+    First, per point: damped V_p = Σ Jpᵀ·Jp + diag(point_damp_p), its inverse Cholesky factor L⁻¹ (linv (P, 6):
+    the lower triangle, rows i00, i10, i11, i20, i21, i22), z_p = L⁻¹·g_p, and q (M, 2, 3) holding
+    Q_e = Jp_e·L⁻ᵀ, so that Y_e = Jc_eᵀ·Q_e. Then the reduced camera matrix S (block storage ``data``), its
+    right-hand side and the camera gradient: each block S_ab is accumulated in a local array,
+    −Y_e·Y_fᵀ = −Jc_eᵀ·(Q_e·Q_fᵀ)·Jc_f over the observation pairs that couple a and b and Jc_eᵀ·Jc_e over the
+    observations that touch both, then stored once. Q (6 numbers an observation) rather than Y (3 × NC, 27 for
+    BAL cameras) is kept: Y would be most of the solver's memory, and the 2 × 2 product Q_e·Q_fᵀ makes each pair
+    cheaper too. Rows are visited in ``row_order``, which interleaves heavy (early) and light (late) block rows
+    so that the upper-triangular work splits evenly between threads.
     """
     num_points = pt_ptr.shape[0] - 1
     ok = np.ones(num_points, dtype=np.bool_)
@@ -117,9 +118,6 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, q, z,
             v20 += a2 * a0 + b2 * b0
             v21 += a2 * a1 + b2 * b1
             v22 += a2 * a2 + b2 * b2
-        gp[p, 0] = g0
-        gp[p, 1] = g1
-        gp[p, 2] = g2
         if not point_var[p]:
             linv[p] = 0.0
             z[p] = 0.0
@@ -148,24 +146,30 @@ def eliminate_and_reduce(jc, jp, r, pt_ptr, pt_obs, point_var, point_damp, q, z,
             ok[p] = False
             continue
         l22 = math.sqrt(l22)
-        li = linv[p]
-        li[0, 0] = 1.0 / l00
-        li[1, 1] = 1.0 / l11
-        li[2, 2] = 1.0 / l22
-        li[1, 0] = -l10 * li[0, 0] / l11
-        li[2, 1] = -l21 * li[1, 1] / l22
-        li[2, 0] = -(l20 * li[0, 0] + l21 * li[1, 0]) / l22
-        li[0, 1] = 0.0
-        li[0, 2] = 0.0
-        li[1, 2] = 0.0
-        for a in range(3):
-            z[p, a] = li[a, 0] * g0 + li[a, 1] * g1 + li[a, 2] * g2
+        # L⁻¹, lower triangular: 6 numbers a point.
+        i00 = 1.0 / l00
+        i11 = 1.0 / l11
+        i22 = 1.0 / l22
+        i10 = -l10 * i00 / l11
+        i21 = -l21 * i11 / l22
+        i20 = -(l20 * i00 + l21 * i10) / l22
+        linv[p, 0] = i00
+        linv[p, 1] = i10
+        linv[p, 2] = i11
+        linv[p, 3] = i20
+        linv[p, 4] = i21
+        linv[p, 5] = i22
+        z[p, 0] = i00 * g0
+        z[p, 1] = i10 * g0 + i11 * g1
+        z[p, 2] = i20 * g0 + i21 * g1 + i22 * g2
         for i in range(pt_ptr[p], pt_ptr[p + 1]):
             e = pt_obs[i]
             # Q = Jp·L⁻ᵀ (2, 3); Y_eᵀ = Qᵀ·Jc is formed where it is used.
-            for a in range(3):
-                q[i, 0, a] = jp[e, 0, 0] * li[a, 0] + jp[e, 0, 1] * li[a, 1] + jp[e, 0, 2] * li[a, 2]
-                q[i, 1, a] = jp[e, 1, 0] * li[a, 0] + jp[e, 1, 1] * li[a, 1] + jp[e, 1, 2] * li[a, 2]
+            for row in range(2):
+                j0, j1, j2 = jp[e, row, 0], jp[e, row, 1], jp[e, row, 2]
+                q[i, row, 0] = j0 * i00
+                q[i, row, 1] = j0 * i10 + j1 * i11
+                q[i, row, 2] = j0 * i20 + j1 * i21 + j2 * i22
     for p in range(num_points):
         if not ok[p]:
             return False
@@ -254,9 +258,10 @@ def back_substitute(dc, q, z, linv, obs_blocks, pt_ptr, pt_obs, point_var, boff,
             t0 += q[i, 0, 0] * v0 + q[i, 1, 0] * v1
             t1 += q[i, 0, 1] * v0 + q[i, 1, 1] * v1
             t2 += q[i, 0, 2] * v0 + q[i, 1, 2] * v1
-        li = linv[p]
-        for a in range(3):
-            dp[p, a] = -(li[0, a] * t0 + li[1, a] * t1 + li[2, a] * t2)
+        # −L⁻ᵀ·t with L⁻¹'s lower triangle (i00, i10, i11, i20, i21, i22)
+        dp[p, 0] = -(linv[p, 0] * t0 + linv[p, 1] * t1 + linv[p, 3] * t2)
+        dp[p, 1] = -(linv[p, 2] * t1 + linv[p, 4] * t2)
+        dp[p, 2] = -(linv[p, 5] * t2)
     m = r.shape[0]
     terms = np.empty(m)
     for e in nb.prange(m):

@@ -181,10 +181,9 @@ class ReducedSystem:
     data: np.ndarray
     rhs: np.ndarray
     gradient_cameras: np.ndarray
-    gradient_points: np.ndarray
     q: np.ndarray  # (M, 2, 3): Q_e = Jp_e·L⁻ᵀ per observation, in the points' order (see eliminate_and_reduce)
     z: np.ndarray
-    linv: np.ndarray
+    linv: np.ndarray  # (P, 6): each point's L⁻¹, its lower triangle row by row
 
     def dense(self) -> np.ndarray:
         """S as a dense (n, n) array whose upper triangle is filled."""
@@ -200,19 +199,18 @@ def assemble(structure: SchurStructure, jc, jp, r, camera_damping, point_damping
     num_points = st.pt_ptr.shape[0] - 1
     q = np.empty((jc.shape[0], 2, 3))
     z = np.empty((num_points, 3))
-    linv = np.empty((num_points, 3, 3))
-    gp = np.empty((num_points, 3))
+    linv = np.empty((num_points, 6))
     data = np.empty(st.storage_size)
     rhs = np.empty(st.n)
     gc = np.empty(st.n)
-    if not _kernels.eliminate_and_reduce(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, q, z, linv, gp,
+    if not _kernels.eliminate_and_reduce(jc, jp, r, st.pt_ptr, st.pt_obs, st.point_var, point_damping, q, z, linv,
                                          st.obs_pt, st.obs_pos, st.bo_ptr, st.bo_obs, st.bo_side, st.bsize, st.boff,
                                          st.row_ptr, st.col, st.slot, st.row_order, st.pair_ptr, st.pair_e,
                                          st.pair_f, st.pair_side, st.self_ptr, st.self_pos, st.self_side, data, rhs,
                                          gc):
         return None
     data[st.diag_index] += camera_damping
-    return ReducedSystem(st, data, rhs, gc, gp, q, z, linv)
+    return ReducedSystem(st, data, rhs, gc, q, z, linv)
 
 
 def back_substitute(system: ReducedSystem, dc: np.ndarray, jc, jp, r) -> tuple[np.ndarray, float]:
