@@ -91,7 +91,7 @@ def test_a_large_cloud_is_shuffled_so_that_its_first_points_are_a_sample(temple_
     parts = _figures(build_report(load_run(temple_run), ReportOptions(first_points=500))[0])["fig-scene"]["data"]
     assert not any("rbFirst" in t or "rbLater" in t for t in whole)  # small enough: drawn at once
     points = next(t for t in parts if t["name"].startswith("sparse points"))
-    assert points["rbFirst"] == 500 and points["marker"]["symbol"] == "diamond"
+    assert points["rbFirst"] == 500 and points["marker"]["symbol"] == "circle"  # 2914 points, drawn at 2.6 px
     shown = np.stack([_decode(points[a]) for a in "xyz"], axis=1)
     colours = np.frombuffer(base64.b64decode(points["marker"]["color"]["rgb"]), np.uint8).reshape(-1, 3)
     # The same points with their own colours, in another order.
@@ -157,3 +157,13 @@ def test_dense_cloud_mesh_and_nerf_sections(temple_run):
 ])
 def test_psnr_curves_of_any_shape(report, expected):
     assert psnr_curve(report) == (None if expected is None else expected)
+
+
+def test_large_clouds_are_drawn_as_diamonds():
+    from raybundle.report.plots import scene_figure
+
+    rng = np.random.default_rng(0)
+    for n, symbol in ((19_999, "circle"), (20_000, "diamond")):
+        fig = scene_figure(rng.random((n, 3)), rng.integers(0, 255, (n, 3)).astype(np.uint8), [], [], [])
+        assert fig["data"][0]["marker"]["symbol"] == symbol
+        assert fig["data"][0]["rbFirst"] == 10_000

@@ -98,6 +98,13 @@ def _xyz(points: np.ndarray) -> dict:
     return {"x": typed(points[:, 0]), "y": typed(points[:, 1]), "z": typed(points[:, 2])}
 
 
+def marker_symbol(count: int) -> str:
+    """The marker of a cloud of ``count`` points: circles while they are few and drawn large (below 20k, 2.6 px,
+    where a diamond shows its corners), diamonds above, where a quarter of the triangles matters and 2 px hides
+    the shape."""
+    return "circle" if count < 20_000 else "diamond"
+
+
 def _progressive(trace: dict, arrays: list[np.ndarray | None], first: int) -> list[np.ndarray | None]:
     """Shuffle a cloud's arrays (each (N, ...)) with one seeded permutation, so that any prefix is a uniform
     sample, and mark the trace to be drawn first with ``first`` points (the page's loader reads ``rbFirst``)."""
@@ -117,8 +124,8 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
     subsampled by the caller).
 
     ``first``: points of the two clouds together drawn before the rest, shared in proportion to their sizes.
-    Points are diamonds: plotly.js draws each 3-D marker as triangles of its glyph, and the diamond's 5 are a
-    quarter of the circle's 19, which at 1.5-2.6 px looks the same.
+    Large clouds are drawn as diamonds: plotly.js draws each 3-D marker as the triangles of its glyph, and the
+    diamond's 5 are a quarter of the circle's 19, which at 1.2-2 px looks the same (``marker_symbol``).
     """
     data = []
     clouds = len(points) + (len(dense[0]) if dense is not None else 0)
@@ -139,7 +146,7 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
                  "hoverinfo": "skip"}
         dpts, dcol = _progressive(trace, list(dense), share(len(dense[0])))
         trace.update(_xyz(dpts))
-        trace["marker"] = {"size": 1.2, "symbol": "diamond",
+        trace["marker"] = {"size": 1.2, "symbol": marker_symbol(len(dense[0])),
                            "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}
         data.append(trace)
     if len(points):
@@ -149,7 +156,7 @@ def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Ca
         shown, shown_colors = _progressive(trace, [points, colors], share(len(points)))
         trace.update(_xyz(shown))
         trace["marker"] = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5,
-                           "symbol": "diamond",
+                           "symbol": marker_symbol(len(points)),
                            "color": rgb_block(shown_colors) if shown_colors is not None else "#d0d0d0"}
         data.append(trace)
     if poses:
