@@ -269,21 +269,28 @@ def _run_meta(ds, args) -> dict:
     }
 
 
-def _load_run(run_dir: str, device):
+def _load_run(args):
+    """(device, field, checkpoint payload) of ``args.run_dir`` on ``args.device``, or the exit code after saying
+    why it cannot be loaded (the eval, render and mesh subcommands)."""
+    from raybundle.errors import InputError
     from raybundle.nerf.train import load_checkpoint
 
-    return load_checkpoint(os.path.join(run_dir, CHECKPOINT), device)
+    try:
+        device = _device(args.device)
+        field, _, payload = load_checkpoint(os.path.join(args.run_dir, CHECKPOINT), device)
+    except (InputError, ValueError) as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+    return device, field, payload
 
 
 def run_eval(args) -> int:
     from raybundle.errors import InputError
 
     say = message_channel(args.quiet or args.json)
-    try:
-        device = _device(args.device)
-        field, _, payload = _load_run(args.run_dir, device)
-    except (InputError, ValueError) as exc:
-        return fail(str(exc), EXIT_BAD_INPUT)
+    loaded = _load_run(args)
+    if isinstance(loaded, int):
+        return loaded
+    device, field, payload = loaded
     import numpy as np
     from PIL import Image
 
@@ -323,7 +330,6 @@ def _meta_camera_poses(meta):
 
 
 def run_render(args) -> int:
-    from raybundle.errors import InputError
 
     say = message_channel(args.quiet)
     if not args.output.lower().endswith((".mp4", ".gif")):
@@ -331,11 +337,10 @@ def run_render(args) -> int:
     problem = prepare_output("-o", args.output)
     if problem:
         return fail(problem, EXIT_BAD_INPUT)
-    try:
-        device = _device(args.device)
-        field, _, payload = _load_run(args.run_dir, device)
-    except (InputError, ValueError) as exc:
-        return fail(str(exc), EXIT_BAD_INPUT)
+    loaded = _load_run(args)
+    if isinstance(loaded, int):
+        return loaded
+    device, field, payload = loaded
     from raybundle.nerf.export import camera_path, render_video
     from raybundle.progress import Progress
 
@@ -361,17 +366,15 @@ def run_render(args) -> int:
 
 
 def run_mesh(args) -> int:
-    from raybundle.errors import InputError
 
     say = message_channel(args.quiet)
     problem = prepare_output("-o", args.output)
     if problem:
         return fail(problem, EXIT_BAD_INPUT)
-    try:
-        device = _device(args.device)
-        field, _, payload = _load_run(args.run_dir, device)
-    except (InputError, ValueError) as exc:
-        return fail(str(exc), EXIT_BAD_INPUT)
+    loaded = _load_run(args)
+    if isinstance(loaded, int):
+        return loaded
+    device, field, payload = loaded
     import numpy as np
 
     from raybundle.io.mesh import write_mesh
