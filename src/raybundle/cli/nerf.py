@@ -330,7 +330,6 @@ def _meta_camera_poses(meta):
 
 
 def run_render(args) -> int:
-
     say = message_channel(args.quiet)
     if not args.output.lower().endswith((".mp4", ".gif")):
         return fail(f"-o {args.output}: expected a .mp4 or .gif file", EXIT_BAD_INPUT)
@@ -366,7 +365,6 @@ def run_render(args) -> int:
 
 
 def run_mesh(args) -> int:
-
     say = message_channel(args.quiet)
     problem = prepare_output("-o", args.output)
     if problem:
