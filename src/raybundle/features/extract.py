@@ -17,7 +17,7 @@ import cv2
 
 from raybundle.camera.camera import Camera
 from raybundle.errors import InputError, MissingInputError
-from raybundle.features._parallel import check_num_workers, process_pool
+from raybundle.features._parallel import check_num_workers, process_pool, worker_memory_mb
 from raybundle.features.cache import CachedFeatures, FeatureCache, Fingerprint
 from raybundle.features.detect import FeatureOptions, detect_features
 from raybundle.io.images import exif_focal_length_px, read_image
@@ -273,8 +273,6 @@ MIN_IMAGE_SIDE = 16
 
 
 def _out_of_memory() -> str:
-    from raybundle.features._parallel import worker_memory_mb
-
     limit = worker_memory_mb()
     return ("ran out of memory" + (f" (a worker may use {limit} MB; RAYBUNDLE_WORKER_MEMORY_MB or "
                                    "--max-worker-memory raises it, --max-image-size lowers the need)" if limit else "")

@@ -39,7 +39,7 @@ _INTEGER = re.compile(r"[+-]?[0-9]+")
 # ASCII whitespace (what bytes.split() splits on), and the bytes an integer token may hold.
 _WHITESPACE = np.zeros(256, dtype=bool)
 _WHITESPACE[list(b" \t\n\r\v\f")] = True
-_NOT_INTEGER = ~_WHITESPACE.copy()
+_NOT_INTEGER = ~_WHITESPACE
 _NOT_INTEGER[list(b"0123456789+-")] = False
 
 
