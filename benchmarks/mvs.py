@@ -118,6 +118,54 @@ def evaluate(dense: Path) -> dict:
     return score(points, vis, rec, masks)
 
 
+def fusion_without_free_space(dense: Path) -> dict:
+    """raybundle's fusion of the same depth maps with the free-space check off, in a scratch copy of the workspace
+    (the maps are linked, not copied), scored like the main cloud: what the check buys."""
+    from raybundle.dense.fusion import FusionOptions, fuse
+
+    scratch = dense.parent / f"{dense.name}_no_free_space"
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir()
+    for sub in ("images", "sparse", "stereo"):
+        (scratch / sub).symlink_to((dense / sub).resolve(), target_is_directory=True)
+    t0 = time.perf_counter()
+    summary = fuse(scratch, FusionOptions(free_space_views=0))
+    out = {"seconds": time.perf_counter() - t0, **evaluate(scratch)}
+    out["points"] = summary.num_points
+    shutil.rmtree(scratch, ignore_errors=True)
+    return out
+
+
+def outside_colour(dense: Path) -> dict:
+    """The median grey value of the fused points that fail the precision test (outside a silhouette of an image
+    that sees them) and of those that pass: the dark cloth under the temple shows as a low value."""
+    from raybundle.io.colmap import read_model
+    from raybundle.io.colmap_dense import read_fused_ply, read_visibility
+    from raybundle.io.images import read_image
+
+    rec = read_model(dense / "sparse")
+    ids = rec.registered_image_ids()
+    masks = silhouettes({rec.images[i].name: read_image(dense / "images" / rec.images[i].name, grayscale=False)
+                         for i in ids})
+    points, _, colors = read_fused_ply(dense / "fused.ply")
+    vis = read_visibility(dense / "fused.ply.vis")
+    entry, image = vis.point_of_entry(), vis.image_indices
+    bad = np.zeros(len(points), bool)
+    for k, iid in enumerate(ids):
+        img = rec.images[iid]
+        cam = rec.cameras[img.camera_id]
+        fx, fy, cx, cy = cam.params[:4] if cam.model != "SIMPLE_PINHOLE" else (*cam.params[:1], *cam.params)[:4]
+        sel = entry[image == k]
+        pc = img.cam_from_world.apply(points[sel])
+        u = np.clip(np.rint(fx * pc[:, 0] / pc[:, 2] + cx).astype(int), 0, masks[img.name].shape[1] - 1)
+        v = np.clip(np.rint(fy * pc[:, 1] / pc[:, 2] + cy).astype(int), 0, masks[img.name].shape[0] - 1)
+        bad[sel[~masks[img.name][v, u]]] = True
+    grey = colors.astype(float).mean(axis=1)
+    return {"failing": int(bad.sum()), "grey_failing": float(np.median(grey[bad])) if bad.any() else None,
+            "grey_passing": float(np.median(grey[~bad])) if (~bad).any() else None,
+            "dark_failing": float(np.mean(grey[bad] < SILHOUETTE_THRESHOLD)) if bad.any() else None}
+
+
 def pycolmap_fusion(dense: Path) -> dict:
     """pycolmap.stereo_fusion on raybundle's geometric depth maps (a copy of the workspace's ply left alone)."""
     import pycolmap
@@ -218,6 +266,9 @@ def run(args) -> dict:
             run_report["valid_fraction"] = {n: s.get("valid_fraction_geometric") for n, s in rep["images"].items()}
             run_report["load_after"] = old.get("load_after") if args.reuse else os.getloadavg()
             run_report["raybundle"] = evaluate(dense)
+            run_report["free_space_dropped"] = rep["fusion"].get("free_space_dropped")
+            run_report["raybundle_no_free_space"] = fusion_without_free_space(dense)
+            run_report["failing_points"] = outside_colour(dense)
             fused = pycolmap_fusion(dense)
             if "error" not in fused:
                 from raybundle.io.colmap import read_model
@@ -274,6 +325,11 @@ def render(report: dict) -> str:
         rb, pc = r.get("raybundle", {}), r.get("pycolmap_stereo_fusion", {})
         lines.append(f"| {label} | raybundle | {rb.get('points', '—')} | {fmt(rb.get('precision_all_frames'))} | "
                      f"{fmt(rb.get('completeness'))} | {fmt((r.get('stage_seconds') or {}).get('fusion'), '.1f')} |")
+        nf = r.get("raybundle_no_free_space")
+        if nf:
+            lines.append(f"| {label} | raybundle, free-space check off | {nf.get('points')} | "
+                         f"{fmt(nf.get('precision_all_frames'))} | {fmt(nf.get('completeness'))} | "
+                         f"{fmt(nf.get('seconds'), '.1f')} |")
         if "error" in pc:
             lines.append(f"| {label} | pycolmap | error: {pc['error'][:80]} | | | |")
         elif pc:
@@ -288,6 +344,19 @@ def render(report: dict) -> str:
                              f"{fmt(row.get('sweeps'), '.2f')} | {fmt(row.get('filter'), '.2f')} | "
                              f"{fmt(row['load'][0], '.1f')} |")
     lines += ["", f"GPU: {report.get('gpu')}.", ""]
+    for label, r in report["runs"].items():
+        nf, rb, fail = r.get("raybundle_no_free_space"), r.get("raybundle", {}), r.get("failing_points")
+        if nf and rb:
+            lines.append(f"- {label}: the free-space check dropped {r.get('free_space_dropped')} points; precision "
+                         f"(vis) {fmt(nf.get('precision_visible'))} → {fmt(rb.get('precision_visible'))}, "
+                         f"completeness {fmt(nf.get('completeness'))} → {fmt(rb.get('completeness'))}.")
+        if fail and fail.get("failing"):
+            lines.append(f"- {label}: of the {fail['failing']} points outside a silhouette of an image that sees "
+                         f"them, {100 * fail['dark_failing']:.0f} % are darker than the silhouette threshold "
+                         f"({SILHOUETTE_THRESHOLD}); their median grey is {fail['grey_failing']:.0f} against "
+                         f"{fail['grey_passing']:.0f} for the points inside: most are the black cloth under the "
+                         "temple, a real surface that the silhouettes count as background.")
+    lines.append("")
     if report.get("notes"):
         lines += ["## Notes", "", *[f"- {n}" for n in report["notes"]], ""]
     return "\n".join(lines)

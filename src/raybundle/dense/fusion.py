@@ -7,6 +7,13 @@ relative depth difference at most ``max_depth_error``, its own point reprojectin
 of the starting pixel, and its normal within ``max_normal_error_deg``. Clusters of at least ``min_num_pixels``
 pixels become points (the mean position, normal and colour); the pixels they used are not used again. The
 visibility of a point is the set of images whose pixels joined it.
+
+A last pass drops the points that contradict what other images saw (free-space violations, as in Merrell et al.,
+ICCV 2007, and OpenMVS's fusion): a point that lies clearly in front of the depth an image measured at its
+projection, in an image that did not take part in it, sits in space that image saw through. Depth maps fatten
+foreground edges by a pixel or two where the matching window straddles a depth discontinuity; those points
+agree with neighbouring views, which fatten alike, but a view that sees the same place more frontally sees the
+true surface behind them.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from raybundle.io.colmap import read_model
 from raybundle.io.colmap_dense import read_array, write_fused_ply, write_visibility
 from raybundle.io.images import read_image
 
-__all__ = ["FusedCloud", "FusionOptions", "FusionSummary", "fuse"]
+__all__ = ["FusedCloud", "FusionOptions", "FusionSummary", "free_space_violations", "fuse"]
 
 log = logging.getLogger(__name__)
 
@@ -35,13 +42,20 @@ log = logging.getLogger(__name__)
 class FusionOptions:
     """min_num_pixels: least pixels (images) per point; max_reproj_error (px); max_depth_error (relative);
     max_normal_error_deg; input_type: "geometric" or "photometric" maps (geometric falls back to photometric for
-    an image that lacks them)."""
+    an image that lacks them).
+
+    free_space_views: drop a point that lies in front of the measured depth in at least this many images that did
+    not take part in it (0: keep every point; default 2, so that one image's outlier depth cannot remove a point);
+    free_space_margin: in front means nearer than the measured depth by more than this fraction of it (0.005).
+    """
 
     min_num_pixels: int = 3
     max_reproj_error: float = 2.0
     max_depth_error: float = 0.01
     max_normal_error_deg: float = 10.0
     input_type: str = "geometric"
+    free_space_views: int = 2
+    free_space_margin: float = 0.005
 
     def check(self) -> None:
         if self.min_num_pixels < 1:
@@ -50,6 +64,10 @@ class FusionOptions:
             raise ValueError("max_reproj_error, max_depth_error must be positive, max_normal_error_deg in (0, 180]")
         if self.input_type not in ("geometric", "photometric"):
             raise ValueError(f"input_type must be 'geometric' or 'photometric', got {self.input_type!r}")
+        if not (isinstance(self.free_space_views, int) and self.free_space_views >= 0):
+            raise ValueError(f"free_space_views must be a non-negative integer, got {self.free_space_views!r}")
+        if not (0 < self.free_space_margin < 1):
+            raise ValueError(f"free_space_margin must lie in (0, 1), got {self.free_space_margin!r}")
 
 
 @dataclass
@@ -67,13 +85,46 @@ class FusedCloud:
 
 @dataclass
 class FusionSummary:
-    """cloud; num_points; seconds; paths written (ply, vis)."""
+    """cloud; num_points; seconds; paths written (ply, vis); free_space_dropped: points the free-space check
+    removed (included in none of the counts above)."""
 
     cloud: FusedCloud
     num_points: int
     seconds: float
     ply_path: str
     vis_path: str
+    free_space_dropped: int = 0
+
+
+def free_space_violations(points, visible, depths, sizes, ks, rs, ts, margin: float) -> np.ndarray:
+    """For each point, the number of images that saw through it: the point projects inside the image's depth map
+    (pixel centres at integer coordinates, as the maps are sampled), the map has a depth there, and the point's
+    depth is below d·(1 − margin), d being the least depth in the 3×3 pixels around. The least, because a point on
+    an occluding edge may land on the background pixel beside it; its own surface is then one pixel away. Images
+    that take part in the point (``visible``) do not count.
+
+    points (N, 3) world; visible (N, V) bool; depths (V, H, W) float32 (0: none); sizes (V, 2) (height, width);
+    ks, rs (V, 3, 3), ts (V, 3) cam_from_world. Returns (N,) int32.
+    """
+    from scipy.ndimage import minimum_filter
+
+    count = np.zeros(len(points), np.int32)
+    for j in range(len(depths)):
+        nearest = minimum_filter(np.where(depths[j] > 0, depths[j], np.inf), size=3, mode="nearest")
+        cam = points @ rs[j].T + ts[j]
+        z = cam[:, 2]
+        front = z > 0
+        zs = np.where(front, z, 1.0)
+        u = np.floor(ks[j, 0, 0] * cam[:, 0] / zs + ks[j, 0, 1] * cam[:, 1] / zs + ks[j, 0, 2] + 0.5)
+        v = np.floor(ks[j, 1, 1] * cam[:, 1] / zs + ks[j, 1, 2] + 0.5)
+        inside = front & (u >= 0) & (v >= 0) & (u < sizes[j, 1]) & (v < sizes[j, 0]) & ~visible[:, j]
+        rows, cols = v[inside].astype(np.intp), u[inside].astype(np.intp)
+        seen = np.zeros(len(points), bool)
+        seen[inside] = depths[j, rows, cols] > 0
+        measured = np.full(len(points), np.inf)
+        measured[inside] = nearest[rows, cols]
+        count += seen & (z < measured * (1.0 - margin))
+    return count
 
 
 def fuse(workspace: Workspace | str | os.PathLike, options: FusionOptions | None = None) -> FusionSummary:
@@ -148,9 +199,19 @@ def fuse(workspace: Workspace | str | os.PathLike, options: FusionOptions | None
         vis.append(buf_v[:m].copy())
     points = np.vstack(pts)
     visible = np.vstack(vis)
-    cloud = FusedCloud(points, np.vstack(nrm), np.clip(np.rint(np.vstack(col)), 0, 255).astype(np.uint8),
+    point_normals, point_colours = np.vstack(nrm), np.vstack(col)
+    dropped = 0
+    if options.free_space_views > 0 and len(points):
+        keep = free_space_violations(points, visible, d_all, sizes, K, R, T, options.free_space_margin) \
+            < options.free_space_views
+        dropped = int(len(points) - keep.sum())
+        log.info("fusion: %d of %d points lie in space that %d or more other images saw through; dropped",
+                 dropped, len(points), options.free_space_views)
+        points, visible, point_normals, point_colours = points[keep], visible[keep], point_normals[keep], \
+            point_colours[keep]
+    cloud = FusedCloud(points, point_normals, np.clip(np.rint(point_colours), 0, 255).astype(np.uint8),
                        [np.asarray(order)[np.flatnonzero(row)] for row in visible],
                        [rec.images[i].name for i in registered])
     write_fused_ply(ws.fused_ply, cloud.points, cloud.normals, cloud.colors)
     write_visibility(ws.fused_vis, cloud.visibility)
-    return FusionSummary(cloud, len(points), time.perf_counter() - t0, ws.fused_ply, ws.fused_vis)
+    return FusionSummary(cloud, len(points), time.perf_counter() - t0, ws.fused_ply, ws.fused_vis, dropped)

@@ -68,6 +68,7 @@ class DenseResult:
             images.setdefault(name, {"skipped": why})
         return {"workspace": self.workspace.root, "images": images,
                 "fusion": {"points": self.fusion.num_points, "seconds": self.fusion.seconds,
+                           "free_space_dropped": self.fusion.free_space_dropped,
                            "ply": self.fusion.ply_path, "vis": self.fusion.vis_path},
                 "seconds": self.seconds, "total_seconds": sum(self.seconds.values()),
                 "pictures": self.pictures}
