@@ -412,6 +412,24 @@ def cropped_workspace(ws: Path, data, box: np.ndarray, margin: float, folder: Pa
     return folder, len(idx)
 
 
+def _workspace_note(ws: Path) -> str:
+    """Where the cloud came from: the workspace's image size and, when raybundle wrote it, its fusion summary."""
+    import json
+
+    from raybundle.io.images import read_image
+
+    images = sorted((ws / "images").glob("*")) if (ws / "images").is_dir() else []
+    size = "images of unknown size"
+    if images:
+        h, w = read_image(images[0], grayscale=True).shape[:2]
+        size = f"{len(images)} images of {w}×{h}"
+    report = ws / "report.json"
+    fusion = json.loads(report.read_text()).get("fusion", {}) if report.is_file() else {}
+    told = (f"; raybundle's fusion wrote {fusion['points']} points after its free-space check dropped "
+            f"{fusion['free_space_dropped']}" if "free_space_dropped" in fusion else "")
+    return f"Dense workspace: {size}{told}."
+
+
 def render(report: dict) -> str:
     env = report["environment"]
     lines = [
@@ -555,6 +573,7 @@ def main(argv=None) -> int:
         "included), one run each on a shared machine: the load average before each run is beside it.",
     ]
     notes += [f"{r['label']} failed (exit {r['returncode']}): {r['tail']}" for r in results if r.get("faces") is None]
+    notes.append(_workspace_note(Path(args.workspace)))
     report = {
         "environment": env,
         "workspace_kind": "stand-in (sparse, development only)" if (ws / "STANDIN").exists() else "dense",
