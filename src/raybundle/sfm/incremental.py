@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from raybundle._threads import thread_limits
 from raybundle.camera.camera import Camera
@@ -420,7 +420,9 @@ def _refine_principal_points(state: MapperState, run: _Run) -> None:
         sse = float(np.sum(err**2))
         dof = max(2 * err.size - 6 * len(counts) - 3 * rec.num_points, 1)
         ratio = (sse_held - sse) / max(sse / dof, 1e-300)
-        if ratio < chi2.ppf(options.principal_point_confidence, 2 * len(cameras)):
+        # The χ² quantile with k degrees of freedom is 2·P⁻¹(k/2, p); scipy.special gives it without the second
+        # that importing scipy.stats costs every run at start-up.
+        if ratio < 2.0 * gammaincinv(len(cameras), options.principal_point_confidence):
             saved.restore(rec)
             run.say(f"principal points kept: refining them lowers the squared error by only {ratio:.1f} σ²")
             return
