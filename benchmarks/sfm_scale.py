@@ -250,12 +250,47 @@ def _reference(name: str, names: list[str], pycolmap_run: dict):
     return _poses(pycolmap_run) or None
 
 
+def retrieval_analysis(db_path: Path, ks=(10, 20, 30, 40)) -> dict:
+    """What retrieval could keep of exhaustive's verified pairs, from exhaustive's database: for each K, the share
+    that ``retrieval_pairs`` keeps (the descriptors as stored, so the same codebook and VLAD as a run) and the
+    share that a perfect ranking keeps (each image's K partners with the most verified inliers, the union of
+    both directions): the ceiling of any pair selection with K neighbours an image."""
+    import numpy as np
+
+    from raybundle.features.retrieval import RetrievalOptions, retrieval_pairs
+    from raybundle.io.database import MatchDatabase
+
+    with MatchDatabase(db_path) as db:
+        images = sorted(db.read_images(), key=lambda im: im.name)
+        index = {im.image_id: k for k, im in enumerate(images)}
+        descriptors = [db.read_descriptors(im.image_id) for im in images]
+        geometries = db.read_two_view_geometries()
+    n = len(images)
+    inliers = np.zeros((n, n))
+    for (a, b), g in geometries.items():
+        if g.configuration.value != "degenerate" and len(g.matches):
+            inliers[index[a], index[b]] = inliers[index[b], index[a]] = len(g.matches)
+    truth = {(i, j) for i, j in zip(*np.nonzero(np.triu(inliers)), strict=True)}
+    rows = []
+    for k in ks:
+        chosen = {tuple(p) for p in retrieval_pairs(descriptors, RetrievalOptions(num_neighbors=k)).tolist()}
+        best = np.argsort(-inliers, axis=1, kind="stable")[:, :k]
+        ideal = {tuple(sorted((i, int(j)))) for i in range(n) for j in best[i] if inliers[i, j] > 0}
+        rows.append({"k": k, "pairs": len(chosen), "kept": len(chosen & truth) / max(len(truth), 1),
+                     "ceiling": len(ideal & truth) / max(len(truth), 1)})
+    partners = (inliers > 0).sum(axis=1)
+    weak = np.sort(inliers[np.triu(inliers) > 0])
+    return {"verified": len(truth), "rows": rows, "partners_median": float(np.median(partners)),
+            "partners_max": int(partners.max()) if n else 0, "images_over_20": int((partners > 20).sum()),
+            "inliers_median": float(np.median(weak)) if len(weak) else None}
+
+
 def run_sfm_part(sets: list[str], timeout: float | None, max_features: int) -> dict:
     from sfm import _pose_metrics, _poses
 
     out = {}
     for name in sets:
-        runs = {}
+        runs, analysis = {}, None
         with tempfile.TemporaryDirectory() as tmp:
             work = Path(tmp)
             images = _images(name, work)
@@ -269,6 +304,8 @@ def run_sfm_part(sets: list[str], timeout: float | None, max_features: int) -> d
                 runs[method] = run_child(spec, run_dir, timeout)
                 print(f"{name}: {method}: {runs[method].get('seconds', {}).get('total')} s", file=sys.stderr,
                       flush=True)
+                if method == "raybundle exhaustive" and "failed" not in runs[method]:
+                    analysis = retrieval_analysis(run_dir / "ws" / "database.db")
         names = [Path(p).name for p in images]
         reference = _reference(name, names, runs["pycolmap exhaustive"])
         for method, r in runs.items():
@@ -285,7 +322,7 @@ def run_sfm_part(sets: list[str], timeout: float | None, max_features: int) -> d
             r.pop("poses", None)
             r.pop("rotation_errors_deg", None)
             r.pop("verified_pairs", None)
-        out[name] = {"num_images": len(images), "reference": SETS[name][2], "runs": runs,
+        out[name] = {"num_images": len(images), "reference": SETS[name][2], "runs": runs, "analysis": analysis,
                      "retrieval_keeps": len(exhaustive & retrieved) / len(exhaustive) if exhaustive else None,
                      "retrieval_kept_pairs": len(exhaustive & retrieved), "exhaustive_verified": len(exhaustive)}
     return out
@@ -371,6 +408,20 @@ def render(report: dict) -> str:
             lines.append(f"| {name} | {s['exhaustive_verified']} | {s['retrieval_kept_pairs']} | "
                          f"{_f(100 * s['retrieval_keeps'] if s['retrieval_keeps'] is not None else None, '.1f')}% |")
         lines.append("")
+        for name, s in sets.items():
+            a = s.get("analysis")
+            if not a:
+                continue
+            lines += [f"{name}: what a selection of K neighbours an image keeps of exhaustive's {a['verified']} "
+                      f"verified pairs (from exhaustive's database, in-process). *Ceiling*: a perfect ranking, each "
+                      f"image's K partners with the most verified inliers. An image has a median of "
+                      f"{_f(a['partners_median'])} verified partners (at most {a['partners_max']}; "
+                      f"{a['images_over_20']} images have more than 20), and a verified pair a median of "
+                      f"{_f(a['inliers_median'])} inliers.", "",
+                      "| K | pairs selected | kept by retrieval | ceiling |", "|---:|---:|---:|---:|"]
+            lines += [f"| {r['k']} | {r['pairs']} | {100 * r['kept']:.1f} % | {100 * r['ceiling']:.1f} % |"
+                      for r in a["rows"]]
+            lines.append("")
         for name, s in sets.items():
             ex, rt, pc = (s["runs"].get(m, {}) for m in METHODS)
             if any("failed" in r for r in (ex, rt, pc)):
