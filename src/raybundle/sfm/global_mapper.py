@@ -260,16 +260,20 @@ def _add_points(state: MapperState, point_tracks, obs_point, obs_image, obs_keyp
             rec.images[int(im[rows[0]]) + 1].point3d_ids[kp[rows]] = pid_of[p[rows]]
 
 
-def _chunks(items: list[int], num_views: int) -> list[list[int]]:
+def _chunks(items: np.ndarray, num_views: int) -> list[np.ndarray]:
     size = max(1, _DENSE_CELLS // max(num_views, 1))
     return [items[k:k + size] for k in range(0, len(items), size)]
 
 
 def _triangulate_chunked(state: MapperState, options: MapperOptions) -> int:
-    pending = np.flatnonzero(state.track_point < 0).tolist()
+    """Triangulate every track without a point, in batches of tracks ordered by their first image: a batch is then
+    seen by the views near one part of the model, and ``triangulate_tracks`` spans only those, so the cost grows
+    with the tracks, not with tracks × images. The batch size bounds the dense arrays even when a batch is seen by
+    every view."""
+    pending = np.flatnonzero(state.track_point < 0)
+    pending = pending[np.argsort(state.tracks.images[state.tracks.starts[pending]], kind="stable")]
     views = len(state.registered())
-    return sum(triangulate_tracks(state, np.array(chunk, dtype=np.int64), options, retry=True)
-               for chunk in _chunks(pending, views))
+    return sum(triangulate_tracks(state, chunk, options, retry=True) for chunk in _chunks(pending, views))
 
 
 def _adjust_and_filter(state: MapperState, mapper: MapperOptions, fixed_intrinsics: bool,

@@ -57,6 +57,11 @@ def triangulate_tracks(state: MapperState, tracks: np.ndarray, options: MapperOp
     rows, cols, members = rows[kept], (np.cumsum(enough) - 1)[cols[kept]], members[kept]
     if tracks.size == 0:
         return 0
+    # The dense arrays span only the views that see one of these tracks: in a model of a thousand images a batch
+    # of tracks is seen by a few dozen, and the cost is their product.
+    used = np.unique(rows)
+    views = [views[k] for k in used.tolist()]
+    rows = np.searchsorted(used, rows)
     uv = np.full((len(views), tracks.size, 2), np.nan)
     uv[rows, cols] = state.keypoint_xy[members]
     poses = [state.rec.images[v + 1].cam_from_world for v in views]
