@@ -454,8 +454,11 @@ def main(argv=None) -> int:
 NOTES = ["raybundle's global mapper takes the verified pairs' relative rotations from the database "
                         "(COLMAP's compute_relative_pose) and its own random-start positioning; pycolmap's global "
          "mapper decomposes the same two-view geometries itself.",
-         "CPU s is the mapping process's CPU time (all its threads): on this shared machine the wall time is "
-         "stretched by other jobs (load averages of 20–30 on 2 cores during these runs), the CPU time much less."]
+         "CPU s is the mapping process's CPU time (all its threads; above the wall time where the large "
+         "adjustments run on both cores). Each row gives the load average at its start: where it is above 2, other "
+         "jobs stretched the wall time, the CPU time much less.",
+         "Rotation errors are measured after aligning the first camera only, so on a path of images they include "
+         "the drift along it."]
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import numba
 import pytest
 from threadpoolctl import threadpool_info
 
-from raybundle._threads import thread_limits
+from raybundle._threads import caller_numba_threads, thread_limits
 
 
 def _blas_threads() -> list[int]:
@@ -39,3 +39,16 @@ def test_bad_counts_are_rejected():
         pass
     with pytest.raises(ValueError, match="blas_threads must be >= 1"), thread_limits(blas_threads=0):
         pass
+
+
+def test_caller_threads_are_those_before_the_outermost_block():
+    before = numba.get_num_threads()
+    assert caller_numba_threads() == before
+    with thread_limits(numba_threads=1):
+        with thread_limits(numba_threads=1):
+            # What a mapper's large adjustment asks for: the threads its caller had, not the mapper's one.
+            assert numba.get_num_threads() == 1 and caller_numba_threads() == before
+        assert caller_numba_threads() == before
+    with pytest.raises(RuntimeError), thread_limits(numba_threads=1):
+        raise RuntimeError("inside")
+    assert caller_numba_threads() == before  # outside every block again, after an error too

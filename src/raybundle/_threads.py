@@ -3,17 +3,32 @@
 Library code that wants fewer (or more) threads for some work uses ``thread_limits`` instead of setting them
 outright, so that the caller's settings survive the call. numba's count is per calling thread
 (``numba.set_num_threads``), the BLAS limit is process-wide (threadpoolctl).
+
+A block that lowers numba's count for its small kernels may still hold a large piece of work that wants the
+caller's threads back (the mappers' global adjustments): ``caller_numba_threads`` gives the count that was in force
+when the outermost ``thread_limits`` began.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 from collections.abc import Iterator
 
 import numba
 from threadpoolctl import threadpool_limits
 
-__all__ = ["thread_limits"]
+__all__ = ["caller_numba_threads", "thread_limits"]
+
+# numba's thread count when the outermost thread_limits block began; None outside any block.
+_CALLER_THREADS: contextvars.ContextVar[int | None] = contextvars.ContextVar("caller_numba_threads", default=None)
+
+
+def caller_numba_threads() -> int:
+    """numba's thread count before the outermost ``thread_limits`` block that is running (the current count when
+    none is)."""
+    outer = _CALLER_THREADS.get()
+    return numba.get_num_threads() if outer is None else outer
 
 
 @contextlib.contextmanager
@@ -26,7 +41,10 @@ def thread_limits(numba_threads: int | None = None, blas_threads: int | None = N
         if value is not None and value < 1:
             raise ValueError(f"{name} must be >= 1, got {value}")
     previous = numba.get_num_threads()
+    token = _CALLER_THREADS.set(previous) if _CALLER_THREADS.get() is None else None
     with contextlib.ExitStack() as stack:
+        if token is not None:
+            stack.callback(_CALLER_THREADS.reset, token)
         if blas_threads is not None:
             stack.enter_context(threadpool_limits(limits=blas_threads, user_api="blas"))
         try:

@@ -7,6 +7,7 @@ from collections import Counter
 
 import numpy as np
 
+from raybundle._threads import caller_numba_threads
 from raybundle.camera.models import get_camera_model
 from raybundle.optim.bundle import bundle_adjust
 from raybundle.optim.config import BundleConfig, Gauge
@@ -63,8 +64,9 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics,
                           gauge=Gauge.FIX_FIRST_POSE if not constant else Gauge.FREE)
     # numba's parallel regions cost more than they save on small problems, and far more when another process holds
-    # a core (seen: 5 ms per kernel call instead of 50 µs), so small adjustments run on one thread.
-    threads = None if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
+    # a core (seen: 5 ms per kernel call instead of 50 µs), so small adjustments run on one thread. Large ones get
+    # the threads of the mapper's caller back: the mappers run numba on one thread for their other work.
+    threads = caller_numba_threads() if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
     loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
     solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads)
     summary = bundle_adjust(problem, config, solver)  # numba's thread count is ours again afterwards
