@@ -38,6 +38,29 @@ def test_registers_every_image_of_a_synthetic_scene_with_outlier_edges():
     assert set(summary.seconds) >= {"rotation averaging", "global positioning", "global BA"}
 
 
+def test_a_long_path_unfolds_from_the_tree_start_not_from_random_positions():
+    # 120 images in a line: from random positions positioning has not unfolded the chain after 20 iterations
+    # (centre errors measured 2.2 % of the path's length, at most 8.3 %); chained along the spanning tree of the
+    # pairs it converges in 8 iterations to 0.09 %.
+    from raybundle.registration.umeyama import umeyama
+    from raybundle.sfm.global_positioning import PositioningOptions
+
+    graph = make_match_graph(120, points_per_image=150, outlier_pair_fraction=0.05, layout="path")
+    images = [MapperImage(f"{i:03d}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
+    span = np.ptp(graph.true_centers, axis=0).max()
+    errors = {}
+    for start in ("tree", "random"):
+        options = GlobalMapperOptions(initial_positions=start, ba_rounds=0,
+                                      positioning=PositioningOptions(max_num_iterations=20))
+        summary = global_mapping({1: graph.camera}, images, graph.matches, graph.relative_poses, options)
+        ids = np.flatnonzero(summary.rotation_averaging.estimated)
+        sim = umeyama(summary.positioning.centers, graph.true_centers[ids])
+        mapped = sim.scale * summary.positioning.centers @ sim.rotation.T + sim.translation
+        errors[start] = np.linalg.norm(mapped - graph.true_centers[ids], axis=1) / span
+    assert np.max(errors["tree"]) < 0.005
+    assert np.median(errors["random"]) > 5 * np.median(errors["tree"])
+
+
 def test_no_relative_poses_gives_no_model():
     graph = make_match_graph(6, points_per_image=100)
     images = [MapperImage(f"{i}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
@@ -68,6 +91,8 @@ def test_bad_options_raise():
         GlobalMapperOptions(max_ray_error_deg=0.0).check()
     with pytest.raises(ValueError):
         SfmOptions(mapping="hierarchical").check()
+    with pytest.raises(ValueError, match="initial_positions"):
+        GlobalMapperOptions(initial_positions="spiral").check()
 
 
 @pytest.mark.extended

@@ -50,6 +50,23 @@ def test_recovers_centres_and_points_from_random_starts():
     assert "12 cameras" in res.brief_report()
 
 
+def test_starts_from_given_centres():
+    img, pt, d, centers, points = ray_problem(seed=2)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    # Centres a little off, shifted and scaled: the held image's goes to the origin, the points start where
+    # their rays pass closest, and the solve needs only a few iterations.
+    rng = np.random.default_rng(4)
+    start = 3.0 * centers + 5.0 + rng.normal(scale=0.01, size=centers.shape)
+    res = global_positioning(len(centers), img, pt, d, PositioningOptions(max_num_iterations=5),
+                             initial_centers=start)
+    extent = np.ptp(centers, axis=0).max()
+    assert np.all(res.centers[0] == 0.0)
+    assert np.max(similarity_errors(res.centers, centers)) < 0.002 * extent
+    assert np.max(similarity_errors(res.points, points)) < 0.01 * extent
+    with pytest.raises(ValueError, match="initial_centers"):
+        global_positioning(len(centers), img, pt, d, initial_centers=start[:-1])
+
+
 def test_outlier_rays_do_not_pull_the_cameras():
     img, pt, d, centers, _ = ray_problem(seed=1)
     rng = np.random.default_rng(5)

@@ -64,6 +64,9 @@ class GlobalMapperOptions:
         (2.0).
     ba_rounds: rounds of global adjustment and filtering after the other tracks are triangulated (2).
     min_num_observations: images left with fewer point observations after filtering are dropped (10).
+    initial_positions: where positioning starts: "tree" (default), the centres chained along the spanning tree
+        of the pairs with the most matches, one unit along each pair's baseline direction; or "random", as GLOMAP
+        starts, which a long chain of images does not unfold from within the iterations.
     mapper: ``MapperOptions`` of the adjustments, filtering and triangulation (loss, ``global_ba_max_iterations``,
         ``max_reproj_error_px``, ``tri_min_angle_deg``, which intrinsics are refined).
     """
@@ -76,6 +79,7 @@ class GlobalMapperOptions:
     max_ray_error_deg: float = 2.0
     ba_rounds: int = 2
     min_num_observations: int = 10
+    initial_positions: str = "tree"
     mapper: MapperOptions = field(default_factory=MapperOptions)
 
     def check(self) -> None:
@@ -89,6 +93,8 @@ class GlobalMapperOptions:
             raise ValueError(f"min_track_length must be at least 2, got {self.min_track_length}")
         if not (isinstance(self.max_ray_error_deg, int | float) and 0 < self.max_ray_error_deg < 180):
             raise ValueError(f"max_ray_error_deg must lie in (0, 180), got {self.max_ray_error_deg!r}")
+        if self.initial_positions not in ("tree", "random"):
+            raise ValueError(f"initial_positions must be 'tree' or 'random', got {self.initial_positions!r}")
         self.rotation_averaging.check()
         self.positioning.check()
         self.mapper.check()
@@ -159,8 +165,12 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
     point_tracks, obs_point = np.unique(obs_track, return_inverse=True)
     directions = _world_rays(cameras, images, rotation.rotations, obs_image, obs_keypoint)
     held = int(image_col[rotation.root]) if image_col[rotation.root] >= 0 else 0
+    start_centers = None
+    if options.initial_positions == "tree":
+        start_centers = _tree_centers(n, list(kept), relative_poses, matches, rotation.rotations,
+                                      rotation.root)[positioned_images]
     positioning = global_positioning(positioned_images.size, image_col[obs_image], obs_point, directions,
-                                     options.positioning, held_image=held)
+                                     options.positioning, held_image=held, initial_centers=start_centers)
     seconds["global positioning"] = time.perf_counter() - start
     say(positioning.brief_report())
 
@@ -191,6 +201,38 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
     reasons = _reasons(unregistered, rotation, positioned_images, n)
     return GlobalMappingSummary([rec], tracks, [registered], unregistered, seconds, reasons,
                                 rotation_averaging=rotation, positioning=positioning)
+
+
+def _tree_centers(n: int, pairs: list[tuple[int, int]], relative_poses, matches, rotations: np.ndarray,
+                  root: int) -> np.ndarray:
+    """Camera centres (n, 3) chained from ``root`` along the spanning tree of the pairs with the most matches,
+    each step one unit along the pair's two-view baseline direction (its length is unknown); images the tree does
+    not reach stay at the origin. A start for positioning: from random positions, its Levenberg–Marquardt needs
+    more iterations the longer the chain of images (a 500-image path had not unfolded after 200)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
+
+    centers = np.zeros((n, 3))
+    if not pairs:
+        return centers
+    ij = np.array(pairs, dtype=np.int64)
+    # The tree of the most matches: the minimum spanning tree of 1 / matches.
+    weight = 1.0 / np.array([len(matches[p]) for p in pairs], dtype=np.float64)
+    tree = minimum_spanning_tree(coo_matrix((weight, (ij[:, 0], ij[:, 1])), shape=(n, n)).tocsr())
+    tree = tree + tree.T
+    order, parent = breadth_first_order(tree, root, directed=False, return_predecessors=True)
+    for child in order[1:].tolist():
+        up = int(parent[child])
+        a, b = (up, child) if up < child else (child, up)
+        rel = relative_poses[(a, b)][0]  # cam_b_from_cam_a
+        # b's centre in a's frame is −Rᵀ·t; a's centre in b's frame is t.
+        if up == a:
+            offset = rotations[a].T @ (-rel.rotation.T @ rel.translation)
+        else:
+            offset = rotations[b].T @ rel.translation
+        length = np.linalg.norm(offset)
+        centers[child] = centers[up] + (offset / length if length > 0 else offset)
+    return centers
 
 
 def _positioning_tracks(tracks: Tracks, estimated: np.ndarray, options: GlobalMapperOptions):

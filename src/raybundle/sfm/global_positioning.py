@@ -167,16 +167,35 @@ class _RayEvaluator:
         return np.degrees(np.arccos(np.clip(np.einsum("mj,mj->m", self.d, u), -1.0, 1.0)))
 
 
+def _points_from_rays(centers: np.ndarray, obs_image: np.ndarray, obs_point: np.ndarray, directions: np.ndarray,
+                      num_points: int, fallback: np.ndarray) -> np.ndarray:
+    """Each point where its rays pass closest (least squares: Σ(I − d·dᵀ)·X = Σ(I − d·dᵀ)·C over its
+    observations), from centres (I, 3); ``fallback`` (P, 3) where the rays are near parallel."""
+    proj = np.eye(3)[None] - directions[:, :, None] * directions[:, None, :]  # (M, 3, 3)
+    a = np.zeros((num_points, 3, 3))
+    b = np.zeros((num_points, 3))
+    np.add.at(a, obs_point, proj)
+    np.add.at(b, obs_point, np.einsum("mij,mj->mi", proj, centers[obs_image]))
+    eig = np.linalg.eigvalsh(a)
+    ok = eig[:, 0] > 1e-6 * np.maximum(eig[:, 2], 1e-300)
+    out = fallback.copy()
+    out[ok] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+    return out
+
+
 def global_positioning(num_images: int, obs_image: np.ndarray, obs_point: np.ndarray, directions: np.ndarray,
                        options: PositioningOptions | None = None, held_image: int = 0,
-                       num_threads: int | None = None) -> PositioningResult:
+                       num_threads: int | None = None, initial_centers: np.ndarray | None = None
+                       ) -> PositioningResult:
     """Camera centres and points from ray directions.
 
     obs_image (M,), obs_point (M,) int: the image and the point of each observation (points 0..P−1, each seen at
     least twice; every image observes some point); directions (M, 3): unit ray from the camera centre towards
     the point in world coordinates (R_iᵀ·x̂ for the normalised keypoint x̂). held_image: the image whose centre
     is held at the origin. num_threads: numba threads (None: one below 50,000 observations, else numba's
-    default). Raises ValueError for bad shapes, indices or options.
+    default). initial_centers (I, 3): starting centres (shifted so that the held image's is at the origin), the
+    points starting where their rays pass closest; None: random positions, as GLOMAP starts. Raises ValueError
+    for bad shapes, indices or options.
     """
     options = options or PositioningOptions()
     options.check()
@@ -199,6 +218,11 @@ def global_positioning(num_images: int, obs_image: np.ndarray, obs_point: np.nda
     rng = np.random.default_rng(options.seed)
     state = _State(rng.uniform(-_INIT_EXTENT, _INIT_EXTENT, (num_images, 3)),
                    rng.uniform(-_INIT_EXTENT, _INIT_EXTENT, (num_points, 3)))
+    if initial_centers is not None:
+        start_centers = as_array("initial_centers", initial_centers, (num_images, 3))
+        start_centers = start_centers - start_centers[held_image]
+        state = _State(start_centers.copy(), _points_from_rays(start_centers, obs_image, obs_point, directions,
+                                                               num_points, state.points))
     state.centers[held_image] = 0.0
     loss = Loss.parse(options.loss)
     evaluator = _RayEvaluator(num_images, obs_image, obs_point, directions, num_points, held_image, loss)
