@@ -451,9 +451,9 @@ def main(argv=None) -> int:
     return 0
 
 
-NOTES = ["raybundle's global mapper takes the verified pairs' relative rotations from the database "
-                        "(COLMAP's compute_relative_pose) and its own random-start positioning; pycolmap's global "
-         "mapper decomposes the same two-view geometries itself.",
+NOTES = ["raybundle's global mapper takes the verified pairs' relative rotations from the database (COLMAP's "
+         "compute_relative_pose) and its own positioning, started from the centres chained along the spanning tree "
+         "of the pairs; pycolmap's global mapper decomposes the same two-view geometries itself.",
          "CPU s is the mapping process's CPU time (all its threads; above the wall time where the large "
          "adjustments run on both cores). Each row gives the load average at its start: where it is above 2, other "
          "jobs stretched the wall time, the CPU time much less.",
