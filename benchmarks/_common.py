@@ -240,10 +240,11 @@ def dump_json(report: dict) -> str:
 
 def write_report(out_dir: Path, name: str, report: dict, render, dump=dump_json) -> tuple[dict, str]:
     """Write ``<name>.json`` (``dump(report)``) and ``<name>.md`` (``render(report)``) into ``out_dir``, machine
-    paths stripped (``portable``); returns the stripped report and the markdown."""
+    paths stripped (``portable``); returns the stripped report and the markdown. The JSON is written first, so
+    that a fault in ``render`` never loses a run (``--render-only`` renders it again once fixed)."""
     report = portable(report)
-    md = render(report)
     _atomic_write_text(out_dir / f"{name}.json", dump(report))
+    md = render(report)
     _atomic_write_text(out_dir / f"{name}.md", md)
     return report, md
 

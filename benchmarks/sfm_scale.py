@@ -358,6 +358,12 @@ def _f(x, spec=".3g"):
     return fmt(x, spec)
 
 
+def _mib(peak):
+    """A stage's peak in MiB: the pipeline's per-stage record (``StagePeak.as_dict``: the main process's peak) or
+    a plain number (pycolmap's runs, older results)."""
+    return peak.get("process") if isinstance(peak, dict) else peak
+
+
 def render(report: dict) -> str:
     from _common import machine_line, targets_table
 
@@ -392,14 +398,15 @@ def render(report: dict) -> str:
                     f"{_f(sec['process start + imports'])} | {_f(sec.get('features'))} | "
                     f"{_f(sec.get('pair selection'))} | {_f(sec.get('matching + verification'))} | "
                     f"{_f(sec.get('mapping'))} | {_f(sec['total'] - sec.get('global mapping', 0.0))} | "
-                    f"{' / '.join(_f(mem.get(k), '.0f') for k in ('features', 'matching', 'mapping'))} | "
+                    f"{' / '.join(_f(_mib(mem.get(k)), '.0f') for k in ('features', 'matching', 'mapping'))} | "
                     f"{' → '.join(_f(x[0], '.1f') for x in r['load'])} |")
                 if r.get("global"):
                     g = r["global"]
                     grot = g.get("median_rotation_error_deg")
                     lines.append(f"| {name} ({s['num_images']}) | pycolmap global_mapping (same database) | "
                                  f"| | {g['registered_images']} | {_f(grot) if grot is not None else '—'} | | | | | "
-                                 f"{_f(sec.get('global mapping'))} | | {_f(mem.get('global mapping'), '.0f')} | |")
+                                 f"{_f(sec.get('global mapping'))} | | "
+                                 f"{_f(_mib(mem.get('global mapping')), '.0f')} | |")
             lines.append("")
             if s.get("note"):
                 lines += [f"{name}: {s['note']}.", ""]
