@@ -349,3 +349,18 @@ def test_a_poor_first_model_makes_the_mapper_try_other_initial_pairs():
     hurried = MapperOptions(init_accept_fraction=1.0, init_trial_time_factor=0.0, init_num_trials=20)
     incremental_mapping(cameras, images, matches, options=hurried, progress=lines.append)
     assert not any(re.match(r"initial pair \d+:", line) for line in lines)
+
+
+@pytest.mark.extended
+def test_a_telephoto_sequence_without_a_wide_pair_registers_every_image(datasets, tmp_path):
+    # CMU's hotel sequence: 51 frames through a long lens, no verified pair with a median triangulation angle
+    # above 2° (measured at most 1.92° for a calibrated pair). The ladder used to stop at 2° and the mapper
+    # registered nothing; pycolmap registers all 51.
+    from raybundle.io.images import list_images
+    from raybundle.sfm.pipeline import SfmOptions, reconstruct_images
+
+    folder = datasets / "cmu_hotel_tracked_points" / "images"
+    result = reconstruct_images(list_images(folder), SfmOptions(num_workers=2), workspace=str(tmp_path))
+    rec = result.mapping.best
+    assert rec is not None and rec.num_registered_images == 51  # measured: 51
+    assert rec.mean_reprojection_error < 1.0  # measured: 0.41 px

@@ -14,7 +14,8 @@ class MapperOptions:
 
     init_min_num_inliers: fewest essential-matrix inliers in front of both cameras for an initial pair (50).
     init_tri_angles_deg: the median triangulation angle an initial pair must reach, tried in this order: the
-        widest baseline that exists wins, narrower ones are the fallback (16, 8, 4, 2; COLMAP starts at 16).
+        widest baseline that exists wins, narrower ones are the fallback (16, 8, 4, 2, 1, 0.5; COLMAP starts at
+        16 and halves it when no pair qualifies). A telephoto sequence such as CMU's hotel has no pair above 2°.
     init_max_error_px: Sampson threshold of the initial pair's essential matrix (4.0).
     init_max_pairs: candidate initial pairs, most matches first (50).
     init_num_trials, init_accept_fraction, init_trial_time_factor: when the model of the best initial pair
@@ -63,7 +64,7 @@ class MapperOptions:
     """
 
     init_min_num_inliers: int = 50
-    init_tri_angles_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0)
+    init_tri_angles_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5)
     init_max_error_px: float = 4.0
     init_max_pairs: int = 50
     init_num_trials: int = 3
