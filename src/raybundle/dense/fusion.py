@@ -119,11 +119,11 @@ def free_space_violations(points, visible, depths, sizes, ks, rs, ts, margin: fl
         v = np.floor(ks[j, 1, 1] * cam[:, 1] / zs + ks[j, 1, 2] + 0.5)
         inside = front & (u >= 0) & (v >= 0) & (u < sizes[j, 1]) & (v < sizes[j, 0]) & ~visible[:, j]
         rows, cols = v[inside].astype(np.intp), u[inside].astype(np.intp)
-        seen = np.zeros(len(points), bool)
-        seen[inside] = depths[j, rows, cols] > 0
-        measured = np.full(len(points), np.inf)
-        measured[inside] = nearest[rows, cols]
-        count += seen & (z < measured * (1.0 - margin))
+        # The pixel itself must hold a depth (an empty one proves nothing); then its 3×3 least is the reference.
+        # −inf where nothing was measured: no depth is nearer than it.
+        measured = np.full(len(points), -np.inf)
+        measured[inside] = np.where(depths[j, rows, cols] > 0, nearest[rows, cols], -np.inf)
+        count += z < measured * (1.0 - margin)
     return count
 
 

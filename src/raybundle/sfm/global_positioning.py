@@ -172,10 +172,11 @@ def _points_from_rays(centers: np.ndarray, obs_image: np.ndarray, obs_point: np.
     """Each point where its rays pass closest (least squares: Σ(I − d·dᵀ)·X = Σ(I − d·dᵀ)·C over its
     observations), from centres (I, 3); ``fallback`` (P, 3) where the rays are near parallel."""
     proj = np.eye(3)[None] - directions[:, :, None] * directions[:, None, :]  # (M, 3, 3)
-    a = np.zeros((num_points, 3, 3))
-    b = np.zeros((num_points, 3))
-    np.add.at(a, obs_point, proj)
-    np.add.at(b, obs_point, np.einsum("mij,mj->mi", proj, centers[obs_image]))
+    pc = np.einsum("mij,mj->mi", proj, centers[obs_image])
+    # Per-point sums by bincount, a column at a time: np.add.at is tens of times slower on ~10⁶ observations.
+    a = np.stack([np.bincount(obs_point, proj[:, i, j], num_points) for i in range(3) for j in range(3)],
+                 axis=1).reshape(num_points, 3, 3)
+    b = np.stack([np.bincount(obs_point, pc[:, i], num_points) for i in range(3)], axis=1)
     eig = np.linalg.eigvalsh(a)
     ok = eig[:, 0] > 1e-6 * np.maximum(eig[:, 2], 1e-300)
     out = fallback.copy()
