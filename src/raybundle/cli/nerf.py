@@ -229,6 +229,7 @@ def run_train(args) -> int:
             "device": str(device),
             "threads": torch.get_num_threads(),
             "views": {"train": len(train_ds), "held_out": 0 if held_out is None else len(held_out)},
+            "held_out_names": [] if held_out is None else list(held_out.names),
             "image_size": [ds.width, ds.height],
             "downscale": args.downscale,
             **result.to_dict(),

@@ -110,12 +110,25 @@ def psnr_of(mse: float) -> float:
     return float(-10.0 * math.log10(max(mse, 1e-12)))
 
 
+def render_chunk(field, samples_per_chunk: int = 1 << 19) -> int:
+    """Rays per rendering chunk: about ``samples_per_chunk`` samples. A ray of ``nerf`` has 64 + 192 samples through
+    256-wide layers, so 2^14 rays would hold several GB of activations; the grid's marched rays have tens."""
+    cfg = getattr(field, "cfg", None)
+    if cfg is None or cfg.method == "grid":
+        return 1 << 14
+    per_ray = cfg.coarse_samples + (cfg.coarse_samples + cfg.fine_samples if cfg.fine_samples else 0)
+    return max(256, samples_per_chunk // per_ray)
+
+
 @torch.no_grad()
 def render_image(
-    field, camera, cam_from_scene, background, device, chunk: int = 1 << 14, near: float = 0.0
+    field, camera, cam_from_scene, background, device, chunk: int | None = None, near: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(colour (H, W, 3) float32 in [0, 1], depth (H, W) float32) of one view."""
+    """(colour (H, W, 3) float32 in [0, 1], depth (H, W) float32) of one view, ``chunk`` rays at a time
+    (default ``render_chunk(field)``)."""
     from raybundle.nerf.data import pixel_rays
+
+    chunk = chunk or render_chunk(field)
 
     o, d = pixel_rays(camera, cam_from_scene)
     o = torch.from_numpy(o.astype(np.float32)).to(device)
