@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -129,33 +130,50 @@ def _composited_copies(data: Path, dst: Path) -> list[str]:
     return names
 
 
-def run_sfm(data: Path) -> dict:
+def run_sfm(data: Path, work: Path | None = None, reuse: dict | None = None) -> dict:
+    """grid on the ground-truth cameras and on ``raybundle sfm``'s. ``work``: a folder that keeps the copies and
+    the sfm output (a second run reuses them, with the sfm time recorded there); ``reuse``: an earlier section
+    whose ground-truth run is kept (the transforms loader it measured is not what a rerun changes)."""
     marks = "1,2,5"
     args = ["--downscale", "8", "--max-minutes", str(SFM_MINUTES), "--eval-minutes", marks]
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        print("sfm: grid on the ground-truth cameras ...", flush=True)
-        gt = train_run(data, tmp / "gt", args)
-        frames = _composited_copies(data, tmp / "images")
-        print("sfm: raybundle sfm on the 80 views ...", flush=True)
-        env = {**os.environ, **thread_env(2), "PYTHONPATH": str(REPO / "src")}
-        t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "raybundle.cli", "sfm", str(tmp / "images"), "-o",
-                               str(tmp / "sfm"), "--quiet"], env=env, capture_output=True, text=True)
-        sfm_s = time.perf_counter() - t0
-        if proc.returncode != 0:
-            return {"gt": gt, "sfm_error": proc.stderr[-2000:], "sfm_s": sfm_s}
-        sfm_report = json.loads((tmp / "sfm" / "report.json").read_text())
+        root = Path(work) if work else Path(tmp)
+        if reuse and "error" not in reuse.get("gt", {"error": 1}):
+            gt = reuse["gt"]
+        else:
+            print("sfm: grid on the ground-truth cameras ...", flush=True)
+            gt = train_run(data, Path(tmp) / "gt", args)
+        timing = root / "sfm_seconds.json"
+        if (root / "sfm" / "report.json").is_file() and timing.is_file():
+            stored = json.loads(timing.read_text())
+            frames, sfm_s, sfm_load = stored["frames"], stored["seconds"], stored.get("load_end")
+        else:
+            shutil.rmtree(root / "images", ignore_errors=True)
+            shutil.rmtree(root / "sfm", ignore_errors=True)
+            frames = _composited_copies(data, root / "images")
+            print("sfm: raybundle sfm on the 80 views ...", flush=True)
+            env = {**os.environ, **thread_env(2), "PYTHONPATH": str(REPO / "src")}
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "raybundle.cli", "sfm", str(root / "images"), "-o",
+                                   str(root / "sfm"), "--quiet"], env=env, capture_output=True, text=True)
+            sfm_s = time.perf_counter() - t0
+            if proc.returncode != 0:
+                return {"gt": gt, "sfm_error": proc.stderr[-2000:], "sfm_s": sfm_s}
+            timing.write_text(json.dumps({"frames": len(frames), "seconds": sfm_s, "load_end": os.getloadavg()[0]}))
+            frames, sfm_load = len(frames), os.getloadavg()[0]
         print("sfm: grid on raybundle's cameras ...", flush=True)
-        ours = train_run(tmp / "sfm", tmp / "ours", args)
-        rot = _rotation_errors(data, tmp / "sfm", len(frames))
-    return {"gt": gt, "sfm": ours, "sfm_s": sfm_s, "registered": rot["registered"], "frames": len(frames),
-            "rotation_error_deg": rot["median_deg"], "sfm_summary": sfm_report.get("summary")}
+        ours = train_run(root / "sfm", Path(tmp) / "ours", args)
+        rot = _rotation_errors(data, root / "sfm")
+    return {"gt": gt, "sfm": ours, "sfm_s": sfm_s, "registered": rot["registered"], "frames": frames,
+            "rotation_error_deg": rot["median_deg"], "wrong_cameras": rot["wrong"],
+            "gt_reused": bool(reuse and gt is reuse.get("gt")),
+            "sfm_load_end": sfm_load}
 
 
-def _rotation_errors(data: Path, sfm_dir: Path, n: int) -> dict:
-    """Registered count and the median relative-rotation error (degrees) of the sparse model against the frames'
-    ground truth (over all pairs of registered images, so no alignment is needed)."""
+def _rotation_errors(data: Path, sfm_dir: Path) -> dict:
+    """Registered count, the median relative-rotation error (degrees, over all pairs of registered images, so that
+    no alignment is needed) of the sparse model against the frames' ground truth, and the images whose own error
+    (the median over their pairs) exceeds 5 degrees: a camera turned the wrong way shows there, not in the median."""
     import numpy as np
 
     from raybundle.io.colmap import read_model
@@ -167,14 +185,17 @@ def _rotation_errors(data: Path, sfm_dir: Path, n: int) -> dict:
     gt_r = {f"r_{k:03d}.png": frame.cam_from_world.rotation for k, frame in enumerate(gt.values())}
     est = {rec.images[i].name: rec.images[i].cam_from_world.rotation for i in rec.registered_image_ids()}
     names = sorted(set(est) & set(gt_r))
-    errs = []
+    err = np.zeros((len(names), len(names)))
     for a in range(len(names)):
         for b in range(a + 1, len(names)):
             r_gt = gt_r[names[b]] @ gt_r[names[a]].T
             r_est = est[names[b]] @ est[names[a]].T
             c = (np.trace(r_gt.T @ r_est) - 1.0) / 2.0
-            errs.append(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
-    return {"registered": len(est), "median_deg": float(np.median(errs)) if errs else None}
+            err[a, b] = err[b, a] = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    upper = err[np.triu_indices(len(names), 1)]
+    own = {n: float(np.median(np.delete(err[k], k))) for k, n in enumerate(names)} if len(names) > 1 else {}
+    wrong = {n: round(e, 1) for n, e in own.items() if e > 5.0}
+    return {"registered": len(est), "median_deg": float(np.median(upper)) if upper.size else None, "wrong": wrong}
 
 
 def run_choices(data: Path) -> list[dict]:
@@ -249,11 +270,12 @@ def _render_sfm(sfm: dict) -> list[str]:
         return [*lines, f"`raybundle sfm` failed after {sfm['sfm_s']:.0f} s: {sfm['sfm_error'].splitlines()[-1]}"]
     lines += [
         f"`raybundle sfm` on the {sfm['frames']} views (RGB, composited on white) registered {sfm['registered']} "
-        f"of them in {sfm['sfm_s']:.0f} s, with a median relative-rotation error of "
+        f"of them in {sfm['sfm_s']:.0f} s (load {fmt(sfm.get('sfm_load_end'), '.1f')} at its end), with a median "
+        "relative-rotation error of "
         f"{fmt(sfm['rotation_error_deg'], '.3f')}° against the ground truth. grid then trained on its sparse model "
         f"(undistorted to pinhole, downscale 8, every 8th image held out, {SFM_MINUTES:g} minutes), beside grid on "
         "the ground-truth cameras with the same budget. The held-out views are the same images in both; their "
-        "cameras are raybundle's own in the first row (as in every NeRF evaluation on COLMAP poses).",
+        "cameras are raybundle's own in its rows (as in every NeRF evaluation on COLMAP poses).",
         "",
         "| cameras | mark (min) | step | held-out PSNR (dB) | SSIM | load |",
         "|---|---|---|---|---|---|",
@@ -266,6 +288,14 @@ def _render_sfm(sfm: dict) -> list[str]:
         for c in run.get("curve", []):
             lines.append(f"| {label} | {fmt(c['minutes'], '.2f')} | {c['step']} | {fmt(c['psnr'], '.2f')} | "
                          f"{fmt(c['ssim'], '.4f')} | {fmt(c.get('load'), '.1f')} |")
+    wrong = sfm.get("wrong_cameras")
+    if wrong:
+        lines += ["", f"{len(wrong)} of the registered cameras are turned the wrong way (their median rotation error "
+                      "against the other cameras, degrees): " + ", ".join(f"{n} {e}°" for n, e in wrong.items())
+                  + ". The median over all pairs does not show them."]
+    if sfm.get("gt_reused"):
+        lines += ["", "The ground-truth rows are kept from the section's earlier run (`--reuse-gt`): the transforms "
+                      "loader they measure did not change."]
     gt_names, our_names = sfm.get("gt", {}).get("held_out_names"), sfm.get("sfm", {}).get("held_out_names")
     if gt_names and our_names:
         same = [Path(n).stem for n in gt_names] == [f"r_{int(Path(n).stem[2:])}" for n in our_names]
@@ -328,6 +358,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default=",".join(SECTIONS), help="sections to run, of " + ", ".join(SECTIONS))
     ap.add_argument("--results", type=Path, default=OUT, help="folder of nerf.json / nerf.md")
+    ap.add_argument("--work", type=Path, default=None, help="sfm section: keep (and reuse) its images and sfm output")
+    ap.add_argument("--reuse-gt", action="store_true", help="sfm section: keep the ground-truth run already reported")
     ap.add_argument("--render-only", action="store_true")
     args = ap.parse_args()
     if args.render_only:
@@ -343,7 +375,10 @@ def main() -> int:
     report.setdefault("section_commits", {})
     for section in sections:
         env = base_environment(["torch", "numpy", "numba", "scikit-image"])
-        result = {"curves": run_curves, "sfm": run_sfm, "choices": run_choices}[section](data)
+        if section == "sfm":
+            result = run_sfm(data, args.work, report.get("sfm") if args.reuse_gt else None)
+        else:
+            result = {"curves": run_curves, "choices": run_choices}[section](data)
         report = json.loads(path.read_text()) if path.is_file() else report  # another section may have landed
         report.setdefault("section_dates", {})[section] = env["date"]
         report.setdefault("section_commits", {})[section] = env["git_commit"]

@@ -171,3 +171,22 @@ def test_sfm_writes_transforms_json_that_nerf_reads_back(tmp_path):
     for name, frame in frames.items():
         np.testing.assert_allclose(frame.cam_from_world.matrix(), poses[name].matrix(), atol=1e-12)
         assert (Path(path).parent / doc["frames"][0]["file_path"]).is_file()
+
+
+def test_set_overrides_a_model_and_a_training_setting(test_data, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["nerf", "train", str(test_data / "lego_tiny"), "-o", str(out), "--downscale", "4", "--steps", "3"]
+    args += ["--threads", "1", "--device", "cpu", "--quiet", "--set", "levels=4", "--set", "batch_samples=2048"]
+    assert main(args) == EXIT_OK
+    report = json.loads((out / "report.json").read_text())
+    assert report["config"]["levels"] == 4 and report["settings"] == ["levels=4", "batch_samples=2048"]
+    # Misspelt keys and bad values exit 2 before any image is read, naming the item.
+    for item, words in (
+        ("levles=4", "unknown setting 'levles'"),
+        ("levels=4.5", "not a int"),
+        ("lr=-1", "must be positive"),
+        ("levels", "expected KEY=VALUE"),
+    ):
+        assert main(["nerf", "train", str(tmp_path / "nothing"), "-o", str(tmp_path / "r"), "--set", item]) == 2
+        err = capsys.readouterr().err
+        assert f"--set {item}" in err and words in err and "Traceback" not in err

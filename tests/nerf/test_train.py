@@ -3,6 +3,8 @@ continues exactly where a run stopped, and a non-finite loss stops cleanly with 
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -59,3 +61,30 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(lego25, tmp_pa
     with pytest.raises(NonFiniteLossError, match="at step 4"):
         train(bad, cfg, _opts(8), checkpoint=str(ckpt), resume=True)
     assert ckpt.read_bytes() == before
+
+
+def test_bfloat16_training_learns_in_float32_weights(lego25):
+    train_ds, held = lego25
+    result = train(train_ds, FieldConfig.for_method("grid", 25), _opts(40, precision="bfloat16"), held)
+    # The weights stay float32 (autocast casts the MLPs' inputs and weights per product); the field still learns.
+    assert all(p.dtype == torch.float32 for p in result.field.parameters())
+    assert result.psnr > 14.0 and result.steps == 40
+    with pytest.raises(ValueError, match="precision 'half'"):
+        train(train_ds, FieldConfig.for_method("grid", 25), _opts(1, precision="half"))
+
+
+@pytest.mark.skipif(
+    shutil.which("c++") is None and shutil.which("g++") is None,
+    reason="torch.compile's CPU backend needs a C++ compiler",
+)
+def test_compiled_mlps_give_the_eager_field(lego25, tmp_path):
+    train_ds, _ = lego25
+    cfg = FieldConfig.for_method("grid", 25)
+    compiled = train(train_ds, cfg, _opts(3, compile=True), checkpoint=str(tmp_path / "c.pt"))
+    eager = train(train_ds, cfg, _opts(3))
+    # Same seed, same batches: the compiled graphs compute what the eager modules do (to float rounding), and
+    # the checkpoint's keys are the eager ones, so it loads without compiling.
+    for (name, a), (_, b) in zip(compiled.field.state_dict().items(), eager.field.state_dict().items(), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
+    field, _, _ = load_checkpoint(str(tmp_path / "c.pt"))
+    assert set(field.state_dict()) == set(eager.field.state_dict())

@@ -74,6 +74,22 @@ def add_parser(sub) -> None:
         metavar="N",
         help="evaluate at most N held-out views at each mark (default all)",
     )
+    t.add_argument(
+        "--precision",
+        choices=["float32", "bfloat16"],
+        default="float32",
+        help="bfloat16: the MLPs under torch.autocast (the hash table, compositing and evaluation stay float32)",
+    )
+    t.add_argument("--compile", action="store_true", help="torch.compile the MLPs (compiled before the clock starts)")
+    t.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a model setting (levels, log2_table_size, max_resolution, hidden, grid_resolution, "
+        "steps_per_diagonal, ...) or a training one (batch_samples, batch_rays, lr, lr_final, occupancy_every); "
+        "repeatable",
+    )
     t.add_argument("--json", action="store_true", help="print the report on standard output")
     t.add_argument("--quiet", action="store_true", help="print nothing but errors")
     t.set_defaults(run=run_train)
@@ -109,6 +125,35 @@ def add_parser(sub) -> None:
     m.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     m.add_argument("--quiet", action="store_true")
     m.set_defaults(run=run_mesh)
+
+
+# What ``--set`` may change of TrainOptions (the rest have flags of their own).
+_TRAIN_SETTINGS = ("batch_samples", "batch_rays", "lr", "lr_final", "occupancy_every", "checkpoint_minutes")
+
+
+def apply_settings(settings: list[str], cfg, topt) -> None:
+    """Apply ``--set KEY=VALUE`` items to the FieldConfig ``cfg`` or the TrainOptions ``topt``, each value parsed as
+    the type of the setting's default. ValueError naming the item for an unknown key or a bad value."""
+    from dataclasses import fields
+
+    model_keys = {f.name for f in fields(cfg)} - {"method", "extra"}
+    for item in settings:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item}: expected KEY=VALUE")
+        target = cfg if key in model_keys else topt if key in _TRAIN_SETTINGS else None
+        if target is None:
+            known = ", ".join(sorted(model_keys | set(_TRAIN_SETTINGS)))
+            raise ValueError(f"--set {item}: unknown setting {key!r}; known: {known}")
+        kind = type(getattr(target, key)) if getattr(target, key) is not None else float
+        try:
+            value = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
+        except ValueError:
+            raise ValueError(f"--set {item}: {text!r} is not a {kind.__name__}") from None
+        if kind in (int, float) and not (value > 0):
+            raise ValueError(f"--set {item}: must be positive")
+        setattr(target, key, value)
 
 
 def _device(name: str):
@@ -161,6 +206,11 @@ def run_train(args) -> int:
     from raybundle.nerf.train import NonFiniteLossError, TrainOptions, train
     from raybundle.progress import Progress
 
+    try:  # a misspelt --set fails before the images are read
+        apply_settings(args.set, FieldConfig(), TrainOptions())
+    except ValueError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
+
     bg = (1.0, 1.0, 1.0) if args.background == "white" else (0.0, 0.0, 0.0)
     opts = DataOptions(
         downscale=args.downscale, background=bg, holdout_every=args.holdout_every, transforms=args.transforms
@@ -190,7 +240,13 @@ def run_train(args) -> int:
         seed=args.seed,
         eval_minutes=marks,
         eval_views=args.eval_views,
+        precision=args.precision,
+        compile=args.compile,
     )
+    try:
+        apply_settings(args.set, cfg, topt)
+    except ValueError as exc:
+        return fail(str(exc), EXIT_BAD_INPUT)
     from raybundle.io.transaction import RunTransaction
 
     total = steps if steps is not None else 1000
@@ -232,6 +288,10 @@ def run_train(args) -> int:
             "held_out_names": [] if held_out is None else list(held_out.names),
             "image_size": [ds.width, ds.height],
             "downscale": args.downscale,
+            "config": cfg.to_dict(),
+            "precision": args.precision,
+            "compile": args.compile,
+            "settings": list(args.set),
             **result.to_dict(),
         }
         try:

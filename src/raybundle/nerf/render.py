@@ -41,6 +41,9 @@ def composite(
     ``t``) and weights (S,). The running sum of σ·dt is taken in float64 over the whole batch and the sum before
     each ray's first sample subtracted, so that long batches lose no precision.
     """
+    # Under autocast the MLPs hand back bfloat16: transmittance and the sums are taken in float32 at least.
+    work = torch.promote_types(torch.promote_types(sigma.dtype, rgb.dtype), torch.float32)
+    sigma, rgb = sigma.to(work), rgb.to(work)
     sd = sigma * dt
     cs = torch.cumsum(sd.double(), 0)
     before = cs - sd.double()  # exclusive sum up to each sample

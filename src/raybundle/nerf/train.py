@@ -48,6 +48,9 @@ class TrainOptions:
     eval_minutes: training-time marks at which the held-out views are evaluated (plus the end). eval_views: at
     most this many held-out views per evaluation (None: all). occupancy_every: grid's occupancy refresh period.
     checkpoint_minutes: wall minutes between checkpoints. seed, threads (None: torch's default), device.
+    precision: "float32" or "bfloat16" (the training forward under ``torch.autocast``: the MLPs' matrix products
+    in bfloat16; the hash table, the optimizer, compositing and evaluation stay float32). compile: torch.compile
+    the MLPs (dynamic shapes: the number of samples changes every step), compiled before the clock starts.
     """
 
     steps: int | None = None
@@ -64,6 +67,8 @@ class TrainOptions:
     seed: int = 0
     threads: int | None = None
     device: str = "cpu"
+    precision: str = "float32"
+    compile: bool = False
 
 
 @dataclass
@@ -174,6 +179,15 @@ def _optimizer(field, method: str, lr: float) -> torch.optim.Optimizer:
         ]
         return torch.optim.Adam(groups, lr=lr, betas=(0.9, 0.99), eps=1e-15)
     return torch.optim.Adam(field.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-7)
+
+
+def _compile_mlps(field) -> None:
+    """torch.compile each MLP of ``field`` in place (``Module.compile`` keeps the state-dict keys, so checkpoints
+    load without it); the hash encoding and the marching are numba and stay outside the graphs."""
+    nets = [getattr(field, n, None) for n in ("density_net", "color_net", "coarse", "fine")]
+    for net in nets:
+        if net is not None:
+            net.compile(dynamic=True)
 
 
 def save_checkpoint(path: str, field, opt, cfg: FieldConfig, state: dict, meta: dict) -> None:
@@ -308,9 +322,20 @@ def train(
         }
 
     field.train()
-    # Compile (or load from numba's cache) the kernels before the clock starts: one tiny forward and backward.
-    warm = field.render(o[:8], d[:8], bg, train=True, generator=torch.Generator().manual_seed(1))
-    warm["color"].sum().backward()
+    if options.precision not in ("float32", "bfloat16"):
+        raise ValueError(f"precision {options.precision!r}: choose float32 or bfloat16")
+    if options.compile:
+        _compile_mlps(field)
+
+    def autocast():
+        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=options.precision == "bfloat16")
+
+    # Compile (or load from numba's cache) the kernels before the clock starts: one small forward and backward
+    # (torch.compile's first graphs too; with dynamic shapes they serve every later batch).
+    for n_warm in (8, 256) if options.compile else (8,):
+        with autocast():
+            warm = field.render(o[:n_warm], d[:n_warm], bg, train=True, generator=torch.Generator().manual_seed(1))
+        warm["color"].float().sum().backward()
     opt.zero_grad(set_to_none=True)
     while True:
         frac = budget_fraction()
@@ -326,10 +351,11 @@ def train(
             if step >= 16:
                 field.update_occupancy(gen)
         sel = torch.randint(0, len(o), (rays_per_step,), generator=gen).to(device)
-        out = field.render(o[sel], d[sel], bg, train=True, generator=gen)
-        loss = torch.mean((out["color"] - rgb[sel]) ** 2)
+        with autocast():
+            out = field.render(o[sel], d[sel], bg, train=True, generator=gen)
+        loss = torch.mean((out["color"].float() - rgb[sel]) ** 2)
         if "coarse_color" in out:
-            loss = loss + torch.mean((out["coarse_color"] - rgb[sel]) ** 2)
+            loss = loss + torch.mean((out["coarse_color"].float() - rgb[sel]) ** 2)
         if not torch.isfinite(loss):
             # The checkpoint on disk is from the last good step: leave it as it is.
             raise NonFiniteLossError(
