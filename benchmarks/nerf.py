@@ -71,7 +71,9 @@ def train_run(data: Path, out: Path, args: list[str], threads: int = 2) -> dict:
            "--holdout-every", "8", "--quiet", *args]
     if "--threads" not in args:
         cmd += ["--threads", str(threads)]
-    env = {**os.environ, **thread_env(threads), "PYTHONPATH": str(REPO / "src")}
+    # torch.compile's caches start empty, as on a user's first --compile run (its compilation is in the wall time).
+    env = {**os.environ, **thread_env(threads), "PYTHONPATH": str(REPO / "src"),
+           "TORCHINDUCTOR_CACHE_DIR": str(out.parent / "inductor-cache")}
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
