@@ -54,11 +54,7 @@ CHOICES = [
     ("batch 2^14 samples", ["--set", "batch_samples=16384"]),
     ("batch 2^16 samples", ["--set", "batch_samples=65536"]),
     ("125 steps a diagonal (half the samples per ray)", ["--set", "steps_per_diagonal=125"]),
-    ("500 steps a diagonal (twice the samples per ray)", ["--set", "steps_per_diagonal=500"]),
-    ("hash table 2^15", ["--set", "log2_table_size=15"]),
     ("hash table 2^19", ["--set", "log2_table_size=19"]),
-    ("16 levels (8 by default)", ["--set", "levels=16"]),
-    ("occupancy grid 128^3", ["--set", "grid_resolution=128"]),
     ("1 thread", ["--threads", "1"]),
     ("bfloat16 MLPs (autocast)", ["--precision", "bfloat16"]),
     ("torch.compile of the MLPs", ["--compile"]),
@@ -96,9 +92,16 @@ def train_run(data: Path, out: Path, args: list[str], threads: int = 2) -> dict:
     }
 
 
-def run_curves(data: Path) -> list[dict]:
+def run_curves(data: Path, only: set[str] | None = None, earlier: list[dict] | None = None) -> list[dict]:
+    """The CURVES runs (``only``: of these methods; the other runs are kept from ``earlier``, in CURVES order)."""
+    env = base_environment(["torch"])
+    kept = {(r["method"], r["downscale"]): r for r in earlier or []}
     runs = []
     for method, downscale, minutes, marks, views in CURVES:
+        if only and method not in only:
+            if (method, downscale) in kept:
+                runs.append(kept[(method, downscale)])
+            continue
         print(f"curves: {method} at downscale {downscale}, {minutes:g} min ...", flush=True)
         args = ["--method", method, "--downscale", str(downscale), "--max-minutes", str(minutes),
                 "--eval-minutes", ",".join(str(m) for m in marks)]
@@ -106,7 +109,8 @@ def run_curves(data: Path) -> list[dict]:
             args += ["--eval-views", str(views)]
         with tempfile.TemporaryDirectory() as tmp:
             run = train_run(data, Path(tmp) / "run", args)
-        run.update(method=method, downscale=downscale, budget_minutes=minutes)
+        run.update(method=method, downscale=downscale, budget_minutes=minutes, date=env["date"],
+                   commit=env["git_commit"])
         if views:
             run["eval_views"] = views
         runs.append(run)
@@ -250,6 +254,14 @@ def _render_curves(runs: list[dict]) -> list[str]:
                 f"{fmt(c['ssim'], '.4f')} | {run['eval_views']} | {fmt(c.get('load'), '.1f')} | "
                 f"{fmt(run['peak_rss_mb'], '.0f')} | {fmt(run['wall_s'], '.0f')} |"
             )
+    dated = sorted({(r.get("date", "")[:16], r.get("commit", "")) for r in runs if r.get("date")})
+    if len(dated) > 1:
+        parts = []
+        for when, commit in dated:
+            which = [f"{r['method']} {'×'.join(map(str, r.get('image_size', [])))}" for r in runs
+                     if (r.get("date", "")[:16], r.get("commit", "")) == (when, commit)]
+            parts.append(f"{', '.join(which)} on {when} (git {commit})")
+        lines += ["", "Rows measured at: " + "; ".join(parts) + "."]
     lines += ["", "## Targets (grid, 100 × 100, 2 CPU threads)", "", "| target | figure | status |", "|---|---|---|"]
     grid = next((r for r in runs if r["method"] == "grid" and r["downscale"] == 8 and "error" not in r), None)
     for mark, (psnr_t, ssim_t) in TARGETS.items():
@@ -362,6 +374,7 @@ def main() -> int:
     ap.add_argument("--results", type=Path, default=OUT, help="folder of nerf.json / nerf.md")
     ap.add_argument("--work", type=Path, default=None, help="sfm section: keep (and reuse) its images and sfm output")
     ap.add_argument("--reuse-gt", action="store_true", help="sfm section: keep the ground-truth run already reported")
+    ap.add_argument("--curves", default=None, help="curves section: rerun these methods only (e.g. tiny,nerf)")
     ap.add_argument("--render-only", action="store_true")
     args = ap.parse_args()
     if args.render_only:
@@ -379,8 +392,15 @@ def main() -> int:
         env = base_environment(["torch", "numpy", "numba", "scikit-image"])
         if section == "sfm":
             result = run_sfm(data, args.work, report.get("sfm") if args.reuse_gt else None)
+        elif section == "curves":
+            only = {m.strip() for m in args.curves.split(",") if m.strip()} if args.curves else None
+            earlier = report.get("curves") or []
+            for r in earlier:  # runs from before runs carried their own date take the section's
+                r.setdefault("date", report["section_dates"].get("curves", ""))
+                r.setdefault("commit", report["section_commits"].get("curves", ""))
+            result = run_curves(data, only, earlier)
         else:
-            result = {"curves": run_curves, "choices": run_choices}[section](data)
+            result = run_choices(data)
         report = json.loads(path.read_text()) if path.is_file() else report  # another section may have landed
         report.setdefault("section_dates", {})[section] = env["date"]
         report.setdefault("section_commits", {})[section] = env["git_commit"]

@@ -88,3 +88,15 @@ def test_compiled_mlps_give_the_eager_field(lego25, tmp_path):
         torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
     field, _, _ = load_checkpoint(str(tmp_path / "c.pt"))
     assert set(field.state_dict()) == set(eager.field.state_dict())
+
+
+@pytest.mark.parametrize("method", ["tiny", "nerf"])
+def test_the_mlp_fields_learn_from_the_first_steps(lego25, method):
+    train_ds, held = lego25
+    cfg = FieldConfig.for_method(method, 25)
+    cfg.coarse_samples, cfg.fine_samples = 32, (32 if method == "nerf" else 0)
+    result = train(train_ds, cfg, TrainOptions(steps=25, batch_rays=256, eval_minutes=(), threads=2), held)
+    # An empty field renders the white background: about 10 dB here. A ReLU density that starts negative
+    # everywhere stays there (no sample has weight, so nothing gets a gradient); this one leaves it.
+    white = -10 * np.log10(float(np.mean((held.images - 1.0) ** 2)))
+    assert result.psnr > white + 1.0, (result.psnr, white)

@@ -23,7 +23,7 @@ from torch import nn
 from raybundle.nerf.encoding import HashEncoding, positional_encoding, spherical_harmonics
 from raybundle.nerf.render import OccupancyGrid, box_span, composite, march, sample_pdf, stratified
 
-__all__ = ["METHODS", "FieldConfig", "GridField", "NerfField", "TinyField", "make_field"]
+__all__ = ["METHODS", "FieldConfig", "GridField", "NerfField", "TinyField", "make_field", "nerf_density"]
 
 METHODS = ("grid", "nerf", "tiny")
 
@@ -140,6 +140,14 @@ class GridField(nn.Module):
         return out
 
 
+def nerf_density(raw: torch.Tensor) -> torch.Tensor:
+    """σ of the NeRF MLPs' raw output: softplus(raw − 1), as in mip-NeRF, rather than the original's ReLU. Deep
+    ReLU features are nearly collinear at initialisation, so the last layer's output shares one sign over every
+    sample; when it is negative a ReLU density is zero everywhere, no sample has weight, nothing gets a gradient
+    and the field renders the background for ever (it did, with seed 0, for both ``tiny`` and ``nerf``)."""
+    return torch.nn.functional.softplus(raw - 1.0)
+
+
 class _MLP(nn.Module):
     """NeRF's MLP: ``depth`` layers of ``width`` with the encoded input concatenated again after layer ``skip``;
     σ from the trunk, colour from one more 128-wide layer fed the encoded view direction (when there is one)."""
@@ -156,13 +164,18 @@ class _MLP(nn.Module):
         self.feature = nn.Linear(width, width)
         self.rgb = nn.Sequential(nn.Linear(width + dir_dim, width // 2), nn.ReLU(), nn.Linear(width // 2, 3))
 
-    def forward(self, x_enc: torch.Tensor, d_enc: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def trunk(self, x_enc: torch.Tensor) -> torch.Tensor:
+        """The ``depth`` layers' output (N, width) for encoded points (N, in_dim)."""
         h = x_enc
         for k, layer in enumerate(self.layers):
             if k == self.skip:
                 h = torch.cat([h, x_enc], -1)
             h = torch.relu(layer(h))
-        sigma = torch.relu(self.sigma(h)[:, 0])
+        return h
+
+    def forward(self, x_enc: torch.Tensor, d_enc: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.trunk(x_enc)
+        sigma = nerf_density(self.sigma(h)[:, 0])
         f = self.feature(h)
         if d_enc is not None:
             f = torch.cat([f, d_enc], -1)
@@ -186,13 +199,7 @@ class NerfField(nn.Module):
 
     def density(self, x: torch.Tensor) -> torch.Tensor:
         net = self.fine if self.fine is not None else self.coarse
-        h = positional_encoding(x, self.cfg.pos_frequencies)
-        x_enc = h
-        for k, layer in enumerate(net.layers):
-            if k == net.skip:
-                h = torch.cat([h, x_enc], -1)
-            h = torch.relu(layer(h))
-        return torch.relu(net.sigma(h)[:, 0])
+        return nerf_density(net.sigma(net.trunk(positional_encoding(x, self.cfg.pos_frequencies)))[:, 0])
 
     def _pass(self, net, origins, dirs, t, t1, background):
         """Render depths t (R, S) sorted; each sample's length runs to the next (the last to the box exit)."""
