@@ -3,7 +3,10 @@ continues exactly where a run stopped, and a non-finite loss stops cleanly with 
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -73,21 +76,41 @@ def test_bfloat16_training_learns_in_float32_weights(lego25):
         train(train_ds, FieldConfig.for_method("grid", 25), _opts(1, precision="half"))
 
 
+_COMPILED = """
+import signal, sys, torch
+from raybundle.nerf.data import DataOptions, load_transforms
+from raybundle.nerf.models import FieldConfig
+from raybundle.nerf.train import TrainOptions, load_checkpoint, train
+train_ds, _ = load_transforms(sys.argv[1], DataOptions(downscale=4)).split(8)
+cfg = FieldConfig.for_method("grid", 25)
+opts = dict(steps=3, batch_samples=4096, eval_minutes=(), threads=2)
+compiled = train(train_ds, cfg, TrainOptions(compile=True, **opts), checkpoint=sys.argv[2])
+eager = train(train_ds, cfg, TrainOptions(**opts))
+for (name, a), (_, b) in zip(compiled.field.state_dict().items(), eager.field.state_dict().items(), strict=True):
+    torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
+field, _, _ = load_checkpoint(sys.argv[2])
+assert set(field.state_dict()) == set(eager.field.state_dict())
+assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, signal.getsignal(signal.SIGINT)
+print("ok")
+"""
+
+
 @pytest.mark.skipif(
     shutil.which("c++") is None and shutil.which("g++") is None,
     reason="torch.compile's CPU backend needs a C++ compiler",
 )
-def test_compiled_mlps_give_the_eager_field(lego25, tmp_path):
-    train_ds, _ = lego25
-    cfg = FieldConfig.for_method("grid", 25)
-    compiled = train(train_ds, cfg, _opts(3, compile=True), checkpoint=str(tmp_path / "c.pt"))
-    eager = train(train_ds, cfg, _opts(3))
-    # Same seed, same batches: the compiled graphs compute what the eager modules do (to float rounding), and
-    # the checkpoint's keys are the eager ones, so it loads without compiling.
-    for (name, a), (_, b) in zip(compiled.field.state_dict().items(), eager.field.state_dict().items(), strict=True):
-        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
-    field, _, _ = load_checkpoint(str(tmp_path / "c.pt"))
-    assert set(field.state_dict()) == set(eager.field.state_dict())
+def test_compiled_mlps_give_the_eager_field(test_data, tmp_path):
+    # Same seed, same batches: the compiled graphs compute what the eager modules do (to float rounding), the
+    # checkpoint's keys are the eager ones (it loads without compiling), and Ctrl-C still interrupts afterwards
+    # (the compiler's worker pool leaves SIGINT ignored). In a child process: the compiler's workers, its memory
+    # and its signal handling would otherwise stay in the test process.
+    proc = subprocess.run(
+        [sys.executable, "-c", _COMPILED, str(test_data / "lego_tiny"), str(tmp_path / "c.pt")],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "inductor")},
+    )
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
 
 
 @pytest.mark.parametrize("method", ["tiny", "nerf"])

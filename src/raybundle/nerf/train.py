@@ -9,6 +9,7 @@ occupancy grid leaves per ray so that each step evaluates about ``batch_samples`
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -181,6 +182,22 @@ def _optimizer(field, method: str, lr: float) -> torch.optim.Optimizer:
     return torch.optim.Adam(field.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-7)
 
 
+@contextlib.contextmanager
+def _keep_sigint():
+    """Restore the SIGINT handler on the way out: torch.compile's worker pool sets SIGINT to ignored while it
+    starts and leaves it so, after which Ctrl-C would no longer stop training (nor the processes started later)."""
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        yield
+    finally:
+        if main and before is not None and signal.getsignal(signal.SIGINT) is not before:
+            signal.signal(signal.SIGINT, before)
+
+
 def _compile_mlps(field) -> None:
     """torch.compile each MLP of ``field`` in place (``Module.compile`` keeps the state-dict keys, so checkpoints
     load without it); the hash encoding and the marching are numba and stay outside the graphs."""
@@ -332,10 +349,11 @@ def train(
 
     # Compile (or load from numba's cache) the kernels before the clock starts: one small forward and backward
     # (torch.compile's first graphs too; with dynamic shapes they serve every later batch).
-    for n_warm in (8, 256) if options.compile else (8,):
-        with autocast():
-            warm = field.render(o[:n_warm], d[:n_warm], bg, train=True, generator=torch.Generator().manual_seed(1))
-        warm["color"].float().sum().backward()
+    with _keep_sigint():
+        for n_warm in (8, 256) if options.compile else (8,):
+            with autocast():
+                warm = field.render(o[:n_warm], d[:n_warm], bg, train=True, generator=torch.Generator().manual_seed(1))
+            warm["color"].float().sum().backward()
     opt.zero_grad(set_to_none=True)
     while True:
         frac = budget_fraction()
