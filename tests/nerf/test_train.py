@@ -81,6 +81,7 @@ import signal, sys, torch
 from raybundle.nerf.data import DataOptions, load_transforms
 from raybundle.nerf.models import FieldConfig
 from raybundle.nerf.train import TrainOptions, load_checkpoint, train
+handler = signal.getsignal(signal.SIGINT)  # ignored already where the test runs as a background job
 train_ds, _ = load_transforms(sys.argv[1], DataOptions(downscale=4)).split(8)
 cfg = FieldConfig.for_method("grid", 25)
 opts = dict(steps=3, batch_samples=4096, eval_minutes=(), threads=2)
@@ -90,7 +91,7 @@ for (name, a), (_, b) in zip(compiled.field.state_dict().items(), eager.field.st
     torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
 field, _, _ = load_checkpoint(sys.argv[2])
 assert set(field.state_dict()) == set(eager.field.state_dict())
-assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, signal.getsignal(signal.SIGINT)
+assert signal.getsignal(signal.SIGINT) == handler, (signal.getsignal(signal.SIGINT), handler)
 print("ok")
 """
 
