@@ -76,6 +76,16 @@ def test_bfloat16_training_learns_in_float32_weights(lego25):
         train(train_ds, FieldConfig.for_method("grid", 25), _opts(1, precision="half"))
 
 
+def _in_child(code: str, *args, env: dict | None = None) -> None:
+    """Run ``code`` in a fresh Python with ``args`` in sys.argv[1:]; it must print "ok" last. Trainings whose memory
+    (the 256-wide MLPs' activations) or side effects (torch.compile's worker pool and signal handling) would
+    otherwise stay in the test process run here: tests/test_resources.py measures that process's peak RSS."""
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env={**os.environ, **(env or {})}
+    )
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
+
+
 _COMPILED = """
 import signal, sys, torch
 from raybundle.nerf.data import DataOptions, load_transforms
@@ -103,24 +113,33 @@ print("ok")
 def test_compiled_mlps_give_the_eager_field(test_data, tmp_path):
     # Same seed, same batches: the compiled graphs compute what the eager modules do (to float rounding), the
     # checkpoint's keys are the eager ones (it loads without compiling), and Ctrl-C still interrupts afterwards
-    # (the compiler's worker pool leaves SIGINT ignored). In a child process: the compiler's workers, its memory
-    # and its signal handling would otherwise stay in the test process.
-    proc = subprocess.run(
-        [sys.executable, "-c", _COMPILED, str(test_data / "lego_tiny"), str(tmp_path / "c.pt")],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "inductor")},
+    # (the compiler's worker pool leaves SIGINT ignored).
+    _in_child(
+        _COMPILED,
+        test_data / "lego_tiny",
+        tmp_path / "c.pt",
+        env={"TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "inductor")},
     )
-    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
+
+
+_MLP_LEARNS = """
+import sys
+import numpy as np
+from raybundle.nerf.data import DataOptions, load_transforms
+from raybundle.nerf.models import FieldConfig
+from raybundle.nerf.train import TrainOptions, train
+train_ds, held = load_transforms(sys.argv[1], DataOptions(downscale=4)).split(8)
+cfg = FieldConfig.for_method(sys.argv[2], 25)
+cfg.coarse_samples, cfg.fine_samples = 32, (32 if sys.argv[2] == "nerf" else 0)
+result = train(train_ds, cfg, TrainOptions(steps=25, batch_rays=256, eval_minutes=(), threads=2), held)
+white = -10 * np.log10(float(np.mean((held.images - 1.0) ** 2)))
+assert result.psnr > white + 1.0, (result.psnr, white)
+print("ok")
+"""
 
 
 @pytest.mark.parametrize("method", ["tiny", "nerf"])
-def test_the_mlp_fields_learn_from_the_first_steps(lego25, method):
-    train_ds, held = lego25
-    cfg = FieldConfig.for_method(method, 25)
-    cfg.coarse_samples, cfg.fine_samples = 32, (32 if method == "nerf" else 0)
-    result = train(train_ds, cfg, TrainOptions(steps=25, batch_rays=256, eval_minutes=(), threads=2), held)
+def test_the_mlp_fields_learn_from_the_first_steps(test_data, method):
     # An empty field renders the white background: about 10 dB here. A ReLU density that starts negative
     # everywhere stays there (no sample has weight, so nothing gets a gradient); this one leaves it.
-    white = -10 * np.log10(float(np.mean((held.images - 1.0) ** 2)))
-    assert result.psnr > white + 1.0, (result.psnr, white)
+    _in_child(_MLP_LEARNS, test_data / "lego_tiny", method)
