@@ -177,31 +177,22 @@ def run_sfm(data: Path, work: Path | None = None, reuse: dict | None = None) -> 
 
 
 def _rotation_errors(data: Path, sfm_dir: Path) -> dict:
-    """Registered count, the median relative-rotation error (degrees, over all pairs of registered images, so that
-    no alignment is needed) of the sparse model against the frames' ground truth, and the images whose own error
-    (the median over their pairs) exceeds 5 degrees: a camera turned the wrong way shows there, not in the median."""
-    import numpy as np
-
+    """Registered count, the median rotation error (degrees) of the sparse model against the frames' ground truth
+    after a robust Sim(3) alignment of the centres (``align_and_compare_poses``, as benchmarks/sfm.py measures), and
+    the images whose error exceeds 5 degrees: a camera turned the wrong way shows there, not in the median."""
     from raybundle.io.colmap import read_model
     from raybundle.io.nerf import read_transforms_json
+    from raybundle.registration.evaluate import align_and_compare_poses
 
     models = sorted(p for p in (sfm_dir / "sparse").iterdir() if p.name.isdigit())
     rec = read_model(str(models[0]))
     gt = read_transforms_json(data / "transforms_train.json", image_size=(800, 800))
-    gt_r = {f"r_{k:03d}.png": frame.cam_from_world.rotation for k, frame in enumerate(gt.values())}
-    est = {rec.images[i].name: rec.images[i].cam_from_world.rotation for i in rec.registered_image_ids()}
-    names = sorted(set(est) & set(gt_r))
-    err = np.zeros((len(names), len(names)))
-    for a in range(len(names)):
-        for b in range(a + 1, len(names)):
-            r_gt = gt_r[names[b]] @ gt_r[names[a]].T
-            r_est = est[names[b]] @ est[names[a]].T
-            c = (np.trace(r_gt.T @ r_est) - 1.0) / 2.0
-            err[a, b] = err[b, a] = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-    upper = err[np.triu_indices(len(names), 1)]
-    own = {n: float(np.median(np.delete(err[k], k))) for k, n in enumerate(names)} if len(names) > 1 else {}
-    wrong = {n: round(e, 1) for n, e in own.items() if e > 5.0}
-    return {"registered": len(est), "median_deg": float(np.median(upper)) if upper.size else None, "wrong": wrong}
+    reference = {f"r_{k:03d}.png": frame.cam_from_world for k, frame in enumerate(gt.values())}
+    poses = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
+    cmp = align_and_compare_poses(poses, reference)
+    errors = dict(zip(cmp.names, cmp.rotation_errors_deg.tolist(), strict=True))
+    wrong = {n: round(e, 1) for n, e in errors.items() if n in poses and e > 5.0}
+    return {"registered": len(poses), "median_deg": cmp.median_rotation_error_deg, "wrong": wrong}
 
 
 def run_choices(data: Path) -> list[dict]:
@@ -285,8 +276,8 @@ def _render_sfm(sfm: dict) -> list[str]:
     lines += [
         f"`raybundle sfm` on the {sfm['frames']} views (RGB, composited on white) registered {sfm['registered']} "
         f"of them in {sfm['sfm_s']:.0f} s (load {fmt(sfm.get('sfm_load_end'), '.1f')} at its end), with a median "
-        "relative-rotation error of "
-        f"{fmt(sfm['rotation_error_deg'], '.3f')}° against the ground truth. grid then trained on its sparse model "
+        f"rotation error of {fmt(sfm['rotation_error_deg'], '.3f')}° against the ground truth (after a robust "
+        "Sim(3) alignment). grid then trained on its sparse model "
         f"(undistorted to pinhole, downscale 8, every 8th image held out, {SFM_MINUTES:g} minutes), beside grid on "
         "the ground-truth cameras with the same budget. The held-out views are the same images in both; their "
         "cameras are raybundle's own in its rows (as in every NeRF evaluation on COLMAP poses).",
@@ -304,9 +295,9 @@ def _render_sfm(sfm: dict) -> list[str]:
                          f"{fmt(c['ssim'], '.4f')} | {fmt(c.get('load'), '.1f')} |")
     wrong = sfm.get("wrong_cameras")
     if wrong:
-        lines += ["", f"{len(wrong)} of the registered cameras are turned the wrong way (their median rotation error "
-                      "against the other cameras, degrees): " + ", ".join(f"{n} {e}°" for n, e in wrong.items())
-                  + ". The median over all pairs does not show them."]
+        lines += ["", f"{len(wrong)} of the registered cameras are turned the wrong way (their rotation error, "
+                      "degrees): " + ", ".join(f"{n} {e}°" for n, e in wrong.items())
+                  + ". The median does not show them."]
     if sfm.get("gt_reused"):
         lines += ["", "The ground-truth rows are kept from the section's earlier run (`--reuse-gt`): the transforms "
                       "loader they measure did not change."]
