@@ -455,6 +455,25 @@ def test_all_outliers_degenerate():
     g = estimate_two_view_geometry(x1, x2, CAMERA, CAMERA, TwoViewOptions(max_iterations=2000))
     assert g.configuration is TwoViewConfiguration.DEGENERATE, g.message
     assert "min_inliers" in g.message
+    assert "E not fitted" not in g.message  # F ran to max_iterations, which rules nothing out
+    # 40 random matches: F and H draw enough samples to rule out 15 inliers before max_iterations, so E (whose
+    # inliers would fit one of them) is not fitted.
+    g = estimate_two_view_geometry(x1[:40], x2[:40], CAMERA, CAMERA)
+    assert g.configuration is TwoViewConfiguration.DEGENERATE, g.message
+    assert "E not fitted" in g.message and g.E is None
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_calibrated_pair_with_few_inliers_is_found_where_f_is_not(seed):
+    # 80 % outliers: F's 7-point RANSAC runs to max_iterations and finds only 14 to 18 of the 30 inliers, so E
+    # must still be fitted (a skip rule on F's count alone lost seed 22).
+    s = make_scene(seed, n=150, noise=0.5, outlier_ratio=0.8)
+    g = estimate_two_view_geometry(s.x1, s.x2, CAMERA, CAMERA)
+    assert g.configuration is TwoViewConfiguration.CALIBRATED, g.message
+    assert rotation_error_deg(g.cam2_from_cam1.rotation, s.R) < 1.0
+    assert direction_error_deg(g.cam2_from_cam1.translation, s.direction) < 3.0
+    precision, recall = precision_recall(g.inlier_mask, s.inlier)
+    assert precision > 0.9 and recall > 0.85
 
 
 def test_collinear_points_fail_without_crashing():

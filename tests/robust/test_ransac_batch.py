@@ -11,7 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from raybundle.robust._batch import BLOCK_SIZE, best_of_block, draw_samples, is_batch_estimator
+from raybundle.robust._batch import (
+    BLOCK_SIZE,
+    FIRST_BLOCK_SIZE,
+    best_of_block,
+    draw_samples,
+    is_batch_estimator,
+    next_block_size,
+)
 from raybundle.robust.ransac import RansacOptions, ransac
 
 THETA, OFFSET, SIGMA = 0.3, -2.0, 0.5
@@ -100,9 +107,10 @@ def test_batch_path_recovers_line_and_inliers(outlier_ratio):
 
 
 def test_iterations_count_the_samples_drawn():
-    result, _, est = fit(0.5, min_iterations=70, max_iterations=70)
-    assert result.iterations == 70
-    assert [len(b) for b in est.blocks] == [8, 8, 16, BLOCK_SIZE, 70 - 64]  # blocks double up to BLOCK_SIZE
+    result, _, est = fit(0.5, min_iterations=600, max_iterations=600)
+    assert result.iterations == 600
+    # Blocks double up to BLOCK_SIZE (256), each at most the samples drawn before it, the last one what is left.
+    assert [len(b) for b in est.blocks] == [8, 8, 16, 32, 64, 128, BLOCK_SIZE, 600 - 512]
     result, _, est = fit(0.7)
     assert result.iterations == sum(len(b) for b in est.blocks)
     assert all(len(b) <= BLOCK_SIZE for b in est.blocks)
@@ -221,3 +229,12 @@ def test_draw_samples_distinct_in_range_and_uniform(num_data, size):
     sd = math.sqrt(expected * (1 - expected) / count) if expected < 1 else 0.0
     assert np.all(np.abs(freq - expected) <= 5 * sd + 1e-12)
     np.testing.assert_array_equal(samples, draw_samples(np.random.default_rng(0), num_data, size, count))
+
+
+def test_blocks_shrink_for_large_data_so_that_their_residuals_stay_bounded():
+    assert next_block_size(10_000, 50_000, 300) == BLOCK_SIZE
+    assert next_block_size(10_000, 50_000, 20_000) == 26  # 2^19 residuals a block / 20,000 data
+    assert next_block_size(10_000, 50_000, 10**7) == FIRST_BLOCK_SIZE  # never below the first block
+    assert next_block_size(0, 50_000, 10**7) == FIRST_BLOCK_SIZE
+    assert next_block_size(95, 100, 300) == 5  # never past the samples needed
+

@@ -523,8 +523,9 @@ def estimate_two_view_geometry(
 ) -> TwoViewGeometry:
     """COLMAP-style model selection for one image pair: x1, x2 (N, 2) pixels -> ``TwoViewGeometry``.
 
-    Fits F and H, and E when both cameras are given (see the module docstring). With n_E, n_F, n_H the inlier
-    counts and m = ``options.min_inliers``:
+    Fits F and H, and E when both cameras are given (see the module docstring) unless F and H both drew enough
+    samples to rule out min_inliers (E's inliers would fit one of them). With n_E, n_F, n_H the inlier counts and
+    m = ``options.min_inliers``:
     - cameras, n_E ≥ m and n_E ≥ min_E_F_inlier_ratio·n_F: planar-looking when n_H > max_H_inlier_ratio·n_E, else
       CALIBRATED;
     - otherwise n_F ≥ m: planar-looking when n_H > max_H_inlier_ratio·n_F, else UNCALIBRATED;
@@ -547,21 +548,23 @@ def estimate_two_view_geometry(
     if (camera1 is None) != (camera2 is None):
         raise ValueError("give both cameras or neither")
     n = len(x1)
+    m, max_h = opts.min_inliers, opts.max_H_inlier_ratio
     f_res = estimate_fundamental(x1, x2, opts)
     h_res = estimate_homography(x1, x2, opts)
+    n_f = f_res.num_inliers if f_res.success else 0
+    n_h = h_res.num_inliers if h_res.success else 0
     e_res, pose, normalized = None, None, None
+    e_skipped = camera1 is not None and _none_can_have(f_res, h_res, m, opts)
     if camera1 is not None:
         y1, y2, valid, focal = _normalized(x1, x2, camera1, camera2)
         normalized = (y1, y2, valid)
-        e_res, pose = _essential(y1, y2, valid, focal, opts)
-    n_f = f_res.num_inliers if f_res.success else 0
-    n_h = h_res.num_inliers if h_res.success else 0
+        if not e_skipped:
+            e_res, pose = _essential(y1, y2, valid, focal, opts)
     n_e = e_res.num_inliers if e_res is not None and e_res.success else 0
     F = f_res.F if n_f else None
     H = h_res.H if n_h else None
     E = e_res.E if n_e else None
     counts = f"F {n_f}, H {n_h}" + (f", E {n_e}" if e_res is not None else "") + f" inliers of {n}"
-    m, max_h = opts.min_inliers, opts.max_H_inlier_ratio
 
     def result(config, mask, cam2_from_cam1, message, angle=math.nan):
         mask = np.zeros(n, dtype=bool) if mask is None else mask.copy()
@@ -608,12 +611,29 @@ def estimate_two_view_geometry(
                                    f"{why_not_e}", None)
     return result(TwoViewConfiguration.DEGENERATE, None, None,
                   f"degenerate: no model has min_inliers = {m} inliers; F: {f_res.ransac.message}; "
-                  f"H: {h_res.ransac.message}" + (f"; E: {e_res.ransac.message}" if e_res is not None else ""))
+                  f"H: {h_res.ransac.message}" + (f"; E: {e_res.ransac.message}" if e_res is not None else "")
+                  + ("; E not fitted: F and H sampled enough to rule out min_inliers" if e_skipped else ""))
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # Helpers
 # ---------------------------------------------------------------------------------------------------------------
+
+
+def _none_can_have(f_res: FundamentalResult, h_res: HomographyResult, m: int, opts: TwoViewOptions) -> bool:
+    """Whether F and H both stopped short of ``max_iterations`` with fewer than m inliers, so that E cannot have m.
+
+    Stopping early means each drew enough samples to find, with probability ``confidence``, a model holding m
+    inliers had there been one (``RansacOptions.min_inliers``). E's inliers fit the fundamental matrix
+    K2⁻ᵀ·E·K1⁻¹ (the same Sampson distance in pixels), or, for a plane, whose 7-point samples are degenerate for
+    F, a homography. So E is not fitted, and a hopeless pair (most pairs of a large unordered set) costs two
+    RANSACs instead of three: the 5-point samples are the costliest of all. A RANSAC that ran to max_iterations
+    proves nothing (F's 7-point samples at a 20 % inlier ratio need far more than 10,000 draws, where E's 5-point
+    ones still find the pose), and E then runs as before."""
+    def ruled_out(res) -> bool:
+        found = res.num_inliers if res.success else 0
+        return found < m and res.ransac.iterations < opts.max_iterations
+    return ruled_out(f_res) and ruled_out(h_res)
 
 
 def _options(options: TwoViewOptions | None) -> TwoViewOptions:

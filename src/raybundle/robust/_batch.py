@@ -14,13 +14,17 @@ import numpy as np
 
 from raybundle._validation import as_array
 
-# Samples drawn, solved and scored together. Large enough that the per-call overhead is spread thin, small enough
-# that the adaptive stop overshoots the needed count by few samples (at most BLOCK_SIZE − 1 once a good model is
-# found, before the count is recomputed).
-BLOCK_SIZE = 32
-# The first block is smaller (and blocks double up to BLOCK_SIZE), so that data with few outliers, which need
-# only a handful of samples, do not pay for a full block.
+# The most samples drawn, solved and scored together. Blocks double from FIRST_BLOCK_SIZE (each is at most the
+# samples drawn so far), so that data with few outliers, which need only a handful of samples, do not pay for a
+# full block, while hopeless pairs that run to thousands of samples pay the per-call overhead (~150 µs of numpy
+# calls around the kernels) a few dozen times instead of hundreds: on 200 lego pairs, blocks of 256 rather than 32
+# cut verification from 60 to 39 ms a pair. The adaptive stop then overshoots by at most one block, never more
+# than the samples drawn before it.
+BLOCK_SIZE = 256
 FIRST_BLOCK_SIZE = 8
+# A block's residuals are (models × N) float64 with up to 10 models a sample (the 5-point solver): samples × N is
+# kept below this (≤ 40 MiB at 10 models a sample), so large data sets get smaller blocks.
+_BLOCK_RESIDUALS = 2 ** 19
 # Populations up to this size draw samples by ranking random keys (exactly without replacement, O(B·N log N));
 # larger ones draw with replacement and redraw the rows that repeat an index, which become rare as N grows.
 _SMALL_POPULATION = 64
@@ -31,6 +35,12 @@ def is_batch_estimator(estimator: Any) -> bool:
     extension)."""
     return callable(getattr(estimator, "estimate_batch", None)) and callable(
         getattr(estimator, "residuals_batch", None))
+
+
+def next_block_size(drawn: int, needed: int, num_data: int) -> int:
+    """Samples in the next block, after ``drawn`` of the ``needed`` ones, for data of ``num_data`` points."""
+    cap = max(FIRST_BLOCK_SIZE, min(BLOCK_SIZE, _BLOCK_RESIDUALS // max(num_data, 1)))
+    return max(1, min(cap, needed - drawn, max(FIRST_BLOCK_SIZE, drawn)))
 
 
 def draw_samples(rng: np.random.Generator, num_data: int, size: int, count: int) -> np.ndarray:

@@ -70,7 +70,8 @@ class BatchEstimator(Estimator, Protocol):
     degenerate one) and the row of ``samples`` each came from. ``residuals_batch(models (M, ...))`` returns the
     (M, N) squared errors of every datum under every model, as ``residuals`` gives them one model at a time. Each
     row ``models[m]`` must be a model that ``residuals``, ``estimate``'s LO fits and ``refine`` accept. ``ransac``
-    draws B = min(32, samples still needed) samples at a time, keeps the best model of the block, runs LO when
+    draws blocks of B samples (8, 8, 16, ... up to 256 and the samples still needed; fewer for large N, see
+    ``raybundle.robust._batch``), keeps the best model of the block, runs LO when
     it beats the best so far and recomputes the adaptive sample count after each block; non-minimal fits (LO and
     the final polish) still go through ``estimate``. ``ransac`` looks both methods up with ``getattr`` and uses
     the per-sample path when either is absent.
@@ -248,8 +249,7 @@ def ransac(estimator: Estimator, num_data: int, options: RansacOptions) -> Ransa
     batch = _batch.is_batch_estimator(estimator)
     while iterations < needed:
         if batch:
-            # Blocks grow 8, 8, 16, 32: clean data often needs fewer samples than one full block.
-            count = min(_batch.BLOCK_SIZE, needed - iterations, max(_batch.FIRST_BLOCK_SIZE, iterations))
+            count = _batch.next_block_size(iterations, needed, num_data)  # 8, 8, 16, 32, ... (see _batch)
             iterations += count
             improved = scorer.best_of_block(_batch.draw_samples(sample_rng, num_data, s, count), best)
         else:
