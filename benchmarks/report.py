@@ -7,7 +7,7 @@ Runs (each measurement beside the load average, since the machine is shared):
 - the committed templeSparseRing run (tests/data/report_templeSparseRing, 16 images with thumbnails).
 For each: ``raybundle report`` in a fresh process (what a user waits for), the HTML's size, and three times from
 navigation start in headless Chromium, the median of three loads: the first paint of the page's content, the
-first view (every figure drawn, a large cloud with its first points: the page's ``data-ready`` mark) and the
+first view (every figure drawn, the 3-D view with its first points: the page's ``data-ready`` mark) and the
 whole view (``data-complete``). Each load is of a copy of the file under a new name: a browser compiles a page's
 inline scripts faster on a second visit of the same address, and a user opens a new report. The peer is
 ``plotly.graph_objects.Figure.write_html`` (plotly.js inline) of the same points and frusta as one Scatter3d
@@ -131,7 +131,8 @@ def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
                 "var b = document.body; if (!b) return {};"
                 "var p = performance.getEntriesByName('first-contentful-paint');"
                 "return {ready: b.getAttribute('data-ready'), complete: b.getAttribute('data-complete'),"
-                " paint: p.length ? p[0].startTime : null, staged: !!document.getElementById('rb-figures')};")
+                " paint: p.length ? p[0].startTime : null, staged: !!document.getElementById('rb-figures'),"
+                " scene: (document.getElementById('fig-scene') || b).getAttribute('data-scene-first')};")
             if marks.get("complete") or (marks.get("ready") and not marks.get("staged")):
                 break
             time.sleep(0.05)
@@ -139,6 +140,7 @@ def open_seconds(driver, html: Path, repeats: int) -> list[dict]:
         complete = marks.get("complete") or ready
         out.append({"seconds": float(ready) / 1000 if ready else None,
                     "complete": float(complete) / 1000 if complete else None,
+                    "scene": float(marks["scene"]) / 1000 if marks.get("scene") else None,
                     "paint": marks["paint"] / 1000 if marks.get("paint") else None, "load": os.getloadavg()[0]})
         fresh.unlink(missing_ok=True)
     return out
@@ -201,16 +203,19 @@ def render(report: dict) -> str:
              "raybundle: `raybundle report RUN -o report.html` in a fresh process (wall time, start-up included). "
              "Peer: plotly's `Figure.write_html` of the same points and frusta (in-process, so without the "
              "start-up). Open: headless Chromium (SwiftShader WebGL, no GPU), a first visit of each file, from "
-             "navigation start to the first paint of the content, to the first view (every figure drawn; a "
-             "cloud above 10k points with 10k of them) and to the whole view (every point), median of the "
-             "loads; each with the 1-minute load average (2 cores: above 2, every timing is stretched).", "",
-             "| case | raybundle: generate (s) | size (MB) | content shown (s) | first view (s) | whole view (s) | "
-             "load | plotly write_html: generate (s) | size (MB) | content shown (s) | drawn (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "navigation start to the first paint of the content, to the 3-D view's first frame (its own WebGL, "
+             "drawn before plotly.js is parsed; a cloud above 10k points with 10k of them), to the first view "
+             "(every figure drawn: the 2-D plotly figures too) and to the whole view (every point), median of "
+             "the loads; each with the 1-minute load average (2 cores: above 2, every timing is stretched).", "",
+             "| case | raybundle: generate (s) | size (MB) | content shown (s) | 3-D view drawn (s) | "
+             "first view (s) | whole view (s) | load | plotly write_html: generate (s) | size (MB) | "
+             "content shown (s) | drawn (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         load = max([r["load_generate"], *[s["load"] for s in r["open"]]])
         lines.append(f"| {r['case']} | {_common.fmt(r['generate_seconds'], '.2f')} | {r['size_mb']:.1f} | "
                      f"{_common.fmt(_median(r['open'], 'paint'), '.2f')} | "
+                     f"{_common.fmt(_median(r['open'], 'scene'), '.2f')} | "
                      f"{_common.fmt(_median(r['open']), '.2f')} | "
                      f"{_common.fmt(_median(r['open'], 'complete'), '.2f')} | {load:.1f} | "
                      f"{_common.fmt(r['peer_generate_seconds'], '.2f')} | {r['peer_size_mb']:.1f} | "
@@ -224,10 +229,12 @@ def render(report: dict) -> str:
         med, whole = _median(big["open"]), _median(big["open"], "complete")
         paint = _median(big["open"], "paint")
         loads = ", ".join(f"{s['load']:.1f}" for s in big["open"])
-        targets.add(f"opens in the browser in ≤ {MAX_OPEN_S:g} s (200k points): the 3-D view drawn",
+        scene = _median(big["open"], "scene")
+        targets.add(f"opens in the browser in ≤ {MAX_OPEN_S:g} s (200k points): every figure drawn",
                     None if med is None else med <= MAX_OPEN_S,
-                    f"first view {_common.fmt(med, '.2f')} s, every point {_common.fmt(whole, '.2f')} s, the "
-                    f"content {_common.fmt(paint, '.2f')} s, at load {loads} (plotly write_html: "
+                    f"first view {_common.fmt(med, '.2f')} s (the 3-D view at {_common.fmt(scene, '.2f')} s), every "
+                    f"point {_common.fmt(whole, '.2f')} s, the content {_common.fmt(paint, '.2f')} s, at load "
+                    f"{loads} (plotly write_html: "
                     f"{_common.fmt(_median(big['peer_open']), '.2f')} s)")
     lines += ["", *_common.targets_table(targets, 300), ""]
     growth = [r for r in rows if r["case"].startswith("synthetic")]
@@ -237,24 +244,23 @@ def render(report: dict) -> str:
         per_point = (b["size_mb"] - a["size_mb"]) / max(int(b["case"].split(", ")[1].split()[0].replace(",", ""))
                                                           - int(a["case"].split(", ")[1].split()[0].replace(",", "")),
                                                           1)
-        notes.append(f"Size grows linearly with the points drawn: {1e6 * per_point:.1f} bytes a point (typed "
-                     "float32 positions and RGB bytes, base64) on top of plotly.js (4.8 MB); plotly's own "
+        notes.append(f"Size grows linearly with the points drawn: {1e6 * per_point:.1f} bytes a point (float32 "
+                     "positions and RGB bytes, base64) on top of plotly.js (4.8 MB); plotly's own "
                      "write_html writes the colours as strings and the positions as float64.")
         notes.append("Generation grows linearly too (reading the model and the per-image statistics dominate); "
                      "opening grows with the WebGL upload of the points, in software here.")
     notes.append("Cost per point drawn: three float32 coordinates and three colour bytes, base64-encoded: 20 bytes, "
                  "so 200k points add 4.0 MB to the 4.8 MB of plotly.js and the page's few hundred kB (thumbnails "
-                 "are ~5 kB an image). An earlier, interrupted full run measured 5.9 MB at 50k points (load 31).")
-    notes.append("Where the time goes (Chrome's profiler, 200k points, before the changes of this benchmark's "
-                 "commit): plotly.js draws each 3-D marker as the triangles of its glyph, 19 for a circle, so 200k "
-                 "points were 11.4 million vertices per frame in software WebGL; two frames, 13 s. The points are "
-                 "now diamonds (5 triangles, the same at 1.5 px), the page draws a 10k-point sample first and the "
-                 "rest once it is up, the camera names and colour bar come with the rest, and plotly.js sits "
-                 "after the content, so tables and thumbnails show while it compiles.")
-    notes.append("The floor under the first view: a first visit compiles plotly.js's 4.8 MB (about 2 s here; a "
-                 "second visit of the same address about 0.3 s), and plotly's 3-D scene takes 1.3-3 s to set up "
-                 "its WebGL programs in SwiftShader before any point is drawn. A browser with a GPU was not "
-                 "measured.")
+                 "are ~5 kB an image).")
+    notes.append("Why the 3-D view is not plotly's: Chrome's profiler showed plotly.js drawing each 3-D marker as "
+                 "the triangles of its glyph (19 for a circle: 11.4 million vertices a frame at 200k points in "
+                 "software WebGL), and its scene taking 1.3-3 s to set up its WebGL programs before any point; with "
+                 "the 4.8 MB of plotly.js to compile first, the first view took 6.3 s at 200k points. The page's own "
+                 "renderer (raybundle/report/scene3d.js, WebGL 1) draws a point as one vertex and runs before "
+                 "plotly.js is parsed, so the 3-D view no longer waits for that library at all.")
+    notes.append("The floor under the first view is now plotly.js itself, which the 2-D figures need: a first visit "
+                 "compiles its 4.8 MB (about 2 s here; a second visit of the same address about 0.3 s). A browser "
+                 "with a GPU was not measured.")
     notes.append("The 3-D view is capped at 200k points (a seeded uniform sample, stated on the page), so the file "
                  "stays under the limit whatever the model's size.")
     lines += _common.notes_list(notes, 400)

@@ -120,8 +120,9 @@ def test_report_opens_without_errors_and_its_3d_view_turns(browser, which, reque
     present = {s.get_attribute("id") for s in browser.find_elements(By.CSS_SELECTOR, 'section[data-status="present"]')}
     assert {"summary", "scene", "match-graph", "histograms", "per-image-error", "convergence", "images",
             "failures"} <= present
-    # Every drawn figure is a plotly plot with its SVG or WebGL layers.
-    assert len(browser.find_elements(By.CSS_SELECTOR, ".js-plotly-plot")) == 6
+    # The 2-D figures are plotly plots; the 3-D view is the page's own WebGL canvas.
+    assert len(browser.find_elements(By.CSS_SELECTOR, ".js-plotly-plot")) == 5
+    assert browser.find_elements(By.CSS_SELECTOR, "#fig-scene canvas")
     scene = browser.find_element(By.ID, "fig-scene")
     browser.execute_script("arguments[0].scrollIntoView({block: 'center'})", scene)
     time.sleep(0.5)
@@ -135,9 +136,10 @@ def test_report_opens_without_errors_and_its_3d_view_turns(browser, which, reque
     assert np.mean(np.abs(after - before)) > 0.5, "dragging did not turn the 3-D view"
 
 
-def test_a_large_cloud_is_drawn_first_in_part_then_whole(browser, tmp_path):
-    """With fewer points drawn first than the model holds, the page first draws that many (a uniform sample),
-    then every point, and the camera names and colour bar arrive with them."""
+def test_a_large_cloud_is_drawn_first_in_part_then_whole_and_cameras_are_named(browser, tmp_path):
+    """With fewer points drawn first than the model holds, the 3-D view's first frame draws that many (a uniform
+    sample), the next every point; pointing at a camera centre shows its name, and unticking a layer hides it."""
+    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     from raybundle.io.colmap import read_model
@@ -149,21 +151,28 @@ def test_a_large_cloud_is_drawn_first_in_part_then_whole(browser, tmp_path):
     shutil.copytree(TEMPLE_RUN, out)
     model = read_model(out / "sparse" / "0")
     path = Path(write_report(out, options=ReportOptions(first_points=500)).path)
-    # Count the points in each drawing of the scene: the first (data-ready) and the last.
-    browser.get_log("browser")
-    browser.get(path.as_uri())
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while not browser.execute_script("return document.body && document.body.getAttribute('data-complete')"):
-        assert time.monotonic() < deadline, "the full cloud was not drawn"
-        time.sleep(0.1)
+    _open(browser, path)
     assert not [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
-    data = browser.execute_script(
-        "var d = document.getElementById('fig-scene').data;"
-        "return d.map(function (t) { return {name: t.name, n: t.x.length, text: t.text ? t.text.length : 0,"
-        " scale: !!(t.marker && t.marker.showscale), colors: t.marker && Array.isArray(t.marker.color) ?"
-        " t.marker.color.length : 0}; });")
-    points = next(t for t in data if t["name"].startswith("sparse points"))
-    assert points["n"] == model.num_points and points["colors"] == model.num_points
-    centres = next(t for t in data if t["name"] == "camera centres")
-    assert centres["text"] == len(model.images) and centres["scale"]
-    assert browser.find_elements(By.CSS_SELECTOR, "#fig-scene .colorbar")
+    state = browser.execute_script("var s = document.getElementById('fig-scene').rbScene;"
+                                   "return {first: s.firstFrame, drawn: s.drawn, names: s.names};")
+    assert state["first"]["sparse"] == 500 and state["drawn"]["sparse"] == model.num_points
+    assert state["drawn"]["cameras"] == len(model.images) == len(state["names"])
+    assert browser.find_elements(By.CSS_SELECTOR, "#fig-scene .rb-colorbar")
+    scene = browser.find_element(By.ID, "fig-scene")
+    browser.execute_script("arguments[0].scrollIntoView({block: 'center'})", scene)
+    time.sleep(0.3)
+    # Hover the first camera in view: its name shows.
+    canvas = browser.find_element(By.CSS_SELECTOR, "#fig-scene canvas")
+    width, height = canvas.size["width"], canvas.size["height"]
+    spots = browser.execute_script("var s = document.getElementById('fig-scene').rbScene, out = [];"
+                                   "for (var k = 0; k < s.names.length; k++) out.push(s.onScreen(k)); return out;")
+    k, (x, y) = next((k, p) for k, p in enumerate(spots) if p and 5 < p[0] < width - 5 and 5 < p[1] < height - 5)
+    ActionChains(browser).move_to_element_with_offset(canvas, int(x - width / 2), int(y - height / 2)).perform()
+    time.sleep(0.3)
+    tip = browser.find_element(By.CSS_SELECTOR, "#fig-scene .rb-tip")
+    assert tip.is_displayed() and tip.text == state["names"][k]
+    # Untick the sparse points: the view changes and the next frame draws no points layer.
+    before = _pixels(scene)
+    browser.find_elements(By.CSS_SELECTOR, "#fig-scene .rb-legend input")[0].click()
+    time.sleep(0.5)
+    assert np.mean(np.abs(_pixels(scene) - before)) > 0.2

@@ -20,6 +20,16 @@ def _figures(text: str) -> dict:
     return json.loads(block.replace("<\\/", "</"))  # json.loads refuses NaN/Infinity: the JSON is strict
 
 
+def scene_of(text: str) -> dict:
+    """The 3-D view's payload in a report's text (``raybundle.report.scene3d.scene_payload``)."""
+    block = re.search(r'<script type="application/json" id="rb-scene">(.*?)</script>', text, re.S).group(1)
+    return json.loads(block.replace("<\\/", "</"))
+
+
+def blob(b64: str, dtype) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(b64), dtype=dtype)
+
+
 def _decode(typed: dict) -> np.ndarray:
     dtype = {"f4": np.float32, "f8": np.float64, "i4": np.int32}[typed["dtype"]]
     arr = np.frombuffer(base64.b64decode(typed["bdata"]), dtype=dtype)
@@ -72,39 +82,13 @@ def test_points_are_subsampled_and_a_bare_model_is_a_run(temple_run, tmp_path):
     small = write_report(tmp_path / "bare", tmp_path / "s.html", ReportOptions(max_points=1000))
     assert (full.points_total, full.points_shown) == (2914, 2914)
     assert (small.points_total, small.points_shown) == (2914, 1000) and small.size_bytes < full.size_bytes
-    scene = _figures((tmp_path / "s.html").read_text())["fig-scene"]["data"]
-    points = next(t for t in scene if t["name"].startswith("sparse points"))
-    assert len(_decode(points["x"])) == 1000 and len(base64.b64decode(points["marker"]["color"]["rgb"])) == 3000
+    points = next(c for c in scene_of((tmp_path / "s.html").read_text())["clouds"] if c["id"] == "sparse")
+    assert points["count"] == 1000 and len(blob(points["positions"], "<f4")) == 3000
+    assert len(blob(points["colors"], np.uint8)) == 3000
     status = _status((tmp_path / "r.html").read_text())
     # Without report.json, what needs it is marked missing and the rest is drawn.
     assert status["scene"] == status["histograms"] == status["per-image-error"] == status["images"] == "present"
     assert status["match-graph"] == status["failures"] == status["convergence"] == "missing"
-
-
-def test_a_large_cloud_is_shuffled_so_that_its_first_points_are_a_sample(temple_run, tmp_path):
-    from raybundle.io.colmap import read_model
-
-    model = read_model(temple_run / "sparse" / "0")
-    xyz = np.array([p.xyz for p in model.points.values()], dtype=np.float32)
-    rgb = np.array([p.color for p in model.points.values()], dtype=np.uint8)
-    whole = _figures(build_report(load_run(temple_run))[0])["fig-scene"]["data"]
-    parts = _figures(build_report(load_run(temple_run), ReportOptions(first_points=500))[0])["fig-scene"]["data"]
-    assert not any("rbFirst" in t or "rbLater" in t for t in whole)  # small enough: drawn at once
-    points = next(t for t in parts if t["name"].startswith("sparse points"))
-    assert points["rbFirst"] == 500 and points["marker"]["symbol"] == "circle"  # 2914 points, drawn at 2.6 px
-    shown = np.stack([_decode(points[a]) for a in "xyz"], axis=1)
-    colours = np.frombuffer(base64.b64decode(points["marker"]["color"]["rgb"]), np.uint8).reshape(-1, 3)
-    # The same points with their own colours, in another order.
-    assert not np.array_equal(shown, xyz)
-    order = np.lexsort(xyz.T[::-1])
-    shown_order = np.lexsort(shown.T[::-1])
-    np.testing.assert_array_equal(shown[shown_order], xyz[order])
-    np.testing.assert_array_equal(colours[shown_order], rgb[order])
-    # The first 500 spread over the cloud like the whole: their centroid within a few percent of its extent.
-    extent = np.ptp(xyz, axis=0).max()
-    assert np.abs(shown[:500].mean(axis=0) - xyz.mean(axis=0)).max() < 0.05 * extent
-    centres = next(t for t in parts if t["name"] == "camera centres")
-    assert centres["hoverinfo"] == "skip" and len(centres["rbLater"]["text"]) == len(model.images)
 
 
 def test_calibration_section_and_its_distortion_field_match_opencv(tmp_path):
@@ -141,10 +125,14 @@ def test_dense_cloud_mesh_and_nerf_sections(temple_run):
     (temple_run / "nerf" / "report.json").write_text(json.dumps({"history": history, "test_psnr": 14.2}))
     text, summary = build_report(load_run(temple_run))
     assert all(v == "present" for k, v in summary.sections.items() if k != "calibration")
-    traces = {t["type"] + ":" + t.get("name", "") for t in _figures(text)["fig-scene"]["data"]}
-    assert "mesh3d:mesh" in traces and any(t.startswith("scatter3d:dense cloud (3,000") for t in traces)
-    mesh = next(t for t in _figures(text)["fig-scene"]["data"] if t["type"] == "mesh3d")
-    assert len(_decode(mesh["i"])) == len(sphere.triangles)
+    scene = scene_of(text)
+    dense = next(c for c in scene["clouds"] if c["id"] == "dense")
+    assert dense["count"] == 3000 and dense["label"].startswith("dense cloud (3,000")
+    faces = blob(scene["mesh"]["faces"], "<u4").reshape(-1, 3)
+    vertices = blob(scene["mesh"]["positions"], "<f4").reshape(-1, 3) + scene["origin"]
+    assert scene["mesh"]["count"] == len(faces) == len(sphere.triangles)
+    np.testing.assert_array_equal(faces, np.asarray(sphere.triangles))
+    np.testing.assert_allclose(vertices, np.asarray(sphere.vertices), atol=1e-5)
     assert _figures(text)["fig-nerf-psnr"]["data"][0]["y"] == [10, 11, 12, 13, 14]
 
 
@@ -157,13 +145,3 @@ def test_dense_cloud_mesh_and_nerf_sections(temple_run):
 ])
 def test_psnr_curves_of_any_shape(report, expected):
     assert psnr_curve(report) == (None if expected is None else expected)
-
-
-def test_large_clouds_are_drawn_as_diamonds():
-    from raybundle.report.plots import scene_figure
-
-    rng = np.random.default_rng(0)
-    for n, symbol in ((19_999, "circle"), (20_000, "diamond")):
-        fig = scene_figure(rng.random((n, 3)), rng.integers(0, 255, (n, 3)).astype(np.uint8), [], [], [])
-        assert fig["data"][0]["marker"]["symbol"] == symbol
-        assert fig["data"][0]["rbFirst"] == 10_000

@@ -1,4 +1,5 @@
-"""One self-contained HTML report of a run folder: plotly.js embedded, thumbnails as JPEG data URIs, no network.
+"""One self-contained HTML report of a run folder: plotly.js and the 3-D view's WebGL renderer embedded, thumbnails
+as JPEG data URIs, no network.
 
 Sections (``SECTIONS``, in page order) are each present or marked missing with what was looked for; nothing that
 a stage did not write stops the report.
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raybundle.report import plots
+from raybundle.report import plots, scene3d
 from raybundle.report.run import RunOutputs, load_run
 
 # (id, heading) of every section, in page order. The ids are the page's anchors (and what the browser tests look
@@ -44,8 +45,8 @@ class ReportOptions:
     max_points: sparse points drawn (a seeded uniform sample above it; 200k). max_dense_points: dense-cloud points
     drawn (150k). max_mesh_faces: mesh triangles drawn (a sample of faces above it; 300k). thumbnail_px: the long
     side of the per-image thumbnails (160); thumbnail_quality: their JPEG quality (70). seed: of the samples.
-    first_points: points of the sparse and dense clouds together that the page draws first (10k, a uniform
-    sample); the rest follow once the page is up.
+    first_points: points of the sparse and dense clouds together that the 3-D view's first frame draws (10k, a
+    uniform sample); its next frame draws them all.
     """
 
     max_points: int = 200_000
@@ -168,6 +169,7 @@ class _Page:
         self.body: dict[str, str] = {}
         self.status: dict[str, str] = {}
         self.figures: dict[str, dict] = {}
+        self.scene: dict | None = None  # the 3-D view's payload (``scene3d.scene_payload``)
         self.points_shown = 0
         self.points_total = 0
 
@@ -272,9 +274,11 @@ def _scene(page: _Page) -> None:
     for key, what in (("dense", "dense cloud"), ("mesh", "mesh")):
         if key in run.missing:
             notes.append(f"no {what} ({_e(run.missing[key])})")
-    fig = plots.scene_figure(points, colors, cameras, poses, names, dense, mesh, first=options.first_points)
-    hint = "Drag to orbit, scroll to zoom, right-drag to pan; click a legend entry to hide it."
-    page.present("scene", page.figure("fig-scene", fig, "plot scene")
+    page.scene = scene3d.scene_payload(points, colors, cameras, poses, names, dense, mesh,
+                                       first=options.first_points)
+    hint = ("Drag to orbit, scroll to zoom, right-drag (or shift-drag) to pan, double-click to reset; point at a "
+            "camera for its name; untick a layer to hide it.")
+    page.present("scene", '<div class="plot scene" id="fig-scene"></div>'
                  + f'<p class="note">{_e(hint)}' + (f" Note: {_e('; '.join(notes))}." if notes else "") + "</p>")
 
 
@@ -497,89 +501,38 @@ table.images td{border-bottom:1px solid var(--line);padding:4px 8px;vertical-ali
 .scroll{max-height:640px;overflow:auto}.thumb{display:block;max-height:90px;border-radius:3px}
 .ok{color:var(--ok)}.bad{color:var(--bad)}.why{color:var(--muted);font-size:12px;max-width:420px}
 .missing{color:var(--muted);font-style:italic}.note{color:var(--muted);font-size:12px;margin:6px 0 0}
-.plot{width:100%;min-height:340px}.scene{height:620px;border-radius:6px;overflow:hidden}
+.plot{width:100%;min-height:340px}.scene{height:620px;border-radius:6px;overflow:hidden;position:relative;
+background:#14181f}.scene canvas{display:block;touch-action:none;cursor:grab}
+.rb-legend{position:absolute;top:8px;left:8px;background:rgba(0,0,0,.45);color:#dde;font-size:12px;padding:6px 9px;
+border-radius:4px;display:flex;flex-direction:column;gap:2px}.rb-legend label{cursor:pointer;user-select:none}
+.rb-colorbar{position:absolute;bottom:10px;right:12px;color:#ccd;font-size:11px;display:grid;
+grid-template-columns:auto auto;gap:0 8px;background:rgba(0,0,0,.45);padding:5px 8px;border-radius:4px}
+.rb-colorbar span:first-child{grid-column:1/3}.rb-colorbar i{grid-column:1/3;height:10px;width:160px;border-radius:2px}
+.rb-colorbar span:last-child{text-align:right}.rb-tip{position:absolute;display:none;pointer-events:none;
+background:rgba(255,255,255,.92);color:#1d2430;font-size:12px;padding:2px 6px;border-radius:3px;white-space:nowrap}
+.rb-nogl{color:#ccd;padding:20px}
 .row{display:flex;flex-wrap:wrap;gap:12px}.half{flex:1 1 440px;min-width:0}
 .gallery{display:flex;flex-wrap:wrap;gap:10px}.gallery figure{margin:0}.gallery img{max-height:220px;border-radius:3px}
 .gallery figcaption{font-size:12px;color:var(--muted)}footer{color:var(--muted);font-size:12px;text-align:center;
 padding:10px}
 """
 
-# Decodes the colour blocks, draws every figure and marks the page ready (data-ready on <body>, for tests and for
-# the timing of the benchmark). A trace with ``rbFirst`` (the large point clouds) is drawn first with that many of
-# its points, which are in a seeded random order, so that any prefix is a uniform sample; the whole cloud follows
-# once the page is up, and data-complete marks that. Software WebGL (no GPU) needs seconds for 200k points, and
-# the page should not stay blank for them.
+# Draws every plotly figure and marks the page ready (data-ready on <body>, for tests and for the timing of the
+# benchmark) once they and the 3-D view's first frame are drawn, and data-complete once the 3-D view has drawn every
+# point (its second frame). The 3-D view is not plotly's: ``scene3d.js``, which runs before plotly.js is parsed.
 _LOADER = """
 (function () {
-  function bytes(b64) {
-    var bin = atob(b64), n = bin.length, out = new Uint8Array(n);
-    for (var k = 0; k < n; k++) out[k] = bin.charCodeAt(k);
-    return out;
-  }
-  function rgb(b64) {
-    var b = bytes(b64), n = b.length / 3, out = new Array(n);
-    for (var k = 0; k < n; k++) out[k] = 'rgb(' + b[3 * k] + ',' + b[3 * k + 1] + ',' + b[3 * k + 2] + ')';
-    return out;
-  }
-  function floats(v) {
-    return (v && v.dtype === 'f4' && typeof v.bdata === 'string') ? new Float32Array(bytes(v.bdata).buffer) : v;
-  }
-  function walk(node) {
-    if (Array.isArray(node)) { for (var i = 0; i < node.length; i++) node[i] = walk(node[i]); return node; }
-    if (node && typeof node === 'object') {
-      var keys = Object.keys(node);
-      if (keys.length === 1 && keys[0] === 'rgb' && typeof node.rgb === 'string') return rgb(node.rgb);
-      for (var j = 0; j < keys.length; j++) node[keys[j]] = walk(node[keys[j]]);
-    }
-    return node;
-  }
   function mark(name) { document.body.setAttribute(name, String(performance.now())); }
-  // What a trace shows only once the page is up: the rest of a cloud (rbFirst: the points drawn at first) and
-  // the attributes in rbLater; a list of [trace index, restyle update] for each figure.
-  function head(fig) {
-    var jobs = [];
-    fig.data.forEach(function (tr, i) {
-      var later = tr.rbLater || {}, k = tr.rbFirst;
-      delete tr.rbLater;
-      delete tr.rbFirst;
-      if (k) {
-        var x = floats(tr.x), y = floats(tr.y), z = floats(tr.z), c = tr.marker && tr.marker.color;
-        later.x = x; later.y = y; later.z = z;
-        tr.x = x.subarray(0, k); tr.y = y.subarray(0, k); tr.z = z.subarray(0, k);
-        if (Array.isArray(c)) { later['marker.color'] = c; tr.marker.color = c.slice(0, k); }
-      }
-      if (Object.keys(later).length) jobs.push([i, later]);
-    });
-    return jobs;
-  }
-  // One restyle for all of a figure's traces, so that the scene is rebuilt once: each attribute gets one value
-  // per trace, undefined (left as it is) where that trace does not change it.
-  function restyle(el, jobs) {
-    var update = {}, index = jobs.map(function (job) { return job[0]; });
-    jobs.forEach(function (job, n) {
-      Object.keys(job[1]).forEach(function (key) {
-        if (!update[key]) update[key] = jobs.map(function () { return undefined; });
-        update[key][n] = job[1][key];
-      });
-    });
-    return Plotly.restyle(el, update, index);
-  }
   var figures = JSON.parse(document.getElementById('rb-figures').textContent);
   var config = {responsive: true, displaylogo: false};
-  var later = [];
   var pending = Object.keys(figures).map(function (id) {
-    var fig = walk(figures[id]), jobs = head(fig), el = document.getElementById(id);
-    if (jobs.length) later.push([el, jobs]);
-    return Plotly.newPlot(el, fig.data, fig.layout, config);
+    var fig = figures[id];
+    return Plotly.newPlot(document.getElementById(id), fig.data, fig.layout, config);
   });
-  Promise.all(pending).then(function () {
+  Promise.all(pending.concat([window.rbScene || Promise.resolve()])).then(function () {
     mark('data-ready');
-    // A moment for the browser to paint the first view before the full clouds keep it busy.
-    setTimeout(function () {
-      Promise.all(later.map(function (job) { return restyle(job[0], job[1]); }))
-        .then(function () { mark('data-complete'); });
-    }, 30);
-  });
+    return window.rbSceneComplete || Promise.resolve();
+  }).then(function () { mark('data-complete'); });
 })();
 """
 
@@ -593,6 +546,11 @@ def _render(page: _Page, title: str, subtitle: str) -> str:
     sections = "".join(f'<section id="{sid}" class="section" data-status="{state[sid]}">'
                        f"<h2>{_e(head)}</h2>{page.body[sid]}</section>" for sid, head in SECTIONS)
     figures = json.dumps(_finite(page.figures), allow_nan=False, separators=(",", ":")).replace("</", "<\\/")
+    scene = ""
+    if page.scene is not None:
+        payload = json.dumps(_finite(page.scene), allow_nan=False, separators=(",", ":")).replace("</", "<\\/")
+        scene = (f'<script type="application/json" id="rb-scene">{payload}</script>'
+                 f"<script>{scene3d.RENDERER_JS}</script>")
     from raybundle._version import __version__
 
     return (
@@ -603,9 +561,11 @@ def _render(page: _Page, title: str, subtitle: str) -> str:
         f"<header><h1>{_e(title)}</h1><div class=\"sub\">{_e(subtitle)}</div></header><nav>{nav}</nav>"
         f"<main>{sections}</main><footer>raybundle {_e(__version__)} · one self-contained file, no network "
         "needed</footer>"
-        # plotly.js after the content: the browser shows the tables and thumbnails while it compiles the 4.8 MB
-        # script (about two seconds on a first visit on a slow machine), then the figures fill in.
-        f"<script>{get_plotlyjs()}</script>"
+        # The 3-D view first, then plotly.js: the browser shows the tables, thumbnails and the 3-D view while it
+        # compiles the 4.8 MB script (about two seconds on a first visit on a slow machine), then the 2-D figures
+        # fill in.
+        + scene
+        + f"<script>{get_plotlyjs()}</script>"
         f"<script type=\"application/json\" id=\"rb-figures\">{figures}</script><script>{_LOADER}</script>"
         "</body></html>\n")
 

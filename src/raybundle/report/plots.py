@@ -2,8 +2,8 @@
 
 They are plain dicts, not ``plotly.graph_objects``: building them needs no plotly import, and the page hands them
 to plotly.js as they are. Large arrays travel as plotly.js typed arrays (``{"dtype": "f4", "bdata": base64}``),
-which keeps 200k points at 12 bytes each instead of ~60 in decimal text; per-point colours travel as one base64
-block of RGB bytes (``{"rgb": base64}``), which the page's loader turns into plotly's colour strings.
+which keeps a large heat map compact. The 3-D view is not a plotly figure: ``raybundle.report.scene3d`` builds it
+from the frusta and the up direction defined here.
 """
 
 from __future__ import annotations
@@ -36,11 +36,6 @@ def typed(values, dtype: str = "f4") -> dict:
     if arr.ndim > 1:
         out["shape"] = ",".join(str(n) for n in arr.shape)
     return out
-
-
-def rgb_block(colors: np.ndarray) -> dict:
-    """Colours (N, 3) uint8 as one base64 block, decoded by the page into N ``rgb(r,g,b)`` strings."""
-    return {"rgb": base64.b64encode(np.ascontiguousarray(colors, dtype=np.uint8).tobytes()).decode("ascii")}
 
 
 def subsample(count: int, limit: int, seed: int = 0) -> np.ndarray:
@@ -92,118 +87,6 @@ def frusta_segments(cameras: list[Camera], poses: list[Rigid3], size: float) -> 
     if not rows:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     return np.array(rows), np.array(owner)
-
-
-def _xyz(points: np.ndarray) -> dict:
-    return {"x": typed(points[:, 0]), "y": typed(points[:, 1]), "z": typed(points[:, 2])}
-
-
-def marker_symbol(count: int) -> str:
-    """The marker of a cloud of ``count`` points: circles while they are few and drawn large (below 20k, 2.6 px,
-    where a diamond shows its corners), diamonds above, where a quarter of the triangles matters and 2 px hides
-    the shape."""
-    return "circle" if count < 20_000 else "diamond"
-
-
-def _progressive(trace: dict, arrays: list[np.ndarray | None], first: int) -> list[np.ndarray | None]:
-    """Shuffle a cloud's arrays (each (N, ...)) with one seeded permutation, so that any prefix is a uniform
-    sample, and mark the trace to be drawn first with ``first`` points (the page's loader reads ``rbFirst``)."""
-    n = len(arrays[0])
-    if n <= first:
-        return arrays
-    order = np.random.default_rng(0).permutation(n)
-    trace["rbFirst"] = int(first)
-    return [None if a is None else a[order] for a in arrays]
-
-
-def scene_figure(points: np.ndarray, colors: np.ndarray | None, cameras: list[Camera], poses: list[Rigid3],
-                 names: list[str], dense: tuple[np.ndarray, np.ndarray | None] | None = None,
-                 mesh=None, first: int = 10_000) -> dict:
-    """The 3-D view: camera frusta coloured by registration order (cameras, poses and names in that order), the
-    sparse points (N, 3) in their colours (N, 3) uint8, and the dense cloud and mesh when given (already
-    subsampled by the caller).
-
-    ``first``: points of the two clouds together drawn before the rest, shared in proportion to their sizes.
-    Large clouds are drawn as diamonds: plotly.js draws each 3-D marker as the triangles of its glyph, and the
-    diamond's 5 are a quarter of the circle's 19, which at 1.2-2 px looks the same (``marker_symbol``).
-    """
-    data = []
-    clouds = len(points) + (len(dense[0]) if dense is not None else 0)
-    share = (lambda n: max(1, first * n // clouds)) if clouds else (lambda n: n)
-    centers = np.array([p.inverse().translation for p in poses]) if poses else np.zeros((0, 3))
-    if mesh is not None:
-        trace = {"type": "mesh3d", "name": "mesh", **_xyz(mesh.vertices), "i": typed(mesh.faces[:, 0], "i4"),
-                 "j": typed(mesh.faces[:, 1], "i4"), "k": typed(mesh.faces[:, 2], "i4"), "hoverinfo": "skip",
-                 "flatshading": False, "lighting": {"ambient": 0.5, "diffuse": 0.7, "specular": 0.1},
-                 "showlegend": True}
-        if mesh.colors is not None:
-            trace["vertexcolor"] = rgb_block(mesh.colors)
-        else:
-            trace["color"] = "#b8c2cc"
-        data.append(trace)
-    if dense is not None and len(dense[0]):
-        trace = {"type": "scatter3d", "mode": "markers", "name": f"dense cloud ({len(dense[0]):,} shown)",
-                 "hoverinfo": "skip"}
-        dpts, dcol = _progressive(trace, list(dense), share(len(dense[0])))
-        trace.update(_xyz(dpts))
-        trace["marker"] = {"size": 1.2, "symbol": marker_symbol(len(dense[0])),
-                           "color": rgb_block(dcol) if dcol is not None else "#9fb3c8"}
-        data.append(trace)
-    if len(points):
-        # Larger dots for sparser clouds, so that a few thousand points still read as a shape.
-        trace = {"type": "scatter3d", "mode": "markers", "name": f"sparse points ({len(points):,} shown)",
-                 "hoverinfo": "skip"}
-        shown, shown_colors = _progressive(trace, [points, colors], share(len(points)))
-        trace.update(_xyz(shown))
-        trace["marker"] = {"size": 2.6 if len(points) < 20_000 else 2.0 if len(points) < 100_000 else 1.5,
-                           "symbol": marker_symbol(len(points)),
-                           "color": rgb_block(shown_colors) if shown_colors is not None else "#d0d0d0"}
-        data.append(trace)
-    if poses:
-        size = frustum_size(points if len(points) else centers, centers)
-        segments, owner = frusta_segments(cameras, poses, size)
-        n = max(len(poses) - 1, 1)
-        colorbar = {"title": {"text": "registration<br>order", "font": {"color": "#ccd"}}, "thickness": 12,
-                    "len": 0.5, "tickfont": {"color": "#ccd"}}
-        line_color = np.where(np.isnan(segments[:, 0]), 0, owner).astype(np.float64)
-        data.append({"type": "scatter3d", "mode": "lines", "name": "cameras (colour: registration order)",
-                     **_xyz(segments), "connectgaps": False, "hoverinfo": "skip",
-                     "line": {"width": 3, "color": typed(line_color), "colorscale": PLASMA, "cmin": 0,
-                              "cmax": n}})
-        centres = {"type": "scatter3d", "mode": "markers", "name": "camera centres", **_xyz(centers),
-                   "showlegend": False,
-                   "marker": {"size": 3, "color": list(range(len(poses))), "colorscale": PLASMA, "cmin": 0,
-                              "cmax": n}}
-        extras = {"text": [f"#{k + 1} {name}" for k, name in enumerate(names)], "hoverinfo": "text",
-                  "marker.colorbar": colorbar, "marker.showscale": True}
-        if any("rbFirst" in trace for trace in data):
-            # The hover names and the colour bar cost a software-WebGL page most of a second: a large scene
-            # gets them with the rest of its points (the loader's rbLater), once the page is up.
-            centres["hoverinfo"] = "skip"
-            centres["rbLater"] = extras
-        else:
-            centres.update({k: v for k, v in extras.items() if not k.startswith("marker.")})
-            centres["marker"].update({"colorbar": colorbar, "showscale": True})
-        data.append(centres)
-    axis = {"visible": False, "showbackground": False}
-    everything = np.vstack([a for a in (points, centers) if len(a)]) if len(points) or len(centers) else None
-    camera = {"up": dict(zip("xyz", scene_up(poses).tolist(), strict=True))}
-    if everything is not None and len(centers):
-        # Look from behind the mean camera, raised a little: the scene as the photographs saw it.
-        mid = np.median(everything, axis=0)
-        out = centers.mean(axis=0) - mid
-        if np.linalg.norm(out) < 1e-9:  # a ring around the scene: look from its first camera
-            out = centers[0] - mid
-        out = out / max(np.linalg.norm(out), 1e-12)
-        up = scene_up(poses)
-        eye = 1.4 * out + 0.7 * up  # in plotly's units of the data box: the whole ring of cameras in view
-        camera["eye"] = dict(zip("xyz", eye.tolist(), strict=True))
-    layout = {"paper_bgcolor": SCENE_BACKGROUND, "margin": {"l": 0, "r": 0, "t": 0, "b": 0}, "height": 620,
-              "scene": {"xaxis": axis, "yaxis": axis, "zaxis": axis, "aspectmode": "data",
-                        "bgcolor": SCENE_BACKGROUND, "camera": camera, "dragmode": "orbit"},
-              "legend": {"x": 0.01, "y": 0.99, "font": {"color": "#dde"}, "bgcolor": "rgba(0,0,0,0.3)"},
-              "uirevision": "keep"}
-    return {"data": data, "layout": layout}
 
 
 def _layout(title: str, xtitle: str, ytitle: str, **extra) -> dict:
