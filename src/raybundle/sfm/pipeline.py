@@ -24,6 +24,7 @@ from raybundle.sfm.global_mapper import GlobalMapperOptions, global_mapping
 from raybundle.sfm.incremental import MappingSummary, incremental_mapping
 from raybundle.sfm.options import MapperOptions
 from raybundle.sfm.state import MapperImage
+from raybundle.sfm.view_graph import ViewGraphOptions, filter_view_graph
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +97,8 @@ class SfmOptions:
     mapping: the mapper, a key of ``MAPPERS``: "incremental" (default) or "global" (``sfm.global_mapper``,
         which takes the calibrated pairs' relative rotations: none with ``focal_from_pairs``).
     global_mapper: ``GlobalMapperOptions`` of the global mapper.
+    view_graph: ``ViewGraphOptions``: which verified pairs the mappers get (``raybundle.sfm.view_graph``: pairs
+        whose geometry disagrees with the averaged rotations of the calibrated pairs are dropped).
     """
 
     camera_model: str | None = None
@@ -111,9 +114,13 @@ class SfmOptions:
     mapper: MapperOptions = field(default_factory=MapperOptions)
     mapping: str = "incremental"
     global_mapper: GlobalMapperOptions = field(default_factory=GlobalMapperOptions)
+    view_graph: ViewGraphOptions = field(default_factory=ViewGraphOptions)
 
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
+        if not isinstance(self.view_graph, ViewGraphOptions):
+            raise ValueError(f"view_graph must be a ViewGraphOptions, got {type(self.view_graph).__name__}")
+        self.view_graph.check()
         if self.mapping not in MAPPERS:
             raise ValueError(f"mapping must be one of {', '.join(MAPPERS)}, got {self.mapping!r}")
         self.global_mapper.check()
@@ -347,6 +354,16 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
                  "database": database}
     if options.focal_from_pairs and calibration is None:
         _focal_priors_from_pairs(cameras, camera_ids, priors, graph, say)
+    start = time.perf_counter()
+    judged = filter_view_graph(graph.pairs, [im.keypoints.xy for im in features.images],
+                               [cameras[c] for c in camera_ids], options.view_graph)
+    seconds["matching/view graph"] = time.perf_counter() - start
+    if judged.dropped:
+        say(judged.brief_report())
+        graph = MatchGraph(graph.num_images, {p: graph.pairs[p] for p in judged.kept},
+                           {**graph.rejected, **{p: f"dropped from the view graph: {why}"
+                                                 for p, why in judged.dropped.items()}})
+    pair_info["view_graph"] = judged.to_dict()
 
     images = [MapperImage(os.path.basename(im.path), cid, im.keypoints.xy, _sample_colors(im.path, im.keypoints.xy))
               for im, cid in zip(features.images, camera_ids, strict=True)]
