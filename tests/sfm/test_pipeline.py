@@ -14,8 +14,12 @@ def test_temple_sparse_ring_against_ground_truth(test_data, tmp_path):
     truth = read_middlebury_par(folder / "templeSR_par.txt")
     result = reconstruct_images(list_images(folder), SfmOptions(), workspace=str(tmp_path))
     rec = result.mapping.best
-    # The sparse ring's 22.5° steps and weak texture are hard for SIFT: COLMAP registers 13 of 16 here.
-    assert rec.num_registered_images >= 13
+    # The sparse ring's 22.5° steps and weak texture are hard for SIFT: COLMAP registers 13 of 16 here, we all 16
+    # in one model. The 1.2·max(w, h) focal prior is half the true one, so the pairs' rotations are biased alike
+    # and the ring's loop does not close: the view-graph filter drops the pair that closes it, and without that
+    # pair the mapper made two models (13 + 3); the pipeline then maps again with every pair.
+    assert rec.num_registered_images == 16 and len(result.mapping.models) == 1
+    assert result.pairs["view_graph"]["num_pairs"] == result.match_statistics["num_pairs_verified"]
     poses = {rec.images[i].name: rec.images[i].cam_from_world for i in rec.registered_image_ids()}
     cmp = align_and_compare_poses(poses, {name: cam.cam_from_world for name, cam in truth.items()})
     ring_radius = np.median(np.linalg.norm(np.stack([c.cam_from_world.inverse().translation

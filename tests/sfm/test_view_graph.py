@@ -102,3 +102,21 @@ def test_rotation_fit_ratio_tells_the_true_rotation_from_a_wrong_one():
 def test_options_reject_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         ViewGraphOptions(**{field: value}).check()
+
+
+def test_a_dropped_pair_that_alone_joins_two_parts_is_given_back():
+    # The averaging puts a cycle's disagreement on its weakest pair, so a drop rarely cuts the graph; the helper
+    # that guarantees it never does is checked on its own: two halves (0-2, 3-5) whose only links were dropped.
+    from raybundle.sfm.view_graph import ViewGraphSummary, _keep_bridges
+
+    def vp(n):
+        return VerifiedPair(0, 0, np.zeros((n, 2), np.int64), TwoViewConfiguration.CALIBRATED, n, None, None)
+
+    pairs = {(0, 1): vp(300), (1, 2): vp(300), (3, 4): vp(300), (4, 5): vp(300), (2, 3): vp(40), (0, 5): vp(60),
+             (1, 4): vp(20), (0, 2): vp(30)}
+    summary = ViewGraphSummary(kept=[(0, 1), (1, 2), (3, 4), (4, 5)],
+                               dropped={(2, 3): "a", (0, 5): "b", (1, 4): "c", (0, 2): "d"})
+    _keep_bridges(summary, pairs, 6)
+    # The strongest link between the halves comes back; the others (and the pair inside a half) stay dropped.
+    assert (0, 5) in summary.kept and set(summary.dropped) == {(2, 3), (1, 4), (0, 2)}
+    assert summary.kept == sorted(summary.kept)

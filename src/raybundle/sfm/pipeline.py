@@ -358,20 +358,43 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     judged = filter_view_graph(graph.pairs, [im.keypoints.xy for im in features.images],
                                [cameras[c] for c in camera_ids], options.view_graph)
     seconds["matching/view graph"] = time.perf_counter() - start
+    pair_info["view_graph"] = {**judged.to_dict(), "used": bool(judged.dropped)}
+    filtered = graph
     if judged.dropped:
         say(judged.brief_report())
-        graph = MatchGraph(graph.num_images, {p: graph.pairs[p] for p in judged.kept},
-                           {**graph.rejected, **{p: f"dropped from the view graph: {why}"
-                                                 for p, why in judged.dropped.items()}})
-    pair_info["view_graph"] = judged.to_dict()
+        filtered = MatchGraph(graph.num_images, {p: graph.pairs[p] for p in judged.kept},
+                              {**graph.rejected, **{p: f"dropped from the view graph: {why}"
+                                                    for p, why in judged.dropped.items()}})
 
     images = [MapperImage(os.path.basename(im.path), cid, im.keypoints.xy, _sample_colors(im.path, im.keypoints.xy))
               for im, cid in zip(features.images, camera_ids, strict=True)]
-    matches = {p: vp.matches for p, vp in graph.pairs.items()}
-    configs = {p: vp.configuration for p, vp in graph.pairs.items()}
+
+    def map_graph(g: MatchGraph) -> MappingSummary:
+        matches = {p: vp.matches for p, vp in g.pairs.items()}
+        configs = {p: vp.configuration for p, vp in g.pairs.items()}
+        return _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
+                    _calibrated_poses(g.pairs, options))
+
     with stage_peak() as peak:
-        result = _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
-                      _calibrated_poses(graph.pairs, options))
+        start = time.perf_counter()
+        result = map_graph(filtered)
+        reachable = stats.component_sizes[0] if stats.component_sizes else 0
+        got = result.best.num_registered_images if result.best is not None else 0
+        if filtered is not graph and got < reachable:
+            # The averaged rotations rest on focal-length priors: a prior far off (a ring shot without EXIF) biases
+            # every pair's rotation alike, a loop of them does not close, and the filter drops the pair that
+            # closes it. When the model then falls short of the connected images, the unfiltered graph decides.
+            say(f"view graph: the model reached {got} of {reachable} connected images without the dropped pairs; "
+                "mapping again with every verified pair")
+            first_seconds = dict(seconds)
+            again = map_graph(graph)
+            if again.best is not None and again.best.num_registered_images > got:
+                result = again
+                pair_info["view_graph"]["used"] = False
+            else:
+                seconds.clear()
+                seconds.update(first_seconds)
+            seconds["mapping"] = time.perf_counter() - start  # the user waited for both mappings
     peaks["mapping"] = peak.as_dict()
     return SfmResult(result, features.paths, dict(features.failed),
                      {**stats.to_dict(), "pairs": _pair_inliers(graph.pairs)}, seconds, peak_rss_mb=peaks,

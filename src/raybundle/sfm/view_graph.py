@@ -13,7 +13,9 @@ pairs decide), and:
   ``max_error_px``: the epipolar constraint y2ᵀ·[t]×·R·y1 = 0 is linear in t, and a 2-point RANSAC over t (t ⊥
   (R·y1) × y2 for both points) finds the best. Over a shallow depth range a translation mimics a small turn
   about the vertical, so this catches gross errors (a twin turned 180°, a roll), not a few degrees.
-Pairs with an image outside the averaged component are kept as they are. This is the relative-rotation filter of
+Pairs with an image outside the averaged component are kept as they are, and so is a dropped pair that alone
+would join two parts of the graph of kept pairs (the strongest such first): the filter never splits a connected
+match graph, which would split the model. This is the relative-rotation filter of
 global SfM (e.g. GLOMAP, Pan et al. 2024) applied before incremental mapping as well.
 
 On the 80 lego renders (an object with a near-symmetric base), 91 of the 508 CALIBRATED pairs have a relative
@@ -46,14 +48,16 @@ class ViewGraphOptions:
     """How ``filter_view_graph`` judges pairs.
 
     enabled: filter at all (True). max_rotation_error_deg: a CALIBRATED pair disagreeing with the averaged
-    rotations by more than this is dropped (5°, the averaging's outlier threshold). max_error_px: the Sampson
+    rotations by more than this is dropped (20°: the pairs' rotations rest on focal-length priors, and a prior off
+    by 2× (templeSparseRing, 768 px for 1520) biases them by 10-25°; the twins to catch are 25-180° off, and on
+    the lego renders 20° keeps none of them while dropping 5 of 417 good pairs). max_error_px: the Sampson
     distance, in pixels, within which a match fits the averaged rotation and the best translation (4 px: looser
     than verification's 1 px, since the focal lengths are only priors here). min_fit_ratio: share of a pair's
     inliers that must fit (0.5). min_images: fewest images with averaged rotations for the filter to run (3).
     """
 
     enabled: bool = True
-    max_rotation_error_deg: float = 5.0
+    max_rotation_error_deg: float = 20.0
     max_error_px: float = 4.0
     min_fit_ratio: float = 0.5
     min_images: int = 3
@@ -123,6 +127,7 @@ def filter_view_graph(pairs: dict, keypoints: list[np.ndarray], cameras: list[Ca
         return summary
     edge_error = dict(zip(calibrated, result.edge_errors_deg.tolist(), strict=True))
     rot = result.rotations
+    kind: dict[tuple[int, int], str] = {}  # what each dropped pair is: "calibrated" or "other"
     for p in ordered:
         i, j = p
         if not (result.estimated[i] and result.estimated[j]):
@@ -132,7 +137,7 @@ def filter_view_graph(pairs: dict, keypoints: list[np.ndarray], cameras: list[Ca
             err = edge_error[p]
             if err > options.max_rotation_error_deg:
                 summary.dropped[p] = f"its rotation is {err:.1f}° off the averaged rotations"
-                summary.num_calibrated_dropped += 1
+                kind[p] = "calibrated"
             else:
                 summary.kept.append(p)
             continue
@@ -142,10 +147,35 @@ def filter_view_graph(pairs: dict, keypoints: list[np.ndarray], cameras: list[Ca
         if fit < options.min_fit_ratio:
             summary.dropped[p] = (f"{fit:.0%} of its inliers fit the averaged rotation (needs "
                                   f"{options.min_fit_ratio:.0%})")
-            summary.num_other_dropped += 1
+            kind[p] = "other"
         else:
             summary.kept.append(p)
+    _keep_bridges(summary, pairs, n)
+    summary.num_calibrated_dropped = sum(kind[p] == "calibrated" for p in summary.dropped)
+    summary.num_other_dropped = len(summary.dropped) - summary.num_calibrated_dropped
     return summary
+
+
+def _keep_bridges(summary: ViewGraphSummary, pairs: dict, n: int) -> None:
+    """Give back the dropped pairs that join parts of the kept graph, strongest first (union–find)."""
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in summary.kept:
+        parent[find(i)] = find(j)
+    for p in sorted(summary.dropped, key=lambda q: -pairs[q].num_inliers):
+        a, b = find(p[0]), find(p[1])
+        if a == b:
+            continue
+        parent[a] = b
+        del summary.dropped[p]
+        summary.kept.append(p)
+    summary.kept.sort()
 
 
 def rotation_fit_ratio(x1: np.ndarray, x2: np.ndarray, camera1: Camera, camera2: Camera, R: np.ndarray,
