@@ -93,12 +93,13 @@ def train_run(data: Path, out: Path, args: list[str], threads: int = 2) -> dict:
 
 
 def run_curves(data: Path, only: set[str] | None = None, earlier: list[dict] | None = None) -> list[dict]:
-    """The CURVES runs (``only``: of these methods; the other runs are kept from ``earlier``, in CURVES order)."""
+    """The CURVES runs (``only``: of these methods, each "method" or "method@downscale"; the other runs are kept
+    from ``earlier``, in CURVES order)."""
     env = base_environment(["torch"])
     kept = {(r["method"], r["downscale"]): r for r in earlier or []}
     runs = []
     for method, downscale, minutes, marks, views in CURVES:
-        if only and method not in only:
+        if only and method not in only and f"{method}@{downscale}" not in only:
             if (method, downscale) in kept:
                 runs.append(kept[(method, downscale)])
             continue
@@ -365,7 +366,7 @@ def main() -> int:
     ap.add_argument("--results", type=Path, default=OUT, help="folder of nerf.json / nerf.md")
     ap.add_argument("--work", type=Path, default=None, help="sfm section: keep (and reuse) its images and sfm output")
     ap.add_argument("--reuse-gt", action="store_true", help="sfm section: keep the ground-truth run already reported")
-    ap.add_argument("--curves", default=None, help="curves section: rerun these methods only (e.g. tiny,nerf)")
+    ap.add_argument("--curves", default=None, help="curves section: rerun these only (e.g. tiny,nerf or grid@8)")
     ap.add_argument("--render-only", action="store_true")
     args = ap.parse_args()
     if args.render_only:

@@ -143,3 +143,16 @@ def test_the_mlp_fields_learn_from_the_first_steps(test_data, method):
     # An empty field renders the white background: about 10 dB here. A ReLU density that starts negative
     # everywhere stays there (no sample has weight, so nothing gets a gradient); this one leaves it.
     _in_child(_MLP_LEARNS, test_data / "lego_tiny", method)
+
+
+@pytest.mark.parametrize("method", ["grid", "tiny", "nerf"])
+def test_the_optimizer_holds_every_parameter_of_the_field(method):
+    from raybundle.nerf.models import make_field
+    from raybundle.nerf.train import _optimizer
+
+    field = make_field(FieldConfig.for_method(method))
+    optimizer = _optimizer(field, method, 1e-2)
+    held = {id(p) for group in optimizer.param_groups for p in group["params"]}
+    missing = [name for name, p in field.named_parameters() if id(p) not in held]
+    assert not missing, missing  # grid once left its colour MLP's first layer (color_geo, color_dir) out
+    assert sum(len(g["params"]) for g in optimizer.param_groups) == len(list(field.parameters()))

@@ -173,10 +173,13 @@ def evaluate_views(field, ds: NerfDataset, device, views: int | None = None) -> 
 
 def _optimizer(field, method: str, lr: float) -> torch.optim.Optimizer:
     if method == "grid":
-        # Instant-NGP: Adam β2 0.99, ε 1e-15; weight decay on the MLPs only (1e-6).
+        # Instant-NGP: Adam β2 0.99, ε 1e-15; weight decay on the MLPs only (1e-6). Every parameter that is not the
+        # hash table is an MLP weight: listing the MLPs by name once left the colour MLP's first layer (color_geo,
+        # color_dir) out of the optimizer, untrained.
+        table = field.encoding.table
         groups = [
-            {"params": [field.encoding.table], "weight_decay": 0.0},
-            {"params": [*field.density_net.parameters(), *field.color_net.parameters()], "weight_decay": 1e-6},
+            {"params": [table], "weight_decay": 0.0},
+            {"params": [p for p in field.parameters() if p is not table], "weight_decay": 1e-6},
         ]
         return torch.optim.Adam(groups, lr=lr, betas=(0.9, 0.99), eps=1e-15)
     return torch.optim.Adam(field.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-7)
