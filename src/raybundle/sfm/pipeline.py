@@ -354,47 +354,11 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
                  "database": database}
     if options.focal_from_pairs and calibration is None:
         _focal_priors_from_pairs(cameras, camera_ids, priors, graph, say)
-    start = time.perf_counter()
-    judged = filter_view_graph(graph.pairs, [im.keypoints.xy for im in features.images],
-                               [cameras[c] for c in camera_ids], options.view_graph)
-    seconds["matching/view graph"] = time.perf_counter() - start
-    pair_info["view_graph"] = {**judged.to_dict(), "used": bool(judged.dropped)}
-    filtered = graph
-    if judged.dropped:
-        say(judged.brief_report())
-        filtered = MatchGraph(graph.num_images, {p: graph.pairs[p] for p in judged.kept},
-                              {**graph.rejected, **{p: f"dropped from the view graph: {why}"
-                                                    for p, why in judged.dropped.items()}})
-
     images = [MapperImage(os.path.basename(im.path), cid, im.keypoints.xy, _sample_colors(im.path, im.keypoints.xy))
               for im, cid in zip(features.images, camera_ids, strict=True)]
-
-    def map_graph(g: MatchGraph) -> MappingSummary:
-        matches = {p: vp.matches for p, vp in g.pairs.items()}
-        configs = {p: vp.configuration for p, vp in g.pairs.items()}
-        return _map(cameras, images, matches, configs, options, calibration is not None, seconds, say,
-                    _calibrated_poses(g.pairs, options))
-
     with stage_peak() as peak:
-        start = time.perf_counter()
-        result = map_graph(filtered)
-        reachable = stats.component_sizes[0] if stats.component_sizes else 0
-        got = result.best.num_registered_images if result.best is not None else 0
-        if filtered is not graph and got < reachable:
-            # The averaged rotations rest on focal-length priors: a prior far off (a ring shot without EXIF) biases
-            # every pair's rotation alike, a loop of them does not close, and the filter drops the pair that
-            # closes it. When the model then falls short of the connected images, the unfiltered graph decides.
-            say(f"view graph: the model reached {got} of {reachable} connected images without the dropped pairs; "
-                "mapping again with every verified pair")
-            first_seconds = dict(seconds)
-            again = map_graph(graph)
-            if again.best is not None and again.best.num_registered_images > got:
-                result = again
-                pair_info["view_graph"]["used"] = False
-            else:
-                seconds.clear()
-                seconds.update(first_seconds)
-            seconds["mapping"] = time.perf_counter() - start  # the user waited for both mappings
+        result, pair_info["view_graph"] = _map_verified(graph.pairs, cameras, camera_ids, images, options,
+                                                        calibration is not None, seconds, say)
     peaks["mapping"] = peak.as_dict()
     return SfmResult(result, features.paths, dict(features.failed),
                      {**stats.to_dict(), "pairs": _pair_inliers(graph.pairs)}, seconds, peak_rss_mb=peaks,
@@ -425,6 +389,51 @@ def _global(cameras, images, matches, configs, options: SfmOptions, fixed: bool,
 
 
 MAPPERS: dict[str, Callable[..., MappingSummary]] = {"incremental": _incremental, "global": _global}
+
+
+def _map_verified(pairs: dict, cameras, camera_ids: list[int], images: list[MapperImage], options: SfmOptions,
+                  calibrated: bool, seconds: dict, say: Callable[[str], None]) -> tuple[MappingSummary, dict]:
+    """Map the verified pairs {(i, j): ``VerifiedPair``} after the view-graph filter (``sfm.view_graph``); returns
+    the mapping and what the filter did (its counts, and ``used``: whether the kept model came from the filtered
+    graph)."""
+    from raybundle.features.verify import MatchGraph
+
+    start = time.perf_counter()
+    judged = filter_view_graph(pairs, [im.keypoints for im in images], [cameras[c] for c in camera_ids],
+                               options.view_graph)
+    seconds["matching/view graph"] = time.perf_counter() - start
+    info = {**judged.to_dict(), "used": bool(judged.dropped)}
+    if judged.dropped:
+        say(judged.brief_report())
+
+    def map_pairs(kept: dict) -> MappingSummary:
+        return _map(cameras, images, {p: vp.matches for p, vp in kept.items()},
+                    {p: vp.configuration for p, vp in kept.items()}, options, calibrated, seconds, say,
+                    _calibrated_poses(kept, options))
+
+    start = time.perf_counter()
+    result = map_pairs({p: pairs[p] for p in judged.kept})
+    if not judged.dropped:
+        return result, info
+    components = MatchGraph(len(images), dict(pairs)).connected_components()
+    reachable = len(components[0]) if components else 0
+    got = result.best.num_registered_images if result.best is not None else 0
+    if got < reachable:
+        # The averaged rotations rest on focal-length priors: a prior far off (a ring shot without EXIF) biases
+        # every pair's rotation alike, a loop of them does not close, and the filter drops the pair that closes
+        # it. When the model then falls short of the connected images, the unfiltered graph decides.
+        say(f"view graph: the model reached {got} of {reachable} connected images without the dropped pairs; "
+            "mapping again with every verified pair")
+        first_seconds = dict(seconds)
+        again = map_pairs(pairs)
+        if again.best is not None and again.best.num_registered_images > got:
+            result = again
+            info["used"] = False
+        else:
+            seconds.clear()
+            seconds.update(first_seconds)
+        seconds["mapping"] = time.perf_counter() - start  # the user waited for both mappings
+    return result, info
 
 
 def _map(cameras, images, matches, configs, options: SfmOptions, calibrated: bool, seconds: dict,
@@ -512,10 +521,10 @@ def reconstruct_from_matches(matches_dir: str, image_paths: list[str], options: 
     say(f"matches: {len(good)} of {len(raw)} pairs verified from {matches_dir}")
     images = [MapperImage(os.path.basename(p), cid, xy, rgb)
               for p, cid, xy, rgb in zip(image_paths, camera_ids, keypoints, keypoint_colors, strict=True)]
-    mapping = _map(cameras, images, {p: vp.matches for p, vp in good.items()},
-                   {p: vp.configuration for p, vp in good.items()}, options, calibration is not None, seconds, say,
-                   _calibrated_poses(good, options))
+    mapping, view_graph = _map_verified(good, cameras, camera_ids, images, options, calibration is not None,
+                                        seconds, say)
     stats = {"pairs_tried": len(raw), "pairs_verified": len(good),
              "inliers_per_pair": [int(vp.num_inliers) for vp in good.values()], "pairs": _pair_inliers(good)}
     memory["mapping"] = peak_rss_mb()
-    return SfmResult(mapping, list(image_paths), {}, stats, seconds, memory, [len(xy) for xy in keypoints])
+    return SfmResult(mapping, list(image_paths), {}, stats, seconds, memory, [len(xy) for xy in keypoints],
+                     pairs={"view_graph": view_graph})
