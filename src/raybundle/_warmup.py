@@ -38,6 +38,7 @@ from pathlib import Path
 import numba
 
 _LINALG = "raybundle.geometry._linalg_kernels"
+_DLT = "raybundle.geometry._dlt_kernels"
 _SAMPSON = "raybundle.geometry._sampson_kernels"
 _SEVEN = "raybundle.geometry._sevenpoint_kernels"
 _FIVE = "raybundle.geometry._fivepoint_kernels"
@@ -99,6 +100,7 @@ GROUPS: dict[str, Group] = {
         (_SEVEN, "fundamental_7point_batch",
          "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, f8, f8[:, :, :, ::1], i8[::1])"),
         (_SAMPSON, "sampson_sq_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, ::1])"),
+        (_DLT, "eight_point", "(f8[:, ::1], f8[:, ::1], f8, f8, f8, f8[:, ::1])"),
     )),
     "essential": Group(17.0, (
         (_FIVE, "essential_5point_samples", "(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8, f8, i8[:, ::1], i8[:, ::1], "
@@ -111,6 +113,7 @@ GROUPS: dict[str, Group] = {
                                           "f8[:, :, ::1], b1[::1])"),
         (_HOM, "transfer_errors_batch", "(f8[:, :, ::1], f8[:, ::1], f8[:, ::1], b1, f8[:, ::1])"),
         (_HOM, "transfer_errors", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], b1, f8[::1])"),
+        (_DLT, "homography_dlt", "(f8[:, ::1], f8[:, ::1], f8, f8, f8[:, ::1])"),
     )),
     # Non-linear refinement of two-view and absolute poses.
     "refine": Group(11.0, (

@@ -24,8 +24,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _sampson_kernels, _sevenpoint_kernels
-from raybundle.geometry.point_sets import _COINCIDENT_TOL, _COLLINEAR_TOL, collinear, normalize_points
+from raybundle.geometry import _dlt_kernels, _sampson_kernels, _sevenpoint_kernels
+from raybundle.geometry.point_sets import _COINCIDENT_TOL, _COLLINEAR_TOL
 
 __all__ = [
     "epipolar_lines",
@@ -58,50 +58,31 @@ def _homogeneous(x: np.ndarray) -> np.ndarray:
     return np.hstack([x, np.ones((len(x), 1))])
 
 
-def _design(x1h: np.ndarray, x2h: np.ndarray) -> np.ndarray:
-    """(N, 9) rows with row·vec(M) = x2ᵀ·M·x1 for M flattened row-major."""
-    return (x2h[:, :, None] * x1h[:, None, :]).reshape(len(x1h), 9)
-
-
-def _null_space(A: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """Singular values (at least 9) of A (N, 9) and its last ``dim`` right singular vectors (dim, 9).
-
-    A is padded with zero rows to 9 rows, so that the thin SVD returns all 9 right singular vectors.
-    """
-    if len(A) < 9:
-        A = np.vstack([A, np.zeros((9 - len(A), 9))])
-    _, s, vt = np.linalg.svd(A, full_matrices=False)
-    return s, vt[9 - dim :]
-
-
 def _unit(M: np.ndarray) -> np.ndarray:
     """M / ‖M‖_F with the sign that makes its largest-magnitude entry positive."""
     M = M / np.linalg.norm(M)
     return -M if M.flat[np.argmax(np.abs(M))] < 0.0 else M
 
 
-def _normalized_pair(x1: np.ndarray, x2: np.ndarray, names: tuple[str, str]):
-    """Normalise both point sets, reject collinear ones; returns (x1n, x2n, T1, T2) with homogeneous x1n, x2n."""
-    n1, T1 = normalize_points(x1, name=names[0])
-    n2, T2 = normalize_points(x2, name=names[1])
-    for name, n in zip(names, (n1, n2), strict=True):
-        if collinear(n, _COLLINEAR_TOL):
-            raise DegenerateConfigurationError(f"{name}: all points are collinear")
-    return _homogeneous(n1), _homogeneous(n2), T1, T2
-
-
 def _eight_point(x1: np.ndarray, x2: np.ndarray, names: tuple[str, str]) -> np.ndarray:
-    """Rank-2 M with x2ᵀ·M·x1 ≈ 0 by the normalised 8-point algorithm on validated points (N ≥ 8); not scaled."""
-    h1, h2, T1, T2 = _normalized_pair(x1, x2, names)
-    s, v = _null_space(_design(h1, h2), 1)
-    if s[7] <= _RANK_TOL * s[0]:
+    """Rank-2 M with x2ᵀ·M·x1 ≈ 0 by the normalised 8-point algorithm on validated points (N ≥ 8); not scaled.
+    A numba kernel (``_dlt_kernels.eight_point``): LO-RANSAC runs it hundreds of times per image pair."""
+    M = np.empty((3, 3))
+    status, ratio = _dlt_kernels.eight_point(np.ascontiguousarray(x1, dtype=float),
+                                             np.ascontiguousarray(x2, dtype=float), _COINCIDENT_TOL, _COLLINEAR_TOL,
+                                             _RANK_TOL, M)
+    if status in (_dlt_kernels.COINCIDENT1, _dlt_kernels.COINCIDENT2):
+        name = names[0] if status == _dlt_kernels.COINCIDENT1 else names[1]
+        raise DegenerateConfigurationError(f"{name}: all points coincide, so no normalising scale exists")
+    if status in (_dlt_kernels.COLLINEAR1, _dlt_kernels.COLLINEAR2):
+        name = names[0] if status == _dlt_kernels.COLLINEAR1 else names[1]
+        raise DegenerateConfigurationError(f"{name}: all points are collinear")
+    if status == _dlt_kernels.RANK_DEFICIENT:
         raise DegenerateConfigurationError(
-            f"the design matrix of {names[0]}, {names[1]} has rank < 8 (σ8/σ1 = {s[7] / s[0]:.2e}): the scene is "
+            f"the design matrix of {names[0]}, {names[1]} has rank < 8 (σ8/σ1 = {ratio:.2e}): the scene is "
             "planar, the cameras share a centre (pure rotation) or the points are collinear"
         )
-    U, S, Vt = np.linalg.svd(v[0].reshape(3, 3))
-    M = (U * np.array([S[0], S[1], 0.0])) @ Vt
-    return T2.T @ M @ T1
+    return M
 
 
 def _safe_ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:

@@ -16,8 +16,8 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
-from raybundle.geometry import _homography_kernels
-from raybundle.geometry.point_sets import collinear, normalize_points
+from raybundle.geometry import _dlt_kernels, _homography_kernels
+from raybundle.geometry.point_sets import _COINCIDENT_TOL, collinear, normalize_points
 
 __all__ = [
     "HomographyOptions",
@@ -96,29 +96,26 @@ def homography_dlt(x1, x2, options: HomographyOptions | None = None) -> np.ndarr
     if n < 4:
         raise ValueError(f"homography_dlt needs at least 4 correspondences, got {n}")
     tol = opts.degeneracy_tolerance
-    p, T1 = normalize_points(a, name="x1")
-    q, T2 = normalize_points(b, name="x2")
     if n == 4:
-        _check_minimal_collinear("x1", p, tol)
-        _check_minimal_collinear("x2", q, tol)
-    ph = np.column_stack([p, np.ones(n)])
-    A = np.zeros((max(2 * n, 9), 9))
-    A[0 : 2 * n : 2, 3:6] = -ph
-    A[0 : 2 * n : 2, 6:9] = q[:, 1:2] * ph
-    A[1 : 2 * n : 2, 0:3] = ph
-    A[1 : 2 * n : 2, 6:9] = -q[:, 0:1] * ph
-    _, s, vh = np.linalg.svd(A, full_matrices=False)
-    if s[-2] < tol * s[0]:
+        _check_minimal_collinear("x1", normalize_points(a, name="x1")[0], tol)
+        _check_minimal_collinear("x2", normalize_points(b, name="x2")[0], tol)
+    # The normalised DLT is a numba kernel (``_dlt_kernels.homography_dlt``): LO-RANSAC runs it hundreds of times
+    # per image pair.
+    H = np.empty((3, 3))
+    status = _dlt_kernels.homography_dlt(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float),
+                                         _COINCIDENT_TOL, tol, H)
+    if status in (_dlt_kernels.COINCIDENT1, _dlt_kernels.COINCIDENT2):
+        name = "x1" if status == _dlt_kernels.COINCIDENT1 else "x2"
+        raise DegenerateConfigurationError(f"{name}: all points coincide, so no normalising scale exists")
+    if status == _dlt_kernels.RANK_DEFICIENT:
         raise DegenerateConfigurationError(
             "the correspondences do not determine a unique homography (collinear or repeated points)"
         )
-    Hn = vh[-1].reshape(3, 3)
-    sv = np.linalg.svd(Hn, compute_uv=False)
-    if sv[-1] < tol * sv[0]:
+    if status == _dlt_kernels.SINGULAR:
         raise DegenerateConfigurationError(
             "the estimated homography is singular: the correspondences are degenerate (collinear in one image?)"
         )
-    return _scale_homography(np.linalg.solve(T2, Hn @ T1))
+    return _scale_homography(H)
 
 
 def _homography(name: str, H) -> np.ndarray:

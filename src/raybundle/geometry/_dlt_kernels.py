@@ -1,0 +1,204 @@
+"""numba kernels of the normalised linear solvers: the 8-point algorithm (F or E before projection; H&Z Alg. 11.1)
+and the homography DLT (H&Z Alg. 4.2), for any number of points.
+
+LO-RANSAC fits them on every new best model's inliers and on ten random subsets of them, a few hundred times per
+image pair; in numpy each fit cost ~0.5 ms of small-array overhead (two SVDs, the normalisation, the checks), which
+was most of a well-matched pair's verification. The wrappers in ``epipolar.py`` and ``homography.py`` validate the
+input and turn the status codes into errors; the arithmetic is the numpy version's: Hartley normalisation
+(centroid 0, mean distance √2), the collinearity test on σ2/σ1 of the centred points (by Jacobi SVD, as accurate as
+LAPACK's for small σ2), the null vector of the design matrix padded to 9 rows, and the same rank tests.
+"""
+
+import math
+
+import numba as nb
+import numpy as np
+
+from raybundle.geometry._linalg_kernels import jacobi_svd
+
+# Status codes.
+OK = 0
+COINCIDENT1 = 1  # the first point set coincides
+COINCIDENT2 = 2
+COLLINEAR1 = 3  # the first point set lies on a line
+COLLINEAR2 = 4
+RANK_DEFICIENT = 5  # the design matrix has rank < 8
+SINGULAR = 6  # the homography is singular
+
+
+@nb.njit(cache=True)
+def _normalise(x, coincident_tol, T, xn):
+    """Hartley normalisation of x (N, 2) into xn with T (3, 3); False when the points coincide."""
+    n = x.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(n):
+        cx += x[i, 0]
+        cy += x[i, 1]
+    cx /= n
+    cy /= n
+    mean_dist = 0.0
+    biggest = 1.0
+    for i in range(n):
+        mean_dist += math.hypot(x[i, 0] - cx, x[i, 1] - cy)
+        biggest = max(biggest, abs(x[i, 0]), abs(x[i, 1]))
+    mean_dist /= n
+    if not mean_dist > coincident_tol * biggest:
+        return False
+    s = math.sqrt(2.0) / mean_dist
+    for i in range(n):
+        xn[i, 0] = (x[i, 0] - cx) * s
+        xn[i, 1] = (x[i, 1] - cy) * s
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = 0.0
+    T[0, 0] = s
+    T[1, 1] = s
+    T[0, 2] = -s * cx
+    T[1, 2] = -s * cy
+    T[2, 2] = 1.0
+    return True
+
+
+@nb.njit(cache=True)
+def _collinear(xn, tol):
+    """σ2 ≤ tol·σ1 for the singular values of centred points xn (N, 2) (normalised: centroid 0 already)."""
+    if xn.shape[0] < 2:
+        return True
+    s, _, _ = jacobi_svd(xn)
+    return not s[1] > tol * s[0]
+
+
+@nb.njit(cache=True)
+def _null_vector(A, rows):
+    """Singular values (9,) of A[:rows] padded with zero rows to at least 9, and its last right singular vector."""
+    m = max(rows, 9)
+    P = np.zeros((m, 9))
+    for i in range(rows):
+        for j in range(9):
+            P[i, j] = A[i, j]
+    s, V, _ = jacobi_svd(P)
+    v = np.empty(9)
+    for j in range(9):
+        v[j] = V[j, 8]
+    return s, v
+
+
+@nb.njit(cache=True)
+def eight_point(x1, x2, coincident_tol, collinear_tol, rank_tol, out):
+    """Rank-2 M (3, 3) into out with x2ᵀ·M·x1 ≈ 0 from x1, x2 (N ≥ 8, 2), not scaled. Returns (status, σ8/σ1)."""
+    n = x1.shape[0]
+    T1 = np.empty((3, 3))
+    T2 = np.empty((3, 3))
+    a = np.empty((n, 2))
+    b = np.empty((n, 2))
+    if not _normalise(x1, coincident_tol, T1, a):
+        return COINCIDENT1, 0.0
+    if not _normalise(x2, coincident_tol, T2, b):
+        return COINCIDENT2, 0.0
+    if _collinear(a, collinear_tol):
+        return COLLINEAR1, 0.0
+    if _collinear(b, collinear_tol):
+        return COLLINEAR2, 0.0
+    A = np.empty((n, 9))
+    for i in range(n):
+        u1 = a[i, 0]
+        v1 = a[i, 1]
+        u2 = b[i, 0]
+        v2 = b[i, 1]
+        A[i, 0] = u2 * u1
+        A[i, 1] = u2 * v1
+        A[i, 2] = u2
+        A[i, 3] = v2 * u1
+        A[i, 4] = v2 * v1
+        A[i, 5] = v2
+        A[i, 6] = u1
+        A[i, 7] = v1
+        A[i, 8] = 1.0
+    s, v = _null_vector(A, n)
+    ratio = s[7] / s[0] if s[0] > 0.0 else 0.0
+    if not s[7] > rank_tol * s[0]:
+        return RANK_DEFICIENT, ratio
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = v[3 * i + j]
+    # Rank 2: U·diag(σ1, σ2, 0)·Vᵀ = W[:, :2]·V[:, :2]ᵀ, with W = M·V = U·diag(σ).
+    _, V3, W3 = jacobi_svd(M)
+    M2 = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M2[i, j] = W3[i, 0] * V3[j, 0] + W3[i, 1] * V3[j, 1]
+    # out = T2ᵀ·M2·T1
+    tmp = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += M2[i, k] * T1[k, j]
+            tmp[i, j] = acc
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += T2[k, i] * tmp[k, j]
+            out[i, j] = acc
+    return OK, ratio
+
+
+@nb.njit(cache=True)
+def homography_dlt(x1, x2, coincident_tol, tol, out):
+    """H (3, 3) into out with x2 ~ H·x1 from x1, x2 (N ≥ 4, 2), not scaled. Returns a status: RANK_DEFICIENT when
+    σ8 < tol·σ1 (the points do not determine H), SINGULAR when the estimate is."""
+    n = x1.shape[0]
+    T1 = np.empty((3, 3))
+    T2 = np.empty((3, 3))
+    p = np.empty((n, 2))
+    q = np.empty((n, 2))
+    if not _normalise(x1, coincident_tol, T1, p):
+        return COINCIDENT1
+    if not _normalise(x2, coincident_tol, T2, q):
+        return COINCIDENT2
+    A = np.zeros((2 * n, 9))
+    for k in range(n):
+        ph0 = p[k, 0]
+        ph1 = p[k, 1]
+        r = 2 * k
+        A[r, 3] = -ph0
+        A[r, 4] = -ph1
+        A[r, 5] = -1.0
+        A[r, 6] = q[k, 1] * ph0
+        A[r, 7] = q[k, 1] * ph1
+        A[r, 8] = q[k, 1]
+        A[r + 1, 0] = ph0
+        A[r + 1, 1] = ph1
+        A[r + 1, 2] = 1.0
+        A[r + 1, 6] = -q[k, 0] * ph0
+        A[r + 1, 7] = -q[k, 0] * ph1
+        A[r + 1, 8] = -q[k, 0]
+    s, v = _null_vector(A, 2 * n)
+    if s[7] < tol * s[0]:
+        return RANK_DEFICIENT
+    Hn = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Hn[i, j] = v[3 * i + j]
+    sv, _, _ = jacobi_svd(Hn)
+    if sv[2] < tol * sv[0]:
+        return SINGULAR
+    # out = T2⁻¹·Hn·T1, with T2⁻¹ = [[1/s, 0, cx], [0, 1/s, cy], [0, 0, 1]] in closed form.
+    inv_s = 1.0 / T2[0, 0]
+    cx = -T2[0, 2] * inv_s
+    cy = -T2[1, 2] * inv_s
+    tmp = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += Hn[i, k] * T1[k, j]
+            tmp[i, j] = acc
+    for j in range(3):
+        out[0, j] = inv_s * tmp[0, j] + cx * tmp[2, j]
+        out[1, j] = inv_s * tmp[1, j] + cy * tmp[2, j]
+        out[2, j] = tmp[2, j]
+    return OK
