@@ -6,7 +6,8 @@ image pair; in numpy each fit cost ~0.5 ms of small-array overhead (two SVDs, th
 was most of a well-matched pair's verification. The wrappers in ``epipolar.py`` and ``homography.py`` validate the
 input and turn the status codes into errors; the arithmetic is the numpy version's: Hartley normalisation
 (centroid 0, mean distance √2), the collinearity test on σ2/σ1 of the centred points (by Jacobi SVD, as accurate as
-LAPACK's for small σ2), the null vector of the design matrix padded to 9 rows, and the same rank tests.
+LAPACK's for small σ2), the null vector of the design matrix (padded to 9 rows, or through its 9 × 9 R factor
+above 9 rows), and the same rank tests.
 """
 
 import math
@@ -70,13 +71,55 @@ def _collinear(xn, tol):
 
 
 @nb.njit(cache=True)
-def _null_vector(A, rows):
-    """Singular values (9,) of A[:rows] padded with zero rows to at least 9, and its last right singular vector."""
-    m = max(rows, 9)
-    P = np.zeros((m, 9))
+def _r_factor(A, rows):
+    """R (9, 9) of A[:rows] = Q·R (rows ≥ 9) by Householder reflections, without forming Q: A and R share their
+    singular values and right singular vectors, and Jacobi on the 9 × 9 R costs the same for any number of rows
+    (on all of a good pair's inliers, a thousand rows, Jacobi on A itself took milliseconds)."""
+    R = np.empty((rows, 9))
     for i in range(rows):
         for j in range(9):
-            P[i, j] = A[i, j]
+            R[i, j] = A[i, j]
+    v = np.empty(rows)
+    for k in range(9):
+        alpha = 0.0
+        for i in range(k, rows):
+            alpha += R[i, k] * R[i, k]
+        alpha = math.sqrt(alpha)
+        if alpha == 0.0:
+            continue
+        if R[k, k] > 0.0:
+            alpha = -alpha
+        for i in range(k, rows):
+            v[i] = R[i, k]
+        v[k] -= alpha
+        vv = 0.0
+        for i in range(k, rows):
+            vv += v[i] * v[i]
+        scale = 2.0 / vv
+        for j in range(k, 9):
+            f = 0.0
+            for i in range(k, rows):
+                f += v[i] * R[i, j]
+            f *= scale
+            for i in range(k, rows):
+                R[i, j] -= f * v[i]
+    out = np.zeros((9, 9))
+    for i in range(9):
+        for j in range(i, 9):
+            out[i, j] = R[i, j]
+    return out
+
+
+@nb.njit(cache=True)
+def _null_vector(A, rows):
+    """Singular values (9,) of A[:rows] padded with zero rows to at least 9, and its last right singular vector."""
+    if rows > 9:
+        P = _r_factor(A, rows)
+    else:
+        P = np.zeros((9, 9))
+        for i in range(rows):
+            for j in range(9):
+                P[i, j] = A[i, j]
     s, V, _ = jacobi_svd(P)
     v = np.empty(9)
     for j in range(9):
