@@ -16,6 +16,9 @@ import numba as nb
 import numpy as np
 
 from raybundle.geometry._linalg_kernels import jacobi_svd
+from raybundle.geometry._point_set_kernels import COINCIDENT as HARTLEY_COINCIDENT
+from raybundle.geometry._point_set_kernels import COLLINEAR as HARTLEY_COLLINEAR
+from raybundle.geometry._point_set_kernels import hartley
 
 # Status codes.
 OK = 0
@@ -28,37 +31,14 @@ SINGULAR = 6  # the homography is singular
 
 
 @nb.njit(cache=True)
-def _normalise(x, coincident_tol, T, xn):
-    """Hartley normalisation of x (N, 2) into xn with T (3, 3); False when the points coincide."""
-    n = x.shape[0]
-    cx = 0.0
-    cy = 0.0
-    for i in range(n):
-        cx += x[i, 0]
-        cy += x[i, 1]
-    cx /= n
-    cy /= n
-    mean_dist = 0.0
-    biggest = 1.0
-    for i in range(n):
-        mean_dist += math.hypot(x[i, 0] - cx, x[i, 1] - cy)
-        biggest = max(biggest, abs(x[i, 0]), abs(x[i, 1]))
-    mean_dist /= n
-    if not mean_dist > coincident_tol * biggest:
-        return False
-    s = math.sqrt(2.0) / mean_dist
-    for i in range(n):
-        xn[i, 0] = (x[i, 0] - cx) * s
-        xn[i, 1] = (x[i, 1] - cy) * s
+def _product(A, B, out, transpose_a):
+    """out = A·B (or Aᵀ·B) for 3 × 3 matrices."""
     for i in range(3):
         for j in range(3):
-            T[i, j] = 0.0
-    T[0, 0] = s
-    T[1, 1] = s
-    T[0, 2] = -s * cx
-    T[1, 2] = -s * cy
-    T[2, 2] = 1.0
-    return True
+            acc = 0.0
+            for k in range(3):
+                acc += (A[k, i] if transpose_a else A[i, k]) * B[k, j]
+            out[i, j] = acc
 
 
 @nb.njit(cache=True)
@@ -135,10 +115,18 @@ def eight_point(x1, x2, coincident_tol, collinear_tol, rank_tol, out):
     T2 = np.empty((3, 3))
     a = np.empty((n, 2))
     b = np.empty((n, 2))
-    if not _normalise(x1, coincident_tol, T1, a):
+    # Hartley normalisation (``_point_set_kernels.hartley``) with its closed-form collinearity test reduced to an
+    # exactly singular scatter matrix; ``_collinear`` then decides by SVD, as the numpy version did.
+    first = hartley(x1, coincident_tol, 0.0, T1, a)
+    if first == HARTLEY_COINCIDENT:
         return COINCIDENT1, 0.0
-    if not _normalise(x2, coincident_tol, T2, b):
+    second = hartley(x2, coincident_tol, 0.0, T2, b)
+    if second == HARTLEY_COINCIDENT:
         return COINCIDENT2, 0.0
+    if first == HARTLEY_COLLINEAR:
+        return COLLINEAR1, 0.0
+    if second == HARTLEY_COLLINEAR:
+        return COLLINEAR2, 0.0
     if _collinear(a, collinear_tol):
         return COLLINEAR1, 0.0
     if _collinear(b, collinear_tol):
@@ -172,20 +160,9 @@ def eight_point(x1, x2, coincident_tol, collinear_tol, rank_tol, out):
     for i in range(3):
         for j in range(3):
             M2[i, j] = W3[i, 0] * V3[j, 0] + W3[i, 1] * V3[j, 1]
-    # out = T2ᵀ·M2·T1
     tmp = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += M2[i, k] * T1[k, j]
-            tmp[i, j] = acc
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += T2[k, i] * tmp[k, j]
-            out[i, j] = acc
+    _product(M2, T1, tmp, False)
+    _product(T2, tmp, out, True)  # out = T2ᵀ·M2·T1
     return OK, ratio
 
 
@@ -198,10 +175,14 @@ def homography_dlt(x1, x2, coincident_tol, tol, out):
     T2 = np.empty((3, 3))
     p = np.empty((n, 2))
     q = np.empty((n, 2))
-    if not _normalise(x1, coincident_tol, T1, p):
+    first = hartley(x1, coincident_tol, 0.0, T1, p)
+    if first == HARTLEY_COINCIDENT:
         return COINCIDENT1
-    if not _normalise(x2, coincident_tol, T2, q):
+    second = hartley(x2, coincident_tol, 0.0, T2, q)
+    if second == HARTLEY_COINCIDENT:
         return COINCIDENT2
+    if first == HARTLEY_COLLINEAR or second == HARTLEY_COLLINEAR:
+        return RANK_DEFICIENT  # points exactly on a line determine no homography
     A = np.zeros((2 * n, 9))
     for k in range(n):
         ph0 = p[k, 0]
@@ -234,12 +215,7 @@ def homography_dlt(x1, x2, coincident_tol, tol, out):
     cx = -T2[0, 2] * inv_s
     cy = -T2[1, 2] * inv_s
     tmp = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += Hn[i, k] * T1[k, j]
-            tmp[i, j] = acc
+    _product(Hn, T1, tmp, False)
     for j in range(3):
         out[0, j] = inv_s * tmp[0, j] + cx * tmp[2, j]
         out[1, j] = inv_s * tmp[1, j] + cy * tmp[2, j]

@@ -33,7 +33,7 @@ import numpy as np
 
 from raybundle.camera.camera import Camera
 from raybundle.camera.projection import unproject
-from raybundle.geometry.two_view import TwoViewConfiguration
+from raybundle.geometry.two_view import TwoViewConfiguration, _mean_focal
 from raybundle.sfm.rotation_averaging import RotationAveragingOptions, average_rotations
 
 __all__ = ["ViewGraphOptions", "ViewGraphSummary", "filter_view_graph"]
@@ -201,7 +201,7 @@ def rotation_fit_ratio(x1: np.ndarray, x2: np.ndarray, camera1: Camera, camera2:
     t = t[norm > 1e-12] / norm[norm > 1e-12, None]
     if not len(t):  # every sample degenerate: a pure rotation, which R explains with t = 0
         return float(np.mean(np.linalg.norm(rows, axis=1) < 1e-9)) if k else 0.0
-    focal = 0.5 * (_focal(camera1) + _focal(camera2))
+    focal = _mean_focal(camera1, camera2)
     # Sampson distance of E = [t]×R: (y2ᵀEy1)² / (|(E y1)_xy|² + |(Eᵀ y2)_xy|²), for every t at once.
     Ey1 = np.cross(t[:, None, :], r1[None, :, :])  # (S, K, 3) = [t]× R y1
     num = np.einsum("skc,kc->sk", Ey1, h2)
@@ -212,9 +212,3 @@ def rotation_fit_ratio(x1: np.ndarray, x2: np.ndarray, camera1: Camera, camera2:
     inliers = np.count_nonzero(dist <= max_error_px, axis=1)
     return float(inliers.max() / len(x1))
 
-
-def _focal(camera: Camera) -> float:
-    from raybundle.camera.models import get_camera_model
-
-    idx = get_camera_model(camera.model).focal_indices()
-    return float(np.mean(np.abs(camera.params[idx]))) if idx else 1.0
