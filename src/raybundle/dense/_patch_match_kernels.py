@@ -33,8 +33,8 @@ def _hash01(a, b, c):
 
 
 @nb.njit(cache=True, inline="always")
-def _bilinear(img, h, w, u, v):
-    """Bilinear sample of img (H, W) at (u, v), clamped to the border."""
+def _bilinear(img, s, h, w, u, v):
+    """Bilinear sample of img[s] (img (S, H, W)) at (u, v), clamped to the border."""
     if u < 0.0:
         u = 0.0
     elif u > w - 1.001:
@@ -47,8 +47,8 @@ def _bilinear(img, h, w, u, v):
     y0 = int(v)
     fx = u - x0
     fy = v - y0
-    a = img[y0, x0] + fx * (img[y0, x0 + 1] - img[y0, x0])
-    b = img[y0 + 1, x0] + fx * (img[y0 + 1, x0 + 1] - img[y0 + 1, x0])
+    a = img[s, y0, x0] + fx * (img[s, y0, x0 + 1] - img[s, y0, x0])
+    b = img[s, y0 + 1, x0] + fx * (img[s, y0 + 1, x0 + 1] - img[s, y0 + 1, x0])
     return a + fy * (b - a)
 
 
@@ -74,28 +74,26 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
         fb[s] = np.inf
         if c > -1e-12:
             continue
-        k = hs[s]
-        r = rs[s]
-        t = ts[s]
+        # Index the stacks directly: a view per source would cost numba an atomic reference count each time.
         # M = R + t nᵀ / c, then H = K_s M K⁻¹.
-        m00 = r[0, 0] + t[0] * n0 / c
-        m01 = r[0, 1] + t[0] * n1 / c
-        m02 = r[0, 2] + t[0] * n2 / c
-        m10 = r[1, 0] + t[1] * n0 / c
-        m11 = r[1, 1] + t[1] * n1 / c
-        m12 = r[1, 2] + t[1] * n2 / c
-        m20 = r[2, 0] + t[2] * n0 / c
-        m21 = r[2, 1] + t[2] * n1 / c
-        m22 = r[2, 2] + t[2] * n2 / c
-        a00 = k[0, 0] * m00 + k[0, 1] * m10 + k[0, 2] * m20
-        a01 = k[0, 0] * m01 + k[0, 1] * m11 + k[0, 2] * m21
-        a02 = k[0, 0] * m02 + k[0, 1] * m12 + k[0, 2] * m22
-        a10 = k[1, 0] * m00 + k[1, 1] * m10 + k[1, 2] * m20
-        a11 = k[1, 0] * m01 + k[1, 1] * m11 + k[1, 2] * m21
-        a12 = k[1, 0] * m02 + k[1, 1] * m12 + k[1, 2] * m22
-        a20 = k[2, 0] * m00 + k[2, 1] * m10 + k[2, 2] * m20
-        a21 = k[2, 0] * m01 + k[2, 1] * m11 + k[2, 2] * m21
-        a22 = k[2, 0] * m02 + k[2, 1] * m12 + k[2, 2] * m22
+        m00 = rs[s, 0, 0] + ts[s, 0] * n0 / c
+        m01 = rs[s, 0, 1] + ts[s, 0] * n1 / c
+        m02 = rs[s, 0, 2] + ts[s, 0] * n2 / c
+        m10 = rs[s, 1, 0] + ts[s, 1] * n0 / c
+        m11 = rs[s, 1, 1] + ts[s, 1] * n1 / c
+        m12 = rs[s, 1, 2] + ts[s, 1] * n2 / c
+        m20 = rs[s, 2, 0] + ts[s, 2] * n0 / c
+        m21 = rs[s, 2, 1] + ts[s, 2] * n1 / c
+        m22 = rs[s, 2, 2] + ts[s, 2] * n2 / c
+        a00 = hs[s, 0, 0] * m00 + hs[s, 0, 1] * m10 + hs[s, 0, 2] * m20
+        a01 = hs[s, 0, 0] * m01 + hs[s, 0, 1] * m11 + hs[s, 0, 2] * m21
+        a02 = hs[s, 0, 0] * m02 + hs[s, 0, 1] * m12 + hs[s, 0, 2] * m22
+        a10 = hs[s, 1, 0] * m00 + hs[s, 1, 1] * m10 + hs[s, 1, 2] * m20
+        a11 = hs[s, 1, 0] * m01 + hs[s, 1, 1] * m11 + hs[s, 1, 2] * m21
+        a12 = hs[s, 1, 0] * m02 + hs[s, 1, 1] * m12 + hs[s, 1, 2] * m22
+        a20 = hs[s, 2, 0] * m00 + hs[s, 2, 1] * m10 + hs[s, 2, 2] * m20
+        a21 = hs[s, 2, 0] * m01 + hs[s, 2, 1] * m11 + hs[s, 2, 2] * m21
+        a22 = hs[s, 2, 0] * m02 + hs[s, 2, 1] * m12 + hs[s, 2, 2] * m22
         h00 = a00 * kinv[0, 0] + a01 * kinv[1, 0] + a02 * kinv[2, 0]
         h01 = a00 * kinv[0, 1] + a01 * kinv[1, 1] + a02 * kinv[2, 1]
         h02 = a00 * kinv[0, 2] + a01 * kinv[1, 2] + a02 * kinv[2, 2]
@@ -114,21 +112,63 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
         vc = (h10 * x + h11 * y + h12) / zc
         if uc < 0 or vc < 0 or uc > ww - 1 or vc > hh - 1:
             continue
-        img = srcs[s]
         sw = 0.0
         sww = 0.0
         srw = 0.0
-        for j in range(m):
-            qx = x + offs[j, 0]
-            qy = y + offs[j, 1]
+        # The window is the row-major square grid of _window_offsets: walk it row by row, adding the homography's
+        # columns instead of multiplying per sample. When its four corners land inside the image (a homography
+        # keeps the window's convex image between them), no sample needs the border clamps.
+        lo = offs[0, 0]
+        step = offs[1, 0] - lo if m > 1 else 1
+        side = (-2 * lo) // step + 1 if m > 1 else 1
+        hi = lo + (side - 1) * step
+        inside = True
+        for corner in range(4):
+            cx_ = x + (lo if corner % 2 == 0 else hi)
+            cy_ = y + (lo if corner < 2 else hi)
+            zq = h20 * cx_ + h21 * cy_ + h22
+            if zq <= 0:
+                inside = False
+                break
+            uq = (h00 * cx_ + h01 * cy_ + h02) / zq
+            vq = (h10 * cx_ + h11 * cy_ + h12) / zq
+            if uq < 0.0 or vq < 0.0 or uq > ww - 1.001 or vq > hh - 1.001:
+                inside = False
+                break
+        du, dv, dz = h00 * step, h10 * step, h20 * step
+        j = 0
+        for row in range(side):
+            qy = y + lo + row * step
+            qx = x + lo
+            nu = h00 * qx + h01 * qy + h02
+            nv = h10 * qx + h11 * qy + h12
             z = h20 * qx + h21 * qy + h22
-            if z <= 0:
-                z = 1e-9
-            val = _bilinear(img, hh, ww, (h00 * qx + h01 * qy + h02) / z, (h10 * qx + h11 * qy + h12) / z)
-            wv = wts[j] * val
-            sw += wv
-            sww += wv * val
-            srw += wv * rvals[j]
+            for _col in range(side):
+                if inside:
+                    iz = 1.0 / z
+                    u = nu * iz
+                    v = nv * iz
+                    x0 = int(u)
+                    y0 = int(v)
+                    fx = u - x0
+                    fy = v - y0
+                    p00 = srcs[s, y0, x0]
+                    p01 = srcs[s, y0, x0 + 1]
+                    p10 = srcs[s, y0 + 1, x0]
+                    p11 = srcs[s, y0 + 1, x0 + 1]
+                    a = p00 + fx * (p01 - p00)
+                    b = p10 + fx * (p11 - p10)
+                    val = a + fy * (b - a)
+                else:
+                    val = _bilinear(srcs, s, hh, ww, nu / max(z, 1e-9), nv / max(z, 1e-9))
+                wv = wts[j] * val
+                sw += wv
+                sww += wv * val
+                srw += wv * rvals[j]
+                j += 1
+                nu += du
+                nv += dv
+                z += dz
         vs = sww - sw * sw
         if vs < 1e-8:
             continue
@@ -137,13 +177,13 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
         photo[s] = min(max(cost, 0.0), MAX_COST)
         if geom:
             # Forward: X into the source; look up the source's depth there; backward: that point into the reference.
-            sx = r[0, 0] * px + r[0, 1] * py + r[0, 2] * pz + t[0]
-            sy = r[1, 0] * px + r[1, 1] * py + r[1, 2] * pz + t[1]
-            sz = r[2, 0] * px + r[2, 1] * py + r[2, 2] * pz + t[2]
+            sx = rs[s, 0, 0] * px + rs[s, 0, 1] * py + rs[s, 0, 2] * pz + ts[s, 0]
+            sy = rs[s, 1, 0] * px + rs[s, 1, 1] * py + rs[s, 1, 2] * pz + ts[s, 1]
+            sz = rs[s, 2, 0] * px + rs[s, 2, 1] * py + rs[s, 2, 2] * pz + ts[s, 2]
             if sz <= 0:
                 continue
-            us = (k[0, 0] * sx + k[0, 1] * sy + k[0, 2] * sz) / sz
-            vs_ = (k[1, 0] * sx + k[1, 1] * sy + k[1, 2] * sz) / sz
+            us = (hs[s, 0, 0] * sx + hs[s, 0, 1] * sy + hs[s, 0, 2] * sz) / sz
+            vs_ = (hs[s, 1, 0] * sx + hs[s, 1, 1] * sy + hs[s, 1, 2] * sz) / sz
             iu = int(us + 0.5)
             iv = int(vs_ + 0.5)
             if iu < 0 or iv < 0 or iu >= ww or iv >= hh:
@@ -151,17 +191,16 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
             ds = src_depths[s, iv, iu]
             if ds <= 0:
                 continue
-            ki = kinv_s[s]
-            bx = ds * (ki[0, 0] * us + ki[0, 1] * vs_ + ki[0, 2])
-            by = ds * (ki[1, 0] * us + ki[1, 1] * vs_ + ki[1, 2])
+            bx = ds * (kinv_s[s, 0, 0] * us + kinv_s[s, 0, 1] * vs_ + kinv_s[s, 0, 2])
+            by = ds * (kinv_s[s, 1, 0] * us + kinv_s[s, 1, 1] * vs_ + kinv_s[s, 1, 2])
             bz = ds
             # Back into the reference frame: Rᵀ (B − t).
-            bx -= t[0]
-            by -= t[1]
-            bz -= t[2]
-            qx = r[0, 0] * bx + r[1, 0] * by + r[2, 0] * bz
-            qy = r[0, 1] * bx + r[1, 1] * by + r[2, 1] * bz
-            qz = r[0, 2] * bx + r[1, 2] * by + r[2, 2] * bz
+            bx -= ts[s, 0]
+            by -= ts[s, 1]
+            bz -= ts[s, 2]
+            qx = rs[s, 0, 0] * bx + rs[s, 1, 0] * by + rs[s, 2, 0] * bz
+            qy = rs[s, 0, 1] * bx + rs[s, 1, 1] * by + rs[s, 2, 1] * bz
+            qz = rs[s, 0, 2] * bx + rs[s, 1, 2] * by + rs[s, 2, 2] * bz
             if qz <= 0:
                 continue
             ux = (kref[0, 0] * qx + kref[0, 1] * qy + kref[0, 2] * qz) / qz - x
