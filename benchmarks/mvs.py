@@ -183,24 +183,30 @@ def pycolmap_fusion(dense: Path) -> dict:
 
 
 def scaling(dense: Path) -> list[dict]:
-    """Seconds of the photometric pass on one reference image as image size, sources and window change (1
-    iteration each; fresh maps in a scratch copy of the workspace)."""
+    """Seconds of the photometric pass on one reference image as image size, sources and window change (one
+    full-resolution iteration each, no coarse start; fresh maps in a scratch copy of the workspace)."""
     import dataclasses
 
     from raybundle.dense.patch_match import PatchMatchOptions, patch_match
+    from raybundle.dense.undistort import UndistortOptions, undistort
     from raybundle.dense.view_selection import ViewSelectionOptions
+    from raybundle.io.colmap import read_model
 
     rows = []
-    base = PatchMatchOptions(num_iterations=1, geom_consistency=False)
-    variants = [("baseline", {}), ("sources 2", {"view_selection": ViewSelectionOptions(num_sources=2)}),
-                ("sources 8", {"view_selection": ViewSelectionOptions(num_sources=8)}),
-                ("window radius 3", {"window_radius": 3}), ("window radius 7", {"window_radius": 7})]
-    for label, change in variants:
+    base = PatchMatchOptions(num_iterations=1, geom_consistency=False, multi_scale=False)
+    variants = [("baseline", {}, None), ("image 320 x 240", {}, 320),
+                ("sources 2", {"view_selection": ViewSelectionOptions(num_sources=2)}, None),
+                ("sources 8", {"view_selection": ViewSelectionOptions(num_sources=8)}, None),
+                ("window radius 3", {"window_radius": 3}, None), ("window radius 7", {"window_radius": 7}, None)]
+    for label, change, size in variants:
         scratch = dense.parent / f"{dense.name}_scaling"
         shutil.rmtree(scratch, ignore_errors=True)
-        scratch.mkdir()
-        shutil.copytree(dense / "images", scratch / "images")
-        shutil.copytree(dense / "sparse", scratch / "sparse")
+        if size is None:
+            scratch.mkdir()
+            shutil.copytree(dense / "images", scratch / "images")
+            shutil.copytree(dense / "sparse", scratch / "sparse")
+        else:
+            undistort(read_model(dense / "sparse"), dense / "images", scratch, UndistortOptions(max_image_size=size))
         opts = dataclasses.replace(base, **change, image_names=["templeSR0005.png"])
         load = os.getloadavg()
         summary = patch_match(scratch, opts)
@@ -208,6 +214,31 @@ def scaling(dense: Path) -> list[dict]:
         rows.append({"variant": label, "seconds": st.seconds_photometric, "load": load,
                      "sweeps": summary.seconds.get("sweeps"), "filter": summary.seconds.get("filter")})
         shutil.rmtree(scratch, ignore_errors=True)
+    return rows
+
+
+# Other schedules and filters of the same stage on the ground-truth cameras, each a fresh ``raybundle mvs``: what
+# the defaults trade (the full-resolution schedule is the one before the coarse-to-fine default).
+VARIANTS = [("two consistent sources (COLMAP's filter)", ["--min-consistent", "2"]),
+            ("full resolution, 5 + 2 geometric iterations, two consistent sources",
+             ["--no-multi-scale", "--geom-iterations", "2", "--min-consistent", "2"])]
+
+
+def variants(sparse: Path, data: Path, work: Path, threads: int) -> list[dict]:
+    rows = []
+    for label, flags in VARIANTS:
+        dense = work / "dense_variant"
+        shutil.rmtree(dense, ignore_errors=True)
+        wall, code, tail, load = _cli(["mvs", str(sparse), "--images", str(data), "-o", str(dense), "--threads",
+                                       str(threads), "--quiet", *flags], threads)
+        row = {"variant": label, "flags": flags, "mvs_wall_seconds": wall, "load_before": load, "exit": code}
+        if code == 0:
+            row.update(evaluate(dense))
+            row.pop("completeness_per_image", None)
+        else:
+            row["error"] = tail
+        rows.append(row)
+        shutil.rmtree(dense, ignore_errors=True)
     return rows
 
 
@@ -284,6 +315,8 @@ def run(args) -> dict:
             if label.startswith("ground"):
                 if not args.quick or args.scaling:
                     run_report["scaling"] = scaling(dense)
+                if not args.quick and not args.reuse:
+                    run_report["variants"] = variants(sparse, data, work, threads)
         else:
             run_report["error"] = tail
         report["runs"][label] = run_report
@@ -336,8 +369,18 @@ def render(report: dict) -> str:
             lines.append(f"| {label} | pycolmap | {pc.get('points')} | {fmt(pc.get('precision_all_frames'))} | "
                          f"{fmt(pc.get('completeness'))} | {fmt(pc.get('seconds'), '.1f')} |")
     for label, r in report["runs"].items():
+        if r.get("variants"):
+            lines += ["", f"## Other schedules and filters ({label}, fresh processes)", "",
+                      "| variant | flags | points | precision (vis) | completeness | MVS wall s | load before |",
+                      "|---|---|---|---|---|---|---|"]
+            for row in r["variants"]:
+                lines.append(f"| {row['variant']} | `{' '.join(row['flags'])}` | {row.get('points', '—')} | "
+                             f"{fmt(row.get('precision_visible'))} | {fmt(row.get('completeness'))} | "
+                             f"{fmt(row.get('mvs_wall_seconds'), '.1f')} | {fmt(row['load_before'][0], '.1f')} |")
+    for label, r in report["runs"].items():
         if r.get("scaling"):
-            lines += ["", f"## Cost scaling (one reference image, photometric pass, 1 iteration; {label})", "",
+            lines += ["", "## Cost scaling (one reference image, photometric pass, 1 full-resolution iteration; "
+                      f"{label})", "",
                       "| variant | seconds | sweeps | filter | load |", "|---|---|---|---|---|"]
             for row in r["scaling"]:
                 lines.append(f"| {row['variant']} | {fmt(row['seconds'], '.2f')} | "

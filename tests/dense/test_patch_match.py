@@ -7,6 +7,7 @@ benchmarks/mvs.py and the extended test below.
 from __future__ import annotations
 
 import logging
+import shutil
 
 import cv2
 import numpy as np
@@ -167,3 +168,38 @@ def test_multi_scale_starts_from_half_resolution_and_stays_accurate(tmp_path):
     valid = (depth > 0) & scene.covisible(iid)
     assert summary.images[name].valid_fraction_photometric > 0.5
     assert np.median(np.abs(depth[valid] - truth[valid]) / truth[valid]) < 0.01
+
+
+def test_the_default_filter_asks_half_the_sources_between_two_and_three():
+    from raybundle.dense.patch_match import _required_sources
+
+    assert [_required_sources(None, n) for n in range(1, 9)] == [1, 2, 2, 2, 3, 3, 3, 3]
+    assert _required_sources(4, 6) == 4  # an explicit value is COLMAP's plain count
+
+
+def test_three_consistent_sources_keep_fewer_wrong_depths_than_two(tmp_path):
+    import dataclasses
+
+    scene = make_dense_scene(width=128, height=96, num_cameras=8, num_points=800)
+    _write_images(scene, tmp_path / "images")
+    undistort(scene.reconstruction, tmp_path / "images", tmp_path / "dense0")
+    wrong, kept = {}, {}
+    for label, value in (("two", 2), ("default", None)):
+        folder = tmp_path / f"dense_{label}"
+        shutil.copytree(tmp_path / "dense0", folder)
+        options = dataclasses.replace(OPTIONS, filter_min_num_consistent=value,
+                                      view_selection=ViewSelectionOptions(num_sources=6))
+        patch_match(folder, options)
+        ws = Workspace(folder)
+        bad = total = 0
+        for iid in scene.reconstruction.registered_image_ids():
+            depth = read_array(ws.depth_map_path(scene.reconstruction.images[iid].name, "geometric"))
+            truth = scene.depths[iid]
+            valid = (depth > 0) & (truth > 0)
+            bad += int(np.sum(np.abs(depth[valid] - truth[valid]) > 0.01 * truth[valid]))
+            total += int(valid.sum())
+        wrong[label], kept[label] = bad / total, total
+    assert kept["default"] < kept["two"]
+    # Measured: 10.2 % of the kept depths more than 1 % off with three, 11.8 % with two (on templeSparseRing the
+    # fused cloud's silhouette precision rises from 0.954 to 0.971: benchmarks/results/mvs.md).
+    assert wrong["default"] < 0.93 * wrong["two"], wrong

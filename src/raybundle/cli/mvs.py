@@ -35,8 +35,16 @@ def add_dense_arguments(p) -> None:
     p.add_argument("--geom-consistency", action=argparse_boolean(), default=True,
                    help="run the geometric-consistency pass (default; --no-geom-consistency skips it)")
     p.add_argument("--window-radius", type=positive_int, default=None, help="NCC window radius in px (default 5)")
-    p.add_argument("--iterations", type=positive_int, default=None, help="photometric iterations (default 5)")
-    p.add_argument("--multi-scale", action="store_true", help="start from a half-resolution solution (faster)")
+    p.add_argument("--iterations", type=positive_int, default=None,
+                   help="photometric iterations (default 5; at half resolution with --multi-scale)")
+    p.add_argument("--multi-scale", action=argparse_boolean(), default=True,
+                   help="solve at half resolution first, then one full-resolution iteration from there (default; "
+                        "--no-multi-scale runs every iteration at full resolution)")
+    p.add_argument("--geom-iterations", type=positive_int, default=None,
+                   help="iterations of the geometric-consistency pass (default 1)")
+    p.add_argument("--min-consistent", type=positive_int, default=None, metavar="N",
+                   help="sources that must agree with a pixel's depth for it to be kept (default: half the sources, "
+                        "between 2 and 3; COLMAP's is 2)")
     p.add_argument("--threads", type=positive_int, default=None, help="numba threads (default: all cores)")
     p.add_argument("--no-pictures", action="store_true", help="do not write the depth pictures")
 
@@ -47,7 +55,8 @@ def default_dense_args(**given):
     import argparse
 
     values = {"max_image_size": None, "num_sources": None, "geom_consistency": True, "window_radius": None,
-              "iterations": None, "multi_scale": False, "threads": None, "no_pictures": False, "quiet": False,
+              "iterations": None, "multi_scale": True,
+              "geom_iterations": None, "min_consistent": None, "threads": None, "no_pictures": False, "quiet": False,
               "json": False}
     values.update(given)
     return argparse.Namespace(**values)
@@ -75,6 +84,10 @@ def mvs_options(args):
         pm.window_step = min(pm.window_step, args.window_radius)
     if args.iterations:
         pm.num_iterations = args.iterations
+    if args.geom_iterations:
+        pm.geom_iterations = args.geom_iterations
+    if args.min_consistent:
+        pm.filter_min_num_consistent = args.min_consistent
     pm.geom_consistency = bool(args.geom_consistency)
     pm.multi_scale = bool(args.multi_scale)
     if not pm.geom_consistency:

@@ -16,7 +16,18 @@ Stereo" (ECCV 2016; COLMAP's ``patch_match_stereo``) in its costs and passes, an
   error, ``geom_max_error``) against each source's photometric depth map, starting from the photometric maps;
 - filtering: a pixel keeps its depth when at least ``filter_min_num_consistent`` sources see it with NCC at least
   ``filter_min_ncc``, a triangulation angle of at least ``filter_min_triangulation_angle_deg`` and (geometric
-  pass) a forward–backward error of at most ``filter_geom_max_error`` px.
+  pass) a forward–backward error of at most ``filter_geom_max_error`` px. By default (None) that is half the
+  image's sources, rounded up, but at least two and at most three: three of five or six sources, COLMAP's two
+  where an image has four or fewer (so that a short sequence, whose views see less of each other, is not
+  emptied).
+
+The default schedule is coarse to fine, for speed on a CPU: five iterations at half resolution, one at full
+resolution from that start, then one geometric iteration. On the 16 templeSparseRing views, with the same
+filter, it fuses a cloud of about the same precision and completeness as five full-resolution iterations and
+two geometric ones (0.954 and 0.936 against 0.945 and 0.951), in under half the time. Three consistent sources
+where there are five or more, not COLMAP's two, then trade completeness for precision: with two, a depth that
+two sources happen to share at a silhouette edge or on the dark cloth behind the object survives into the
+fusion (``benchmarks/results/mvs.md`` has both).
 
 Pixels whose window has (almost) no texture (standard deviation below ``min_texture``) are never matched: NCC is
 undefined there, and on the black backgrounds of turntable data they are most of the image.
@@ -63,7 +74,8 @@ class PatchMatchOptions:
     filter_*: the final filtering (see the module docstring); min_texture: least window standard deviation
     (intensity in [0, 1]) to match a pixel; min_normal_cos: least cosine between a normal and the viewing ray;
     perturbation: first relative depth (and normal) perturbation; view_selection: the sources; multi_scale:
-    first solve at half resolution and start the full-resolution pass from it (fewer iterations there);
+    first solve at half resolution (``num_iterations``) and start the full-resolution photometric pass from it,
+    which then runs ``fine_iterations``;
     image_names: compute only these reference images (None: all); seed: of the hash that draws random
     hypotheses.
     """
@@ -71,7 +83,7 @@ class PatchMatchOptions:
     window_radius: int = 5
     window_step: int = 2
     num_iterations: int = 5
-    geom_iterations: int = 2
+    geom_iterations: int = 1
     best_k: int = 3
     sigma_color: float = 0.2
     sigma_spatial: float | None = None
@@ -80,13 +92,14 @@ class PatchMatchOptions:
     geom_max_error: float = 3.0
     filter_min_ncc: float = 0.1
     filter_min_triangulation_angle_deg: float = 3.0
-    filter_min_num_consistent: int = 2
+    filter_min_num_consistent: int | None = None
     filter_geom_max_error: float = 1.0
     min_texture: float = 0.01
     min_normal_cos: float = 0.1
     perturbation: float = 0.2
     view_selection: ViewSelectionOptions = field(default_factory=ViewSelectionOptions)
-    multi_scale: bool = False
+    multi_scale: bool = True
+    fine_iterations: int = 1
     image_names: list[str] | None = None
     seed: int = 0
 
@@ -94,12 +107,13 @@ class PatchMatchOptions:
         if self.window_radius < 1 or self.window_step < 1 or self.window_step > self.window_radius:
             raise ValueError(f"window_radius must be >= 1 and window_step in [1, window_radius], got "
                              f"{self.window_radius}, {self.window_step}")
-        if self.num_iterations < 1 or self.geom_iterations < 0 or self.best_k < 1:
-            raise ValueError("num_iterations and best_k must be >= 1, geom_iterations >= 0")
+        if self.num_iterations < 1 or self.fine_iterations < 1 or self.geom_iterations < 0 or self.best_k < 1:
+            raise ValueError("num_iterations, fine_iterations and best_k must be >= 1, geom_iterations >= 0")
         if not (self.sigma_color > 0 and (self.sigma_spatial is None or self.sigma_spatial > 0)):
             raise ValueError("sigma_color and sigma_spatial must be positive")
-        if not (-1 <= self.filter_min_ncc <= 1 and self.filter_min_num_consistent >= 0):
-            raise ValueError("filter_min_ncc must lie in [-1, 1] and filter_min_num_consistent be >= 0")
+        if not (-1 <= self.filter_min_ncc <= 1 and (self.filter_min_num_consistent is None
+                                                    or self.filter_min_num_consistent >= 0)):
+            raise ValueError("filter_min_ncc must lie in [-1, 1] and filter_min_num_consistent be None or >= 0")
         if not (0 <= self.min_normal_cos < 1 and 0 < self.perturbation <= 1 and self.min_texture >= 0):
             raise ValueError("min_normal_cos in [0, 1), perturbation in (0, 1], min_texture >= 0")
         self.view_selection.check()
@@ -252,8 +266,16 @@ def _run_pass(ref: _View, srcs: list[_View], active, depth, normal, depth_range,
     if timings is not None:
         timings["sweeps"] = timings.get("sweeps", 0.0) + t1 - t0
         timings["filter"] = timings.get("filter", 0.0) + time.perf_counter() - t1
-    keep = active & (counts >= options.filter_min_num_consistent) & (depth > 0)
+    keep = active & (counts >= _required_sources(options.filter_min_num_consistent, len(srcs))) & (depth > 0)
     return np.where(keep, depth, 0).astype(np.float32), np.where(keep[:, :, None], normal, 0).astype(np.float32), cost
+
+
+def _required_sources(min_consistent: int | None, num_sources: int) -> int:
+    """Consistent sources a pixel needs: ``min_consistent`` when given, else half the sources (rounded up),
+    clamped to [2, 3] and to the number of sources."""
+    if min_consistent is not None:
+        return min_consistent
+    return min(num_sources, max(2, min(3, (num_sources + 1) // 2)))
 
 
 def _downscale_view(v: _View) -> _View:
@@ -341,7 +363,7 @@ def patch_match(workspace: Workspace | str | os.PathLike, options: PatchMatchOpt
                 depth, normal = _seeds(rec, iid, view, active, ranges[iid])
                 if options.multi_scale:
                     depth, normal = _coarse(view, [views[s] for s in src], active, depth, normal, ranges[iid], options)
-                iterations = max(1, options.num_iterations // 2) if options.multi_scale else options.num_iterations
+                iterations = options.fine_iterations if options.multi_scale else options.num_iterations
                 depth, normal, _ = _run_pass(view, [views[s] for s in src], active, depth, normal, ranges[iid],
                                              options, False, None, iterations, True, seconds)
                 maps[iid] = depth
