@@ -55,6 +55,8 @@ from raybundle.cli import main
 out = sys.argv[1]
 assert main(["sfm", sys.argv[2] + "/unityhall", "-o", out + "/sfm", "--calibration",
              sys.argv[2] + "/unityhall/calibration.txt", "--quiet", "--no-plot", "--no-report"]) == 0
+assert main(["mvs", out + "/sfm/sparse/0", "--images", sys.argv[2] + "/unityhall", "-o", out + "/dense",
+             "--max-image-size", "96", "--threads", "2", "--quiet", "--no-pictures"]) == 0
 for extra in (["--threads", "1"], ["--threads", "2"], ["--threads", "2", "--linear-solver", "sparse_schur"]):
     assert main(["ba", sys.argv[2] + "/ladybug-49.txt.bz2", "--quiet", "--max-iterations", "2", *extra]) == 0
 from raybundle import _warmup

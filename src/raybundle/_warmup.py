@@ -49,6 +49,8 @@ _CAM = "raybundle.camera._kernels"
 _RES = "raybundle.optim._kernels"
 _LIN = "raybundle.optim.linear._kernels"
 _CHOL = "raybundle.optim.linear.cholesky._kernels"
+_PM = "raybundle.dense._patch_match_kernels"
+_FUSE = "raybundle.dense._fusion_kernels"
 
 # Argument types, in numba's notation: f8[:, ::1] is a C-contiguous 2-D float64 array, b1 a boolean.
 _RESIDUALS = ("(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], "
@@ -153,6 +155,21 @@ GROUPS: dict[str, Group] = {
         (_CHOL, "factorize", "(f8[::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1])"),
         (_CHOL, "solve", "(f8[::1], i8[::1], i8[::1], i8[::1], i8[::1], f8[::1])"),
     ), after_shared=False),
+    # Dense multi-view stereo on several threads (``raybundle mvs``, ``sfm --dense``): the PatchMatch sweeps, the
+    # consistency filter and the fusion of one reference image.
+    "dense": Group(25.0, (
+        (_PM, "patch_match_sweeps.parallel",
+         "(f4[:, ::1], b1[:, ::1], f4[:, :, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], "
+         "f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f4[:, :, ::1], b1, f4[:, ::1], f4[:, :, ::1], f4[:, ::1], "
+         "i8[:, ::1], i8[:, ::1], f8[::1], i8[::1])"),
+        (_PM, "consistent_sources.parallel",
+         "(f4[:, ::1], b1[:, ::1], f4[:, :, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], "
+         "f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f4[:, :, ::1], b1, f4[:, ::1], f4[:, :, ::1], i8[:, ::1], "
+         "f8[:, ::1], f8[::1], i4[:, ::1])"),
+        (_FUSE, "fuse_reference",
+         "(i8, f4[:, :, ::1], f4[:, :, :, ::1], u1[:, :, :, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+         "f8[:, ::1], i8[:, ::1], b1[:, :, ::1], f8[::1], i8, f8[:, ::1], f8[:, ::1], f8[:, ::1], b1[:, ::1])"),
+    ), after_shared=False),
 }
 
 # What each command needs on its usual inputs: the sample reconstruction (two-view verification, registration,
@@ -161,6 +178,7 @@ SETS: dict[str, tuple[str, ...]] = {
     "all": tuple(GROUPS),
     "sfm": ("shared", "fundamental", "essential", "homography", "refine", "p3p", "bundle"),
     "ba": ("bundle", "bundle-parallel", "cholesky"),
+    "mvs": ("dense",),
 }
 
 

@@ -14,8 +14,8 @@ def add_parser(sub) -> None:
                                    "sources), several processes at once. Stale kernels only; later runs load them "
                                    "in milliseconds. `raybundle sfm` does this by itself for the kernels it needs.")
     p.add_argument("what", nargs="*", default=["all"],
-                   help="all (default), sfm, ba, or kernel groups: fundamental, essential, homography, refine, p3p, "
-                        "bundle, bundle-parallel, cholesky")
+                   help="all (default), sfm, ba, mvs, or kernel groups: fundamental, essential, homography, refine, "
+                        "p3p, bundle, bundle-parallel, cholesky, dense")
     p.add_argument("--jobs", type=positive_int, default=None, help="processes (default: all cores)")
     p.add_argument("--force", action="store_true", help="compile (load) even what the cache already holds")
     p.add_argument("--json", action="store_true", help="print a JSON summary on standard output")
