@@ -69,6 +69,11 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
     rz = kinv[2, 0] * x + kinv[2, 1] * y + kinv[2, 2]
     px, py, pz = d * rx / rz, d * ry / rz, d
     c = n0 * px + n1 * py + n2 * pz
+    # The window is the row-major square grid of _window_offsets: offsets lo, lo + step, ..., hi on each side.
+    lo = offs[0, 0]
+    step = offs[1, 0] - lo if m > 1 else 1
+    side = (-2 * lo) // step + 1 if m > 1 else 1
+    hi = lo + (side - 1) * step
     for s in range(num_src):
         photo[s] = MAX_COST
         fb[s] = np.inf
@@ -115,13 +120,9 @@ def _source_costs(x, y, d, n0, n1, n2, offs, wts, rvals, mr, vr, kinv, srcs, src
         sw = 0.0
         sww = 0.0
         srw = 0.0
-        # The window is the row-major square grid of _window_offsets: walk it row by row, adding the homography's
-        # columns instead of multiplying per sample. When its four corners land inside the image (a homography
-        # keeps the window's convex image between them), no sample needs the border clamps.
-        lo = offs[0, 0]
-        step = offs[1, 0] - lo if m > 1 else 1
-        side = (-2 * lo) // step + 1 if m > 1 else 1
-        hi = lo + (side - 1) * step
+        # Walk the window row by row, adding the homography's columns instead of multiplying per sample. When its
+        # four corners land inside the image (a homography keeps the window's convex image between them), no
+        # sample needs the border clamps.
         inside = True
         for corner in range(4):
             cx_ = x + (lo if corner % 2 == 0 else hi)

@@ -10,12 +10,11 @@ LAPACK's for small σ2), the null vector of the design matrix (padded to 9 rows,
 above 9 rows), and the same rank tests.
 """
 
-import math
 
 import numba as nb
 import numpy as np
 
-from raybundle.geometry._linalg_kernels import jacobi_svd
+from raybundle.geometry._linalg_kernels import householder_step, jacobi_svd
 from raybundle.geometry._point_set_kernels import COINCIDENT as HARTLEY_COINCIDENT
 from raybundle.geometry._point_set_kernels import COLLINEAR as HARTLEY_COLLINEAR
 from raybundle.geometry._point_set_kernels import hartley
@@ -61,28 +60,7 @@ def _r_factor(A, rows):
             R[i, j] = A[i, j]
     v = np.empty(rows)
     for k in range(9):
-        alpha = 0.0
-        for i in range(k, rows):
-            alpha += R[i, k] * R[i, k]
-        alpha = math.sqrt(alpha)
-        if alpha == 0.0:
-            continue
-        if R[k, k] > 0.0:
-            alpha = -alpha
-        for i in range(k, rows):
-            v[i] = R[i, k]
-        v[k] -= alpha
-        vv = 0.0
-        for i in range(k, rows):
-            vv += v[i] * v[i]
-        scale = 2.0 / vv
-        for j in range(k, 9):
-            f = 0.0
-            for i in range(k, rows):
-                f += v[i] * R[i, j]
-            f *= scale
-            for i in range(k, rows):
-                R[i, j] -= f * v[i]
+        householder_step(R, k, rows, 9, v)
     out = np.zeros((9, 9))
     for i in range(9):
         for j in range(i, 9):
@@ -105,6 +83,29 @@ def _null_vector(A, rows):
     for j in range(9):
         v[j] = V[j, 8]
     return s, v
+
+
+@nb.njit(cache=True)
+def epipolar_design(x1, x2):
+    """The design matrix A (N, 9) of x2ᵀ·M·x1 = 0 for x1, x2 (N, 2): row i is (x2_i, 1) ⊗ (x1_i, 1), so that
+    A·vec(M) = 0 with M read row by row (the 8-point algorithm's and the 5-point solver's)."""
+    n = x1.shape[0]
+    A = np.empty((n, 9))
+    for i in range(n):
+        u1 = x1[i, 0]
+        v1 = x1[i, 1]
+        u2 = x2[i, 0]
+        v2 = x2[i, 1]
+        A[i, 0] = u2 * u1
+        A[i, 1] = u2 * v1
+        A[i, 2] = u2
+        A[i, 3] = v2 * u1
+        A[i, 4] = v2 * v1
+        A[i, 5] = v2
+        A[i, 6] = u1
+        A[i, 7] = v1
+        A[i, 8] = 1.0
+    return A
 
 
 @nb.njit(cache=True)
@@ -131,21 +132,7 @@ def eight_point(x1, x2, coincident_tol, collinear_tol, rank_tol, out):
         return COLLINEAR1, 0.0
     if _collinear(b, collinear_tol):
         return COLLINEAR2, 0.0
-    A = np.empty((n, 9))
-    for i in range(n):
-        u1 = a[i, 0]
-        v1 = a[i, 1]
-        u2 = b[i, 0]
-        v2 = b[i, 1]
-        A[i, 0] = u2 * u1
-        A[i, 1] = u2 * v1
-        A[i, 2] = u2
-        A[i, 3] = v2 * u1
-        A[i, 4] = v2 * v1
-        A[i, 5] = v2
-        A[i, 6] = u1
-        A[i, 7] = v1
-        A[i, 8] = 1.0
+    A = epipolar_design(a, b)
     s, v = _null_vector(A, n)
     ratio = s[7] / s[0] if s[0] > 0.0 else 0.0
     if not s[7] > rank_tol * s[0]:

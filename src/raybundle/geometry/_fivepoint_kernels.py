@@ -11,6 +11,7 @@ import math
 import numba as nb
 import numpy as np
 
+from raybundle.geometry._dlt_kernels import epipolar_design
 from raybundle.geometry._linalg_kernels import (
     hessenberg_eigenvalues,
     hessenberg_in_place,
@@ -86,22 +87,7 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
     column) pairs. Writes each real solution E, scaled to ‖E‖_F = √2 with its largest-magnitude entry positive,
     to out (≥ 10, 3, 3). Returns (status, σ5/σ1, number of solutions).
     """
-    n = y1.shape[0]
-    A = np.empty((n, 9))
-    for i in range(n):
-        u1 = y1[i, 0]
-        v1 = y1[i, 1]
-        u2 = y2[i, 0]
-        v2 = y2[i, 1]
-        A[i, 0] = u2 * u1
-        A[i, 1] = u2 * v1
-        A[i, 2] = u2
-        A[i, 3] = v2 * u1
-        A[i, 4] = v2 * v1
-        A[i, 5] = v2
-        A[i, 6] = u1
-        A[i, 7] = v1
-        A[i, 8] = 1.0
+    A = epipolar_design(y1, y2)
     s, V = right_singular_vectors(A)
     ratio = s[4] / s[0]
     if not s[4] > rank_tol * s[0]:

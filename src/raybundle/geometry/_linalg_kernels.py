@@ -91,6 +91,36 @@ def jacobi_svd(A):
 
 
 @nb.njit(cache=True)
+def householder_step(R, k, m, n, v):
+    """Reflect rows k..m−1 of R (≥ m, ≥ n) in place so that column k is zero below the diagonal, columns k..n−1
+    changing; v[k:m] receives the reflector. Returns 2 / vᵀv, or 0.0 when the column is zero there already (no
+    reflection)."""
+    alpha = 0.0
+    for i in range(k, m):
+        alpha += R[i, k] * R[i, k]
+    alpha = math.sqrt(alpha)
+    if alpha == 0.0:
+        return 0.0
+    if R[k, k] > 0.0:
+        alpha = -alpha
+    for i in range(k, m):
+        v[i] = R[i, k]
+    v[k] -= alpha
+    vv = 0.0
+    for i in range(k, m):
+        vv += v[i] * v[i]
+    scale = 2.0 / vv
+    for j in range(k, n):  # R ← (I − 2vvᵀ/vᵀv)·R
+        f = 0.0
+        for i in range(k, m):
+            f += v[i] * R[i, j]
+        f *= scale
+        for i in range(k, m):
+            R[i, j] -= f * v[i]
+    return scale
+
+
+@nb.njit(cache=True)
 def householder_qr(A):
     """A (m, n), m ≥ n, as Q·R by Householder reflections: Q (m, m) orthogonal, R (n, n) upper triangular."""
     m, n = A.shape
@@ -102,28 +132,9 @@ def householder_qr(A):
             R[i, j] = A[i, j]
     v = np.empty(m)
     for k in range(n):
-        alpha = 0.0
-        for i in range(k, m):
-            alpha += R[i, k] * R[i, k]
-        alpha = math.sqrt(alpha)
-        if alpha == 0.0:
+        scale = householder_step(R, k, m, n, v)
+        if scale == 0.0:
             continue
-        if R[k, k] > 0.0:
-            alpha = -alpha
-        for i in range(k, m):
-            v[i] = R[i, k]
-        v[k] -= alpha
-        vv = 0.0
-        for i in range(k, m):
-            vv += v[i] * v[i]
-        scale = 2.0 / vv
-        for j in range(k, n):  # R ← (I − 2vvᵀ/vᵀv)·R
-            f = 0.0
-            for i in range(k, m):
-                f += v[i] * R[i, j]
-            f *= scale
-            for i in range(k, m):
-                R[i, j] -= f * v[i]
         for i in range(m):  # Q ← Q·(I − 2vvᵀ/vᵀv)
             f = 0.0
             for j in range(k, m):

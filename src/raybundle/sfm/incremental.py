@@ -32,6 +32,7 @@ from raybundle.geometry.two_view import TwoViewConfiguration
 from raybundle.optim.summary import BundleSummary
 from raybundle.scene.reconstruction import Reconstruction
 from raybundle.scene.tracks import Tracks
+from raybundle.sfm._union_find import UnionFind
 from raybundle.sfm.adjust import adjust, neighbours
 from raybundle.sfm.filter import filter_points
 from raybundle.sfm.initialize import rank_initial_pairs
@@ -195,18 +196,11 @@ def _grow_best(pairs, reachable: int, cameras, images, tracks, run: _Run):
 
 def _components(num_images: int, matches) -> np.ndarray:
     """(I,) the connected component of each image in the graph of pairs with matches."""
-    parent = list(range(num_images))
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
+    sets = UnionFind(num_images)
     for (i, j), m in matches.items():
         if len(m):
-            parent[find(i)] = find(j)
-    return np.array([find(i) for i in range(num_images)], dtype=np.int64)
+            sets.union(i, j)
+    return np.array([sets.find(i) for i in range(num_images)], dtype=np.int64)
 
 
 def _merge_into_earlier(model: _Model, models: list[_Model], run: _Run) -> _Model:

@@ -15,6 +15,7 @@ import numpy as np
 
 from raybundle._validation import as_array
 from raybundle.scene.tracks import Tracks
+from raybundle.sfm._union_find import UnionFind
 
 
 def build_tracks(num_keypoints, matches: Mapping[tuple[int, int], np.ndarray]) -> Tracks:
@@ -71,16 +72,10 @@ def _consistent_union_find(src: np.ndarray, dst: np.ndarray, image_of: np.ndarra
     Returns (parent (K,), number of refused unions). Components keep the set of their images, merged smaller
     into larger, so the cost is O(E·α + K·log K).
     """
-    parent = list(range(total))
+    sets = UnionFind(total)
+    parent, find = sets.parent, sets.find
     images: dict[int, set[int]] = {}
     refused = 0
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
     for a, b in zip(src.tolist(), dst.tolist(), strict=True):
         ra, rb = find(a), find(b)
         if ra == rb:

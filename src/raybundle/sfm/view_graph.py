@@ -34,6 +34,7 @@ import numpy as np
 from raybundle.camera.camera import Camera
 from raybundle.camera.projection import unproject
 from raybundle.geometry.two_view import TwoViewConfiguration, _mean_focal
+from raybundle.sfm._union_find import UnionFind
 from raybundle.sfm.rotation_averaging import RotationAveragingOptions, average_rotations
 
 __all__ = ["ViewGraphOptions", "ViewGraphSummary", "filter_view_graph"]
@@ -158,21 +159,12 @@ def filter_view_graph(pairs: dict, keypoints: list[np.ndarray], cameras: list[Ca
 
 def _keep_bridges(summary: ViewGraphSummary, pairs: dict, n: int) -> None:
     """Give back the dropped pairs that join parts of the kept graph, strongest first (union–find)."""
-    parent = list(range(n))
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
+    sets = UnionFind(n)
     for i, j in summary.kept:
-        parent[find(i)] = find(j)
+        sets.union(i, j)
     for p in sorted(summary.dropped, key=lambda q: -pairs[q].num_inliers):
-        a, b = find(p[0]), find(p[1])
-        if a == b:
+        if not sets.union(p[0], p[1]):
             continue
-        parent[a] = b
         del summary.dropped[p]
         summary.kept.append(p)
     summary.kept.sort()
