@@ -16,7 +16,7 @@ The datasets are read from the folder named by the environment variable RAYBUNDL
     RAYBUNDLE_DATASETS=/path/to/datasets python benchmarks/sfm.py [--sets unityhall,kermit] [--repeats 1]
 
 ``--repeats`` defaults to 3 for the small sets and 1 for the large ones (Strecha's 3072 × 2048 photographs, the 80
-lego renders); ``--timeout`` makes a run that takes longer count as failed.
+lego renders, the 51 hotel frames); ``--timeout`` makes a run that takes longer count as failed.
 """
 
 from __future__ import annotations
@@ -94,6 +94,8 @@ SETS = {
     "herzjesu": SetSpec("strecha_Herz-Jesus-P8/images", "ground truth (Strecha)", _strecha("strecha_Herz-Jesus-P8")),
     "entry": SetSpec("strecha_entry-P10/images", "ground truth (Strecha)", _strecha("strecha_entry-P10")),
     "lego": SetSpec("nerf_synthetic_lego_train/train", "ground truth (rendered)", _lego, rgba=True),
+    # A telephoto video: 51 frames whose neighbours are less than 1° apart (no metric ground truth).
+    "hotel": SetSpec("cmu_hotel_tracked_points/images", PYCOLMAP_REFERENCE),
 }
 
 

@@ -336,6 +336,33 @@ def test_the_initial_pair_needs_parallax_not_only_inliers():
     assert choose_initial_pair({1: camera}, images, matches, calibrated, {2}, MapperOptions()).image2 == 1
 
 
+def test_pairs_beyond_the_most_matched_are_screened_for_a_wider_baseline():
+    # A sequence: the neighbour (0, 1) shares 440 matches over a 0.7° baseline, the far frame (0, 2) 200 over a
+    # wide one. Only (0, 1) is among the init_max_pairs = 1 pairs with most matches; the screening finds (0, 2).
+    rng = np.random.default_rng(5)
+    camera = Camera("SIMPLE_RADIAL", np.array([800.0, 511.5, 383.5, 0.0]), 1024, 768)
+    near = np.column_stack([rng.uniform(-1, 1, (440, 2)), rng.uniform(2.0, 4.5, 440)])
+    far = np.column_stack([rng.uniform(-1, 1, (200, 2)), rng.uniform(2.0, 4.5, 200)])
+    poses = [_look_at_origin(np.zeros(3)), _look_at_origin(np.array([0.04, 0.0, 0.0])),
+             _look_at_origin(np.array([-1.1, 0.2, 0.0]))]
+
+    def project(pose, X):
+        return img_from_cam(camera, pose.apply(X)).uv + rng.normal(0, 0.3, (len(X), 2))
+
+    images = [MapperImage("a.png", 1, np.vstack([project(poses[0], near), project(poses[0], far)])),
+              MapperImage("b.png", 1, project(poses[1], near)), MapperImage("c.png", 1, project(poses[2], far))]
+    matches = {(0, 1): np.column_stack([np.arange(440), np.arange(440)]),
+               (0, 2): np.column_stack([440 + np.arange(200), np.arange(200)])}
+    calibrated = dict.fromkeys(matches, TwoViewConfiguration.CALIBRATED)
+    screened = MapperOptions(init_max_pairs=1)
+    chosen = choose_initial_pair({1: camera}, images, matches, calibrated, set(), screened)
+    assert (chosen.image1, chosen.image2) == (0, 2)
+    assert chosen.median_angle_deg >= screened.init_tri_angles_deg[0]
+    unscreened = MapperOptions(init_max_pairs=1, init_max_screen_pairs=0)
+    chosen = choose_initial_pair({1: camera}, images, matches, calibrated, set(), unscreened)
+    assert (chosen.image1, chosen.image2) == (0, 1) and chosen.median_angle_deg < 1.0
+
+
 def test_a_poor_first_model_makes_the_mapper_try_other_initial_pairs():
     cameras, images, matches, truth, _ = weak_bridge()
     lines = []
@@ -353,9 +380,10 @@ def test_a_poor_first_model_makes_the_mapper_try_other_initial_pairs():
 
 @pytest.mark.extended
 def test_a_telephoto_sequence_without_a_wide_pair_registers_every_image(datasets, tmp_path):
-    # CMU's hotel sequence: 51 frames through a long lens, no verified pair with a median triangulation angle
-    # above 2° (measured at most 1.92° for a calibrated pair). The ladder used to stop at 2° and the mapper
-    # registered nothing; pycolmap registers all 51.
+    # CMU's hotel sequence: 51 frames through a long lens. Its 50 pairs with most matches are near frames, none
+    # with a median triangulation angle above 1°; farther pairs reach 2–4°. The ladder used to stop at 2° and
+    # the mapper registered nothing; then it seeded a run of tiny models from the near pairs before one grew;
+    # with the screening of farther pairs the first model takes all 51, as pycolmap's does.
     from raybundle.io.images import list_images
     from raybundle.sfm.pipeline import SfmOptions, reconstruct_images
 
@@ -364,3 +392,4 @@ def test_a_telephoto_sequence_without_a_wide_pair_registers_every_image(datasets
     rec = result.mapping.best
     assert rec is not None and rec.num_registered_images == 51  # measured: 51
     assert rec.mean_reprojection_error < 1.0  # measured: 0.41 px
+    assert len(result.mapping.models) == 1  # measured: 1 (4 before the screening, three of them without points)

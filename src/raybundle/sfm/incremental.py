@@ -146,10 +146,13 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
         reachable = int(np.count_nonzero((component == component[pairs[0].image1])
                                          & ~np.isin(np.arange(len(images)), list(excluded))))
         pair, state, order = _grow_best(pairs, reachable, cameras, images, tracks, run)
-        if len(order) < options.min_model_size:
+        if len(order) < options.min_model_size or state.rec.num_points == 0:
+            # A model whose points were all filtered away holds poses that nothing supports: not a result.
             excluded.update((pair.image1, pair.image2))
+            why = (f"its model had only {len(order)} images (min_model_size = {options.min_model_size})"
+                   if len(order) < options.min_model_size else f"its model of {len(order)} images kept no points")
             for i in order:
-                too_small[i] = f"its model had only {len(order)} images (min_model_size = {options.min_model_size})"
+                too_small[i] = why
         else:
             model = _merge_into_earlier(_Model(state, order), models, run)
             models.append(model)

@@ -12,7 +12,9 @@ are the fallback.
 
 Pairs are evaluated by decreasing number of verified matches, which bounds the quality of the pairs not yet
 evaluated, so the evaluation stops once the best pairs found cannot be beaten (branch and bound: the ranking is
-the one that evaluating every candidate would give).
+the one that evaluating every candidate would give). The number of matches bounds the quality but not the angle:
+when none of the first ``init_max_pairs`` reaches the widest threshold, up to ``init_max_screen_pairs`` more are
+screened for their angle on a small sample (sequences, where most matches means nearest frames).
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ _UNUSABLE = {TwoViewConfiguration.PANORAMIC, TwoViewConfiguration.DEGENERATE, Tw
 # _HOMOGRAPHY_SAMPLE of the inliers: shares and angles are all the ranking needs, and RANSAC's cost grows with the
 # data. The chosen pairs are then evaluated on all their matches.
 _RANK_SAMPLE = 600
+# Pairs beyond ``init_max_pairs`` are screened for their angle on this many matches first.
+_SCREEN_SAMPLE = 100
 _HOMOGRAPHY_SAMPLE = 256
 
 
@@ -88,9 +92,11 @@ def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
     """
     known_poses = known_poses or {}
     cache = {} if cache is None else cache
-    candidates = sorted(((len(m), pair) for pair, m in matches.items()
-                         if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
-                         and len(m) >= options.init_min_num_inliers), reverse=True)[:options.init_max_pairs]
+    ordered = sorted(((len(m), pair) for pair, m in matches.items()
+                      if not excluded.intersection(pair) and configurations.get(pair) not in _UNUSABLE
+                      and len(m) >= options.init_min_num_inliers), reverse=True)
+    candidates = ordered[:options.init_max_pairs]
+    wider = ordered[options.init_max_pairs:options.init_max_pairs + options.init_max_screen_pairs]
     thresholds = options.init_tri_angles_deg
 
     def evaluate(pair: tuple[int, int], sample: int | None) -> InitialPair | None:
@@ -108,6 +114,26 @@ def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
         if found is None or (tier := _tier(found.pair, thresholds)) is None:
             continue
         # The homography, the costly part, only for pairs that can still make the count best.
+        if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
+            continue
+        ranked = found.ranked(options)
+        best.append(((tier, -ranked.num_parallax_inliers, -ranked.num_inliers), found))
+        best.sort(key=lambda item: item[0])
+    # The pairs with most matches are, in a video or a telephoto sequence, the nearest frames, whose baselines can
+    # all fall short of the widest threshold that farther pairs reach (CMU's hotel: 0.7° among the first 50,
+    # 4.2° further down). So when no pair reached the widest threshold, the next pairs are screened on a small
+    # sample, and those that might reach a wider threshold than the count best ones get the full evaluation.
+    for _, pair in wider if not best or best[0][0][0] > 0 else ():
+        if len(best) >= count and best[count - 1][0][0] == 0:
+            break
+        screen = evaluate(pair, _SCREEN_SAMPLE)
+        if screen is None or (tier := _tier(screen.pair, thresholds)) is None:
+            continue
+        if len(best) >= count and tier >= best[count - 1][0][0]:
+            continue
+        found = evaluate(pair, _RANK_SAMPLE)
+        if found is None or (tier := _tier(found.pair, thresholds)) is None:
+            continue
         if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
             continue
         ranked = found.ranked(options)

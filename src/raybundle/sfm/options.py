@@ -15,9 +15,11 @@ class MapperOptions:
     init_min_num_inliers: fewest essential-matrix inliers in front of both cameras for an initial pair (50).
     init_tri_angles_deg: the median triangulation angle an initial pair must reach, tried in this order: the
         widest baseline that exists wins, narrower ones are the fallback (16, 8, 4, 2, 1, 0.5; COLMAP starts at
-        16 and halves it when no pair qualifies). A telephoto sequence such as CMU's hotel has no pair above 2°.
+        16 and halves it when no pair qualifies).
     init_max_error_px: Sampson threshold of the initial pair's essential matrix (4.0).
     init_max_pairs: candidate initial pairs, most matches first (50).
+    init_max_screen_pairs: when none of those reaches the widest angle threshold, this many more pairs (the next
+        by matches) are screened for a wider baseline on a sample of their matches (1000).
     init_num_trials, init_accept_fraction, init_trial_time_factor: when the model of the best initial pair
         reaches fewer than ``init_accept_fraction`` of the images its pair's connected component offers, the next
         of the ``init_num_trials`` best pairs seed trial models too, while the trials beyond the first have taken
@@ -67,6 +69,7 @@ class MapperOptions:
     init_tri_angles_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5)
     init_max_error_px: float = 4.0
     init_max_pairs: int = 50
+    init_max_screen_pairs: int = 1000
     init_num_trials: int = 3
     init_accept_fraction: float = 0.5
     init_trial_time_factor: float = 1.0
@@ -120,6 +123,8 @@ class MapperOptions:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.init_max_screen_pairs < 0:
+            raise ValueError(f"init_max_screen_pairs must be non-negative, got {self.init_max_screen_pairs!r}")
         if self.init_trial_time_factor < 0:
             raise ValueError(f"init_trial_time_factor must be >= 0, got {self.init_trial_time_factor}")
         if not 0 < self.init_max_forward_motion <= 1:
