@@ -70,8 +70,30 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
     solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads)
     summary = bundle_adjust(problem, config, solver)  # numba's thread count is ours again afterwards
+    bogus = [c for c, cam in enumerate(problem.cameras) if len(intrinsics[c]) < len(cam.params)
+             and implausible_camera(cam, options)] if refine_intrinsics else []
+    if bogus:
+        # Again from the model as it was (not yet updated), with those cameras' intrinsics held.
+        problem, index = to_bundle_problem(rec, image_ids, point_ids)
+        for c in bogus:
+            intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
+        config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
+        summary = bundle_adjust(problem, config, solver)
     update_from_bundle_problem(rec, problem, index)
     return summary
+
+
+def implausible_camera(camera, options: MapperOptions) -> bool:
+    """Whether ``camera``'s focal length leaves [min_focal_length_ratio, max_focal_length_ratio] × max(width,
+    height) or a distortion parameter exceeds max_extra_param in magnitude (COLMAP's Camera::HasBogusParams)."""
+    spec = get_camera_model(camera.model)
+    size = max(camera.width, camera.height)
+    focal = camera.params[spec.focal_indices()]
+    if size > 0 and (np.any(focal < options.min_focal_length_ratio * size)
+                     or np.any(focal > options.max_focal_length_ratio * size)):
+        return True
+    extra = [i for i, n in enumerate(spec.param_names) if n not in ("f", "fx", "fy", "cx", "cy")]
+    return bool(np.any(np.abs(camera.params[extra]) > options.max_extra_param))
 
 
 def neighbours(state: MapperState, image: int, count: int) -> list[int]:

@@ -62,6 +62,10 @@ class MapperOptions:
         this in the other model's images (8.0).
     merge_min_num_inliers, merge_min_inlier_ratio: two models merge when at least this many of their common
         points, and this share of them, support one similarity (15, 0.3; COLMAP's model merger asks 0.3).
+    min_focal_length_ratio, max_focal_length_ratio, max_extra_param: a camera whose refined focal length leaves
+        [min, max] × max(width, height), or one of whose distortion parameters exceeds max_extra_param in
+        magnitude, is implausible (COLMAP's bogus-parameter bounds: 0.1, 10, 1); the adjustment that made it so is
+        redone with that camera's intrinsics held. A telephoto sequence's focal length otherwise runs away.
     seed: RANSAC seed (0).
     """
 
@@ -106,6 +110,9 @@ class MapperOptions:
     merge_max_reproj_error_px: float = 8.0
     merge_min_num_inliers: int = 15
     merge_min_inlier_ratio: float = 0.3
+    min_focal_length_ratio: float = 0.1
+    max_focal_length_ratio: float = 10.0
+    max_extra_param: float = 1.0
     seed: int = 0
 
     def check(self) -> None:
@@ -123,6 +130,10 @@ class MapperOptions:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not 0 < self.min_focal_length_ratio < self.max_focal_length_ratio or not self.max_extra_param > 0:
+            raise ValueError("min_focal_length_ratio must lie in (0, max_focal_length_ratio) and max_extra_param be "
+                             f"positive, got {self.min_focal_length_ratio!r}, {self.max_focal_length_ratio!r}, "
+                             f"{self.max_extra_param!r}")
         if self.init_max_screen_pairs < 0:
             raise ValueError(f"init_max_screen_pairs must be non-negative, got {self.init_max_screen_pairs!r}")
         if self.init_trial_time_factor < 0:
