@@ -203,3 +203,36 @@ def test_three_consistent_sources_keep_fewer_wrong_depths_than_two(tmp_path):
     # Measured: 10.2 % of the kept depths more than 1 % off with three, 11.8 % with two (on templeSparseRing the
     # fused cloud's silhouette precision rises from 0.954 to 0.971: benchmarks/results/mvs.md).
     assert wrong["default"] < 0.93 * wrong["two"], wrong
+
+
+def test_pixels_with_a_flat_neighbourhood_lose_their_depth_and_with_it_the_fattened_edges(tmp_path):
+    # The synthetic scene stands on a black background. A background pixel beside the object has a textured
+    # window, so PatchMatch gives it the object's depth ("fattening"); its own 3×3 neighbourhood is flat.
+    import dataclasses
+
+    from raybundle.dense.patch_match import _textured
+    from raybundle.io.images import read_image
+
+    scene = make_dense_scene(width=128, height=96, num_cameras=6, num_points=800)
+    _write_images(scene, tmp_path / "images")
+    undistort(scene.reconstruction, tmp_path / "images", tmp_path / "dense0")
+    fattened, kept = {}, {}
+    for label, value in (("off", 0.0), ("default", PatchMatchOptions().min_local_texture)):
+        folder = tmp_path / f"dense_{label}"
+        shutil.copytree(tmp_path / "dense0", folder)
+        patch_match(folder, dataclasses.replace(OPTIONS, min_local_texture=value))
+        ws = Workspace(folder)
+        background = total = 0
+        for iid in scene.reconstruction.registered_image_ids():
+            name = scene.reconstruction.images[iid].name
+            depth = read_array(ws.depth_map_path(name, "geometric"))
+            background += int(np.sum((depth > 0) & (scene.depths[iid] == 0)))
+            total += int(np.sum(depth > 0))
+            if label == "default":
+                gray = read_image(ws.image_path(name), grayscale=True).astype(np.float32) / 255.0
+                assert not np.any((depth > 0) & ~_textured(gray, 1, value))
+        fattened[label], kept[label] = background, total
+    # Measured: 1504 background pixels with a depth without the filter, 456 with it; 58,973 and 56,846 kept.
+    assert fattened["off"] > 0
+    assert fattened["default"] < 0.5 * fattened["off"], fattened
+    assert kept["default"] > 0.9 * kept["off"], kept  # the object keeps most of its pixels

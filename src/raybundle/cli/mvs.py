@@ -6,7 +6,16 @@ import json
 import os
 import sys
 
-from raybundle.cli._common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, fail, message_channel, positive_int, write_json
+from raybundle.cli._common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    fail,
+    message_channel,
+    nonnegative_float,
+    positive_int,
+    write_json,
+)
 
 
 def add_parser(sub) -> None:
@@ -45,6 +54,9 @@ def add_dense_arguments(p) -> None:
     p.add_argument("--min-consistent", type=positive_int, default=None, metavar="N",
                    help="sources that must agree with a pixel's depth for it to be kept (default: half the sources, "
                         "between 2 and 3; COLMAP's is 2)")
+    p.add_argument("--min-local-texture", type=nonnegative_float, default=None, metavar="STD",
+                   help="least intensity standard deviation (in [0, 1]) of a pixel's 3x3 neighbourhood for it to keep "
+                        "its depth in the fused maps (default 0.01; 0 keeps every pixel)")
     p.add_argument("--threads", type=positive_int, default=None, help="numba threads (default: all cores)")
     p.add_argument("--no-pictures", action="store_true", help="do not write the depth pictures")
 
@@ -56,7 +68,8 @@ def default_dense_args(**given):
 
     values = {"max_image_size": None, "num_sources": None, "geom_consistency": True, "window_radius": None,
               "iterations": None, "multi_scale": True,
-              "geom_iterations": None, "min_consistent": None, "threads": None, "no_pictures": False, "quiet": False,
+              "geom_iterations": None, "min_consistent": None, "min_local_texture": None,
+              "threads": None, "no_pictures": False, "quiet": False,
               "json": False}
     values.update(given)
     return argparse.Namespace(**values)
@@ -88,6 +101,8 @@ def mvs_options(args):
         pm.geom_iterations = args.geom_iterations
     if args.min_consistent:
         pm.filter_min_num_consistent = args.min_consistent
+    if args.min_local_texture is not None:
+        pm.min_local_texture = args.min_local_texture
     pm.geom_consistency = bool(args.geom_consistency)
     pm.multi_scale = bool(args.multi_scale)
     if not pm.geom_consistency:

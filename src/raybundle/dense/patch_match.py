@@ -30,7 +30,10 @@ two sources happen to share at a silhouette edge or on the dark cloth behind the
 fusion (``benchmarks/results/mvs.md`` has both).
 
 Pixels whose window has (almost) no texture (standard deviation below ``min_texture``) are never matched: NCC is
-undefined there, and on the black backgrounds of turntable data they are most of the image.
+undefined there, and on the black backgrounds of turntable data they are most of the image. A pixel whose window
+is textured but whose own 3×3 neighbourhood is flat (``min_local_texture``) is matched, so that it carries
+hypotheses to its neighbours, but loses its depth in the final maps: its depth is the textured part's, which
+beside an occluding edge is the foreground's (the "fattening" of PatchMatch's windows).
 
 Maps are written to the workspace as soon as each is done, and a later run skips maps already on disk (resume).
 """
@@ -72,7 +75,9 @@ class PatchMatchOptions:
     sigma_color: bilateral weight on intensity in [0, 1] (sigma_spatial: on distance, None: window_radius);
     geom_consistency: run the geometric pass; geom_weight, geom_max_error: its cost term (px);
     filter_*: the final filtering (see the module docstring); min_texture: least window standard deviation
-    (intensity in [0, 1]) to match a pixel; min_normal_cos: least cosine between a normal and the viewing ray;
+    (intensity in [0, 1]) to match a pixel; min_local_texture, local_texture_radius: least standard deviation of
+    a pixel's own (2r + 1)² neighbourhood for it to keep its depth in the final maps (those that fusion reads;
+    0: off); min_normal_cos: least cosine between a normal and the viewing ray;
     perturbation: first relative depth (and normal) perturbation; view_selection: the sources; multi_scale:
     first solve at half resolution (``num_iterations``) and start the full-resolution photometric pass from it,
     which then runs ``fine_iterations``;
@@ -95,6 +100,8 @@ class PatchMatchOptions:
     filter_min_num_consistent: int | None = None
     filter_geom_max_error: float = 1.0
     min_texture: float = 0.01
+    min_local_texture: float = 0.01
+    local_texture_radius: int = 1
     min_normal_cos: float = 0.1
     perturbation: float = 0.2
     view_selection: ViewSelectionOptions = field(default_factory=ViewSelectionOptions)
@@ -114,8 +121,10 @@ class PatchMatchOptions:
         if not (-1 <= self.filter_min_ncc <= 1 and (self.filter_min_num_consistent is None
                                                     or self.filter_min_num_consistent >= 0)):
             raise ValueError("filter_min_ncc must lie in [-1, 1] and filter_min_num_consistent be None or >= 0")
-        if not (0 <= self.min_normal_cos < 1 and 0 < self.perturbation <= 1 and self.min_texture >= 0):
-            raise ValueError("min_normal_cos in [0, 1), perturbation in (0, 1], min_texture >= 0")
+        if not (0 <= self.min_normal_cos < 1 and 0 < self.perturbation <= 1 and self.min_texture >= 0
+                and self.min_local_texture >= 0 and self.local_texture_radius >= 1):
+            raise ValueError("min_normal_cos in [0, 1), perturbation in (0, 1], min_texture >= 0, "
+                             "min_local_texture >= 0, local_texture_radius >= 1")
         self.view_selection.check()
 
 
@@ -373,6 +382,12 @@ def patch_match(workspace: Workspace | str | os.PathLike, options: PatchMatchOpt
                 src_depths = [_source_depth(ws, s, views[s], maps) for s in src]
                 depth, normal, _ = _run_pass(view, [views[s] for s in src], active, depth, normal, ranges[iid],
                                              options, True, src_depths, options.geom_iterations, True, seconds)
+            if kind == passes[-1] and options.min_local_texture > 0:
+                # The maps that fusion reads keep no pixel whose own neighbourhood is flat: its depth came from the
+                # textured part of its window, which at an occluding edge is the foreground beside it.
+                local = _textured(view.gray, options.local_texture_radius, options.min_local_texture)
+                depth = np.where(local, depth, 0).astype(np.float32)
+                normal = np.where(local[:, :, None], normal, 0).astype(np.float32)
             write_array(npath, normal)
             write_array(dpath, depth)  # last: its presence marks the pair as finished
             dt = time.perf_counter() - t1
