@@ -66,3 +66,24 @@ def test_a_refinement_that_leaves_the_bounds_is_redone_with_the_intrinsics_held(
     np.testing.assert_array_equal(state.rec.cameras[1].params, prior)
     assert summary is not None and summary.final_cost < summary.initial_cost
     assert not np.allclose(state.rec.images[2].cam_from_world.translation, before)
+
+
+def test_a_registered_image_that_sees_no_point_is_left_out_of_the_global_adjustment():
+    # Filtering can leave a registered image without points; its pose had a variable block with no observation,
+    # which the reduced camera system has no place for (an IndexError in the Schur assembly, seen on CMU's hotel
+    # with retrieval pairs).
+    state, _ = _state(1.0)
+    rec = state.rec
+    lonely = rec.images[4]
+    for k in np.flatnonzero(lonely.point3d_ids >= 0).tolist():
+        rec.delete_observation(4, k)
+    state.forget_deleted_points()
+    assert not np.any(lonely.point3d_ids >= 0)
+    pose = lonely.cam_from_world
+    summary = adjust(state, MapperOptions(), None, refine_intrinsics=True, max_iterations=20)
+    assert summary is not None and summary.final_cost <= summary.initial_cost
+    assert rec.images[4].cam_from_world is pose or np.allclose(rec.images[4].cam_from_world.translation,
+                                                               pose.translation)
+    # The same image in a local adjustment is held.
+    summary = adjust(state, MapperOptions(), [1, 2, 3], refine_intrinsics=False, max_iterations=20)
+    assert summary is not None
