@@ -164,3 +164,19 @@ def test_the_memory_estimate_errs_high_but_not_wildly(cameras, points, track):
     finally:
         tracemalloc.stop()
     assert peak <= estimate <= 4 * peak + 8, (peak, estimate)
+
+
+def test_a_pose_and_a_camera_that_no_observation_touches_stay_put():
+    # A registered image whose points were all filtered away (seen in the mapper on CMU's hotel): its variable
+    # pose, and its own camera, had no block in the reduced camera system (an IndexError in the Schur assembly).
+    scene = make_problem(num_cameras=6, num_points=300, camera_model="SIMPLE_RADIAL", shared_intrinsics=False,
+                         seed=3)
+    problem = scene.problem
+    obs = problem.observations
+    keep = obs.image != 4
+    obs.image, obs.point, obs.xy = obs.image[keep], obs.point[keep], obs.xy[keep]
+    pose, params = problem.cam_from_world[4].copy(), problem.cameras[problem.image_camera[4]].params.copy()
+    summary = bundle_adjust(problem, options=SolverOptions(max_num_iterations=30))
+    assert summary.final_cost < summary.initial_cost
+    np.testing.assert_array_equal(problem.cam_from_world[4], pose)
+    np.testing.assert_array_equal(problem.cameras[problem.image_camera[4]].params, params)

@@ -68,10 +68,10 @@ def test_a_refinement_that_leaves_the_bounds_is_redone_with_the_intrinsics_held(
     assert not np.allclose(state.rec.images[2].cam_from_world.translation, before)
 
 
-def test_a_registered_image_that_sees_no_point_is_left_out_of_the_global_adjustment():
+def test_a_registered_image_that_sees_no_point_stays_put_in_the_adjustments():
     # Filtering can leave a registered image without points; its pose had a variable block with no observation,
     # which the reduced camera system has no place for (an IndexError in the Schur assembly, seen on CMU's hotel
-    # with retrieval pairs).
+    # with retrieval pairs). The solver now holds such poses, as it holds points without observations.
     state, _ = _state(1.0)
     rec = state.rec
     lonely = rec.images[4]
@@ -84,6 +84,6 @@ def test_a_registered_image_that_sees_no_point_is_left_out_of_the_global_adjustm
     assert summary is not None and summary.final_cost <= summary.initial_cost
     assert rec.images[4].cam_from_world is pose or np.allclose(rec.images[4].cam_from_world.translation,
                                                                pose.translation)
-    # The same image in a local adjustment is held.
+    # And in a local adjustment.
     summary = adjust(state, MapperOptions(), [1, 2, 3], refine_intrinsics=False, max_iterations=20)
     assert summary is not None

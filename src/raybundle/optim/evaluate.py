@@ -67,9 +67,12 @@ class BundleEvaluator:
         self.inv_sigma = np.ones(problem.num_observations) if sigma is None else 1.0 / sigma
         self.pose_var = config.pose_mask(problem)
         self.point_var = config.point_mask(problem)
-        # Points without observations would make their 3×3 block singular; they simply stay put.
+        # Points without observations would make their 3×3 block singular; they simply stay put. So do poses and
+        # intrinsics that no observation touches: the reduced camera system has no block for them.
         self.point_var &= np.bincount(self.obs_pt, minlength=problem.num_points) > 0
-        intr_size = np.array([m.sum() for m in masks], dtype=np.int64)
+        self.pose_var &= np.bincount(self.obs_img, minlength=problem.image_camera.shape[0]) > 0
+        observed_cam = np.bincount(self.obs_cam, minlength=problem.num_cameras) > 0
+        intr_size = np.array([m.sum() for m in masks], dtype=np.int64) * observed_cam
         self.structure = SchurStructure.build(np.where(self.pose_var, 6, 0), intr_size, problem.image_camera,
                                               self.obs_img, self.obs_pt, self.point_var)
         st = self.structure

@@ -55,13 +55,8 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
         image_ids = None
     if not point_ids:
         return None
-    # A variable pose that sees none of the points has no block in the reduced camera system: leave it out
-    # (global) or hold it (local). A model thinned to a few points by filtering can hold such an image.
-    observed = {int(i) for p in point_ids for i in rec.points[p].track_image_ids.tolist()}
-    if variable_images is None:
-        image_ids = [i for i in image_ids if i in observed]
     problem, index = to_bundle_problem(rec, image_ids, point_ids)
-    variable_ids = None if variable_images is None else {v + 1 for v in variable_images} & observed
+    variable_ids = None if variable_images is None else {v + 1 for v in variable_images}
     constant = set() if variable_ids is None else {r for r, i in enumerate(index.image_ids.tolist())
                                                    if i not in variable_ids}
     intrinsics = {c: held_intrinsics(cam.model, options, refine_intrinsics, int(cid) in principal_point_cameras)

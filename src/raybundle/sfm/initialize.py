@@ -106,19 +106,24 @@ def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
         return cache[key]
 
     best: list[tuple[tuple, _Evaluation]] = []
+
+    def consider(pair: tuple[int, int]) -> None:
+        """Evaluate ``pair`` on _RANK_SAMPLE matches and keep it in ``best`` if it can make the count best."""
+        found = evaluate(pair, _RANK_SAMPLE)
+        if found is None or (tier := _tier(found.pair, thresholds)) is None:
+            return
+        # The homography, the costly part, only for pairs that can still make the count best.
+        if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
+            return
+        ranked = found.ranked(options)
+        best.append(((tier, -ranked.num_parallax_inliers, -ranked.num_inliers), found))
+        best.sort(key=lambda item: item[0])
+
     for num_matches, pair in candidates:
         # No pair left can beat the count best ones: their quality is at most their number of matches.
         if len(best) >= count and best[count - 1][0] <= (0, -num_matches, 0):
             break
-        found = evaluate(pair, _RANK_SAMPLE)
-        if found is None or (tier := _tier(found.pair, thresholds)) is None:
-            continue
-        # The homography, the costly part, only for pairs that can still make the count best.
-        if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
-            continue
-        ranked = found.ranked(options)
-        best.append(((tier, -ranked.num_parallax_inliers, -ranked.num_inliers), found))
-        best.sort(key=lambda item: item[0])
+        consider(pair)
     # The pairs with most matches are, in a video or a telephoto sequence, the nearest frames, whose baselines can
     # all fall short of the widest threshold that farther pairs reach (CMU's hotel: 0.7° among the first 50,
     # 4.2° further down). So when no pair reached the widest threshold, the next pairs are screened on a small
@@ -129,16 +134,8 @@ def rank_initial_pairs(cameras: Mapping[int, Camera], images: list[MapperImage],
         screen = evaluate(pair, _SCREEN_SAMPLE)
         if screen is None or (tier := _tier(screen.pair, thresholds)) is None:
             continue
-        if len(best) >= count and tier >= best[count - 1][0][0]:
-            continue
-        found = evaluate(pair, _RANK_SAMPLE)
-        if found is None or (tier := _tier(found.pair, thresholds)) is None:
-            continue
-        if len(best) >= count and best[count - 1][0] <= (tier, -found.pair.num_inliers, -found.pair.num_inliers):
-            continue
-        ranked = found.ranked(options)
-        best.append(((tier, -ranked.num_parallax_inliers, -ranked.num_inliers), found))
-        best.sort(key=lambda item: item[0])
+        if len(best) < count or tier < best[count - 1][0][0]:
+            consider(pair)
     chosen = []
     for _, found in best[:count]:
         pair = (found.pair.image1, found.pair.image2)
