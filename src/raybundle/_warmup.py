@@ -45,6 +45,7 @@ _FIVE = "raybundle.geometry._fivepoint_kernels"
 _POSE = "raybundle.geometry._pose_kernels"
 _ESS = "raybundle.geometry._essential_kernels"
 _HOM = "raybundle.geometry._homography_kernels"
+_TRI = "raybundle.geometry._triangulation_kernels"
 _CAM = "raybundle.camera._kernels"
 _RES = "raybundle.optim._kernels"
 _LIN = "raybundle.optim.linear._kernels"
@@ -122,6 +123,8 @@ GROUPS: dict[str, Group] = {
         (_ESS, "refine_essential", "(f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, f8, f8[:, ::1])"),
         (_POSE, "refine_pose_lm", "(f8[::1], f8[::1], b1, f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], "
                                   "f8[::1])"),
+        (_TRI, "refine_points_lm", "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], f8[:, ::1], f8[:, ::1], i8, f8, f8, "
+                                   "f8, f8, f8, f8, f8, f8[::1], f8[::1], b1[::1])"),
     )),
     # Absolute pose (registration of new images).
     "p3p": Group(21.0, (

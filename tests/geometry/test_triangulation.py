@@ -197,6 +197,31 @@ def test_refine_points_matches_least_squares(rng):
                                    rtol=1e-6)
 
 
+def test_refine_points_with_sparse_visibility_matches_least_squares(rng):
+    # An incremental model's batch: many views, each point seen by two to four of them (the kernel walks only the
+    # observed entries; a point's steps must not depend on the views it is not seen in).
+    s = make_scene(rng, num_views=12, num_points=40, noise_px=1.0)
+    x = s["x"].copy()
+    for n in range(40):
+        hidden = rng.permutation(12)[:12 - int(rng.integers(2, 5))]
+        x[hidden, n] = np.nan
+    X0 = triangulate_midpoint(s["C"], directions_of(s, x))
+    res = refine_points(s["R"], s["t"], s["K"], X0, x, iterations=30)
+    assert np.all(res.converged)
+    assert res.num_observations.min() == 2 and res.num_observations.max() == 4
+    for n in range(40):
+        views = np.flatnonzero(~np.isnan(x[:, n, 0]))
+
+        def fun(Xn, n=n, views=views):
+            u = np.einsum("vij,vj->vi", s["K"][views], s["R"][views] @ Xn + s["t"][views])
+            return (u[:, :2] / u[:, 2:] - x[views, n]).ravel()
+
+        ref = least_squares(fun, X0[n], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        np.testing.assert_allclose(res.points[n], ref.x, atol=1e-6)
+        np.testing.assert_allclose(res.initial_reprojection_error[n],
+                                   np.sqrt(np.mean(fun(X0[n]).reshape(-1, 2) ** 2) * 2), rtol=1e-9)
+
+
 def test_refine_points_exact_from_perturbed_start(rng):
     s = make_scene(rng, num_views=3)
     X0 = s["X"] + rng.normal(scale=0.05, size=s["X"].shape)

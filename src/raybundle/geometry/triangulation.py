@@ -24,11 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.geometry import _triangulation_kernels
 
 __all__ = [
     "PointRefinementOptions",
     "TriangulationResult",
     "cheirality",
+    "largest_ray_angles",
     "refine_points",
     "reprojection_errors",
     "triangulate_dlt",
@@ -223,33 +225,52 @@ def triangulation_angle(centers, X, observed=None) -> np.ndarray:
 
     centers (V, 3) camera centres; X (N, 3) points; observed (V, N) bool, which views see which point (default:
     all). Returns (N,); 0 for points seen in fewer than two views, NaN for NaN points. The angle of the chosen
-    pair is 2·atan2(‖a − b‖, ‖a + b‖) of the unit rays a, b, accurate near 0 and π.
+    pair is 2·atan2(‖a − b‖, ‖a + b‖) of the unit rays a, b, accurate near 0 and π. Only the observed pairs are
+    compared (``largest_ray_angles``), so the cost grows with the observations, not with V²·N.
     """
     C = as_array("centers", centers, (None, 3))
     V = C.shape[0]
     Xv = as_array("X", X, (None, 3), finite=False)
     N = Xv.shape[0]
     seen = np.ones((V, N), dtype=bool) if observed is None else as_array("observed", observed, (V, N), dtype=bool)
-    rays = Xv[None, :, :] - C[:, None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    best_cos = np.full(N, np.inf)
-    best_i = np.zeros(N, dtype=np.intp)
-    best_j = np.zeros(N, dtype=np.intp)
-    for i in range(V - 1):
-        cos = np.einsum("nk,wnk->wn", rays[i], rays[i + 1 :])
-        cos = np.where(seen[i] & seen[i + 1 :], cos, np.inf)
-        j = np.argmin(cos, axis=0)
-        c = np.take_along_axis(cos, j[None, :], axis=0)[0]
-        better = c < best_cos
-        best_cos = np.where(better, c, best_cos)
-        best_i = np.where(better, i, best_i)
-        best_j = np.where(better, i + 1 + j, best_j)
-    n = np.arange(N)
-    a, b = rays[best_i, n], rays[best_j, n]
-    angle = 2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
-    angle = np.where(np.isfinite(best_cos), angle, 0.0)
-    return np.where(np.all(np.isfinite(Xv), axis=1), angle, np.nan)
+    point_of, view_of = np.nonzero(seen.T)
+    finite = np.all(np.isfinite(Xv), axis=1)
+    angle = largest_ray_angles(C[view_of], np.where(finite[:, None], Xv, 0.0), point_of)
+    return np.where(finite, angle, np.nan)
+
+
+def largest_ray_angles(centers: np.ndarray, X: np.ndarray, point_index: np.ndarray) -> np.ndarray:
+    """Largest angle in radians between two viewing rays of each point, from its observations only.
+
+    centers (M, 3): the camera centre of each observation; X (N, 3): the points; point_index (M,): the point of
+    each observation (finite). Returns (N,), 0 for points seen fewer than twice: per point, 2·atan2(‖a − b‖,
+    ‖a + b‖) of the unit rays a, b of its pair of observations with the smallest cosine, over Σ L(L − 1)/2 pairs
+    of its own L observations, so that the cost does not grow with the size of the model.
+    """
+    n = X.shape[0]
+    order = np.argsort(point_index, kind="stable")
+    cols = point_index[order]
+    rays = X[cols] - centers[order]
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
+    ptr = np.searchsorted(cols, np.arange(n + 1))
+    lengths = np.diff(ptr)
+    first, second = [], []
+    for k in range(1, int(lengths.max(initial=1))):
+        pts = np.flatnonzero(lengths > k)
+        counts = lengths[pts] - k
+        lo = np.repeat(ptr[pts], counts) + np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+        first.append(lo)
+        second.append(lo + k)
+    angle = np.zeros(n)
+    if not first:
+        return angle
+    a, b = np.concatenate(first), np.concatenate(second)
+    cos = np.einsum("mk,mk->m", rays[a], rays[b])
+    best = np.lexsort((cos, cols[a]))  # by point, then by cosine: each point's first is its widest pair
+    head = best[np.r_[True, cols[a][best][1:] != cols[a][best][:-1]]]
+    ra, rb = rays[a[head]], rays[b[head]]
+    angle[cols[a[head]]] = 2.0 * np.arctan2(np.linalg.norm(ra - rb, axis=1), np.linalg.norm(ra + rb, axis=1))
+    return angle
 
 
 @dataclass
@@ -325,67 +346,18 @@ def refine_points(
     N = X.shape[0]
     obs, seen = _observations("x", x, (V, N, 2))
     num_obs = seen.sum(axis=0)
-
-    def residuals(idx: np.ndarray, Xi: np.ndarray):
-        pix, z = _project(M, p, Xi)
-        s = seen[:, idx]
-        r = np.where(s[..., None], pix - obs[:, idx], 0.0)
-        with np.errstate(invalid="ignore"):
-            behind = np.any(s & ~(z > 0.0), axis=0)
-        cost = 0.5 * np.einsum("vnk,vnk->n", r, r)
-        return r, pix, z, s, np.where(behind, np.inf, cost)
-
-    def squared_error(idx: np.ndarray) -> np.ndarray:
-        pix, _ = _project(M, p, X[idx])
-        d = np.where(seen[:, idx, None], pix - obs[:, idx], 0.0)
-        return np.einsum("vnk,vnk->n", d, d)
-
-    everything = np.arange(N)
-    initial = _rms(squared_error(everything), num_obs)
-    valid = (num_obs >= 2) & np.all(np.isfinite(X), axis=1)
-    active = valid.copy()
-    converged = np.zeros(N, dtype=bool)
-    lam = np.full(N, opts.initial_damping)
-    nu = np.full(N, 2.0)
-    # Points already on or behind an observing camera cannot be refined; leave them as they are.
-    if np.any(active):
-        idx = np.flatnonzero(active)
-        active[idx[~np.isfinite(residuals(idx, X[idx])[4])]] = False
-
-    for _ in range(opts.max_num_iterations):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        Xi = X[idx]
-        r, pix, z, s, cost = residuals(idx, Xi)
-        # d pixel / d X = (M[:2] − pixel ⊗ M[2]) / z, zero where unseen.
-        J = (M[:, None, :2, :] - pix[..., :, None] * M[:, None, 2:3, :]) / np.where(s, z, 1.0)[..., None, None]
-        J = np.where(s[..., None, None], J, 0.0)
-        H = np.einsum("vnki,vnkj->nij", J, J)
-        g = np.einsum("vnki,vnk->ni", J, r)
-        done_grad = (np.max(np.abs(g), axis=1) <= opts.gradient_tolerance) | (cost == 0.0)
-        D = np.clip(np.diagonal(H, axis1=1, axis2=2), *_LM_DIAGONAL)
-        li = lam[idx]
-        A = H + (li[:, None] * D)[:, :, None] * np.eye(3)
-        step = -np.linalg.solve(A, g[..., None])[..., 0]
-        tol = opts.parameter_tolerance
-        done_step = np.linalg.norm(step, axis=1) <= tol * (np.linalg.norm(Xi, axis=1) + tol)
-        X_new = Xi + step
-        *_, cost_new = residuals(idx, X_new)
-        predicted = 0.5 * np.einsum("ni,ni->n", step, li[:, None] * D * step - g)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho = (cost - cost_new) / predicted
-        accept = np.isfinite(cost_new) & (cost_new < cost) & (rho > _MIN_RELATIVE_DECREASE) & ~done_grad
-        X[idx[accept]] = X_new[accept]
-        done_func = accept & (cost - cost_new <= opts.function_tolerance * cost)
-        factor = np.maximum(1.0 / 3.0, 1.0 - (2.0 * np.where(accept, rho, 0.0) - 1.0) ** 3)
-        lam[idx] = np.where(accept, li * factor, li * nu[idx])
-        nu[idx] = np.where(accept, 2.0, 2.0 * nu[idx])
-        done = done_grad | done_step | done_func
-        converged[idx[done]] = True
-        active[idx[done]] = False
-
-    final = _rms(squared_error(everything), num_obs)
+    # Each point's observations as a compressed list (by point, then view): the kernel visits only those.
+    point_of, view_of = np.nonzero(seen.T)
+    starts = np.zeros(N + 1, dtype=np.int64)
+    np.cumsum(num_obs, out=starts[1:])
+    initial_sq, final_sq = np.empty(N), np.empty(N)
+    converged = np.empty(N, dtype=np.bool_)
+    _triangulation_kernels.refine_points_lm(
+        np.ascontiguousarray(M), np.ascontiguousarray(p), starts, view_of.astype(np.int64),
+        np.ascontiguousarray(obs[view_of, point_of]), X, int(opts.max_num_iterations), float(opts.initial_damping),
+        float(opts.gradient_tolerance), float(opts.parameter_tolerance), float(opts.function_tolerance),
+        _MIN_RELATIVE_DECREASE, *_LM_DIAGONAL, initial_sq, final_sq, converged)
+    initial, final = _rms(initial_sq, num_obs), _rms(final_sq, num_obs)
     return TriangulationResult(
         points=X,
         reprojection_error=final,

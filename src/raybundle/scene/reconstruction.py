@@ -39,6 +39,8 @@ DEFAULT_COLOR = (0, 0, 0)
 
 def _check_id(kind: str, value) -> int:
     """An id as a Python int; ValueError for non-integers and negatives."""
+    if type(value) is int and value >= 0:  # the common case first: the ABC check below costs ~1 µs per id
+        return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{kind} id must be an integer, got {value!r}")
     if value < 0:
@@ -418,7 +420,7 @@ class Reconstruction:
 
     @property
     def num_observations(self) -> int:
-        return sum(p.track_length for p in self.points.values())
+        return sum(p.track_image_ids.shape[0] for p in self.points.values())  # (not track_length: 3x slower)
 
     @property
     def mean_track_length(self) -> float:
@@ -451,7 +453,7 @@ class Reconstruction:
                 for p in pids:
                     self.point(p)  # raises with the offending id
                 raise
-        lengths = np.fromiter((p.track_length for p in pts), dtype=np.int64, count=len(pts))
+        lengths = np.fromiter((p.track_image_ids.shape[0] for p in pts), dtype=np.int64, count=len(pts))
         if lengths.sum() == 0:
             empty = np.zeros(0, dtype=np.int64)
             return ObservationTable(empty, empty.copy(), empty.copy(), np.zeros((0, 2)))

@@ -157,8 +157,10 @@ def update_from_bundle_problem(rec: Reconstruction, problem: BundleProblem, inde
         rec.camera(c)
     for i in index.image_ids.tolist():
         rec.image(i)
+    points = rec.points
     for p in index.point_ids.tolist():
-        rec.point(p)
+        if p not in points:
+            rec.point(p)  # raises, naming the point
     for c, cam in zip(index.camera_ids.tolist(), problem.cameras, strict=True):
         old = rec.cameras[c]
         if cam.model != old.model:
