@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _linalg_kernels, _p3p_kernels
@@ -232,31 +233,12 @@ def test_hessenberg_eigenvalues_match_numpy(n):
     rng = np.random.default_rng(40 + n)
     for _ in range(50):
         A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-2, 2, size=(n, 1))
-        H = A.copy()
-        _linalg_kernels.hessenberg_in_place(H)
-        assert np.all(np.tril(H, -2) == 0.0)
-        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(H)), np.sort_complex(np.linalg.eigvals(A)),
-                                   atol=1e-12 * np.abs(A).max())
+        H = np.ascontiguousarray(scipy.linalg.hessenberg(A))
         wr, wi = np.empty(n), np.empty(n)
         assert _linalg_kernels.hessenberg_eigenvalues(H, wr, wi)
         expected = np.linalg.eigvals(A)
         np.testing.assert_allclose(np.sort_complex(wr + 1j * wi), np.sort_complex(expected),
                                    atol=1e-12 * np.abs(expected).max())
-
-
-def test_null_vector_is_an_eigenvector():
-    rng = np.random.default_rng(50)
-    v = np.empty(10)
-    checked = 0
-    for _ in range(50):
-        A = rng.normal(size=(10, 10))
-        for lam in np.linalg.eigvals(A):
-            if lam.imag == 0.0:
-                _linalg_kernels.null_vector(A, lam.real, v)
-                assert np.linalg.norm(v) == pytest.approx(1.0)
-                assert np.linalg.norm(A @ v - lam.real * v) < 1e-12 * np.linalg.norm(A)
-                checked += 1
-    assert checked > 50
 
 
 @pytest.mark.parametrize(
@@ -271,6 +253,46 @@ def test_polynomial_real_roots_match_numpy(coeffs):
     ref = np.roots(c) if np.any(c) else np.zeros(0, complex)
     ref = np.sort(ref[np.abs(ref.imag) <= 1e-6 * np.maximum(1.0, np.abs(ref))].real)
     np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-12)
+
+
+def test_sturm_real_roots_match_numpy_on_degree_10():
+    # The 5-point problem's polynomial: degree 10, 0 to 10 real roots of order 0.01 to 100, complex pairs between.
+    rng = np.random.default_rng(61)
+    out = np.empty(10)
+    for _ in range(300):
+        num_real = 10 - 2 * int(rng.integers(0, 6))
+        roots = rng.normal(size=num_real) * rng.choice([0.1, 1.0, 10.0])
+        c = np.poly(roots) if num_real else np.ones(1)
+        for _ in range((10 - num_real) // 2):
+            c = np.polymul(c, [1.0, rng.uniform(-1.0, 1.0), rng.uniform(1.0, 5.0)])  # b² < 4c: a complex pair
+        c *= rng.uniform(0.01, 100.0)
+        got = out[: _linalg_kernels.sturm_real_roots(np.ascontiguousarray(c), out)]
+        assert np.all(np.diff(got) > 0)  # distinct, ascending
+        assert len(got) == num_real
+        np.testing.assert_allclose(got, np.sort(roots), rtol=1e-7, atol=1e-9)
+    assert _linalg_kernels.sturm_real_roots(np.array([0.0, 0.0, 2.0]), out) == 0
+    n = _linalg_kernels.sturm_real_roots(np.array([0.0, 1.0, 0.0, -4.0]), out)  # x² − 4 behind a zero
+    np.testing.assert_allclose(out[:n], [-2.0, 2.0])
+
+
+def test_5point_ransac_samples_match_the_exact_rank_test():
+    # RANSAC's sample kernel tests the rank on the QR factor instead of the singular values: the same null space,
+    # hence the same solutions, and exactly degenerate samples are rejected all the same.
+    rng = np.random.default_rng(16)
+    samples = [two_view_sample(rng, 8) for _ in range(40)]
+    y1 = np.ascontiguousarray(np.concatenate([s[0] for s in samples]))
+    y2 = np.ascontiguousarray(np.concatenate([s[1] for s in samples]))
+    idx = np.arange(320).reshape(40, 8)[:, :5].copy()
+    idx[3] = [24, 25, 26, 24, 25]  # repeated points: rank < 5
+    from raybundle.geometry.essential import _essential_5point_samples
+
+    E, owner = _essential_5point_samples(y1, y2, idx, 1e-12)
+    assert 3 not in owner.tolist()
+    for s in range(40):
+        if s == 3:
+            continue
+        single = np.array(essential_5point(y1[idx[s]], y2[idx[s]]))
+        np.testing.assert_allclose(E[owner == s], single, atol=1e-12)
 
 
 def test_symmetric_eig3_and_small_solve():

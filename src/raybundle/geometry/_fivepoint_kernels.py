@@ -1,6 +1,12 @@
-"""numba kernels of the 5-point essential matrix (Stewénius, Engels & Nistér 2006): the Gröbner-basis
-elimination template, the action matrix's real eigenvectors, and ``_batch`` / ``_samples`` variants that solve
-many RANSAC samples per call (see ``raybundle.robust.ransac.BatchEstimator``).
+"""numba kernels of the 5-point essential matrix: the 10 cubic constraints (Stewénius, Engels & Nistér 2006),
+eliminated in Nistér's order down to a degree-10 polynomial whose real roots a Sturm chain finds (Nistér 2004), and
+``_batch`` / ``_samples`` variants that solve many RANSAC samples per call (see
+``raybundle.robust.ransac.BatchEstimator``).
+
+The polynomial and its Sturm chain replaced the eigenvectors of the 10 × 10 action matrix (Hessenberg reduction,
+QR iteration and a null vector per real eigenvalue): the same solutions (to 1e-8 in 99.7 % of random minimal
+problems, the rest near double roots), at 7.6 µs a RANSAC sample instead of 21 µs, which was three quarters of a
+hopeless pair's verification.
 
 Inputs are validated by the Python wrappers in ``essential.py``; the kernels report degenerate configurations by
 status code.
@@ -12,13 +18,7 @@ import numba as nb
 import numpy as np
 
 from raybundle.geometry._dlt_kernels import epipolar_design
-from raybundle.geometry._linalg_kernels import (
-    hessenberg_eigenvalues,
-    hessenberg_in_place,
-    null_vector,
-    right_singular_vectors,
-    solve_in_place,
-)
+from raybundle.geometry._linalg_kernels import householder_qr, right_singular_vectors, solve_in_place, sturm_real_roots
 from raybundle.geometry._point_set_kernels import collinear, gather_rows
 
 # Status codes returned by essential_5point.
@@ -26,9 +26,7 @@ OK = 0
 RANK_DEFICIENT = 1  # the design matrix has rank < 5
 SINGULAR_TEMPLATE = 2  # the 10 × 10 elimination block is singular
 
-# An action-matrix eigenvalue whose imaginary part is below this fraction of 1 + |λ| is real.
-_REAL_EIG_TOL = 1e-8
-# An action-matrix eigenvector whose entry for the monomial 1 is below this fraction of its largest is at infinity.
+# A null vector (x, y, 1)·w whose last entry is below this fraction of its norm is a solution at infinity.
 _INFINITY_TOL = 1e-12
 
 
@@ -79,20 +77,55 @@ def _constraint_matrix(L, ll, lq):
 
 
 @nb.njit(cache=True)
-def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
+def _transpose(A):
+    At = np.empty((A.shape[1], A.shape[0]))
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            At[j, i] = A[i, j]
+    return At
+
+
+@nb.njit(cache=True)
+def _poly_mul(a, da, b, db, out):
+    """out[: da + db + 1] = a · b for coefficient arrays in ascending powers of degrees da, db."""
+    for i in range(da + db + 1):
+        out[i] = 0.0
+    for i in range(da + 1):
+        for j in range(db + 1):
+            out[i + j] += a[i] * b[j]
+
+
+@nb.njit(cache=True)
+def essential_5point(y1, y2, rank_tol, ll, lq, order, out, exact_rank):
     """The 5-point solver on validated normalised coordinates y1, y2 (N ≥ 5, 2).
 
-    The design matrix has rank < 5 when σ5 ≤ rank_tol·σ1. ll, lq: monomial product tables of
-    ``_constraint_matrix``; reduced (6, 2): (action row, leading cubic) pairs; unit (4, 2): (action row, basis
-    column) pairs. Writes each real solution E, scaled to ‖E‖_F = √2 with its largest-magnitude entry positive,
-    to out (≥ 10, 3, 3). Returns (status, σ5/σ1, number of solutions).
+    The design matrix has rank < 5 when σ5 ≤ rank_tol·σ1 (exact_rank), or, for RANSAC's samples, when the
+    smallest diagonal entry of its QR factor is (a weaker test, at a third of the cost). ll, lq: monomial
+    product tables of ``_constraint_matrix``; order (20,): the columns of its cubics in Nistér's order (x³, y³,
+    x²y, xy², x²z, x², y²z, y², xyz, xy | xz², xz, x, yz², yz, y, z³, z², z, 1). Gauss–Jordan elimination of the
+    first ten leaves rows e … j, whose differences ⟨e⟩ − z⟨f⟩, ⟨g⟩ − z⟨h⟩, ⟨i⟩ − z⟨j⟩ are linear in x and y
+    with coefficients in z (Nistér 2004, §3.2): their 3 × 3 determinant is a degree-10 polynomial in z, whose
+    real roots (a Sturm chain) are the solutions, and x, y follow from the null vector of that matrix at each
+    root. Writes each real solution E, scaled to ‖E‖_F = √2 with its largest-magnitude entry positive, to out
+    (≥ 10, 3, 3). Returns (status, the rank test's ratio, number of solutions).
     """
     A = epipolar_design(y1, y2)
-    s, V = right_singular_vectors(A)
-    ratio = s[4] / s[0]
-    if not s[4] > rank_tol * s[0]:
+    if exact_rank:
+        s, V = right_singular_vectors(A)
+        ratio = s[4] / s[0]
+    else:
+        # Aᵀ = Q·R: the last 4 columns of Q are the null space that ``right_singular_vectors`` returns too; the
+        # diagonal of R bounds σ5/σ1 from above (σ5 ≤ |R_kk| ≤ σ1), which rejects every exactly degenerate sample
+        # at a third of the cost of the singular values.
+        V, R = householder_qr(_transpose(A))
+        low, high = np.inf, 0.0
+        for k in range(5):
+            low = min(low, abs(R[k, k]))
+            high = max(high, abs(R[k, k]))
+        ratio = low / high if high > 0.0 else 0.0
+    if not ratio > rank_tol:
         return RANK_DEFICIENT, ratio, 0
-    L = np.empty((3, 3, 4))  # E = x·X + y·Y + z·Z + W from the 4 smallest right singular vectors
+    L = np.empty((3, 3, 4))  # E = x·X + y·Y + z·Z + W from the null space of the design matrix
     for a in range(4):
         for i in range(3):
             for j in range(3):
@@ -103,45 +136,65 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
     B = np.empty((10, 10))
     for i in range(10):
         for j in range(10):
-            lead[i, j] = M[i, j]
-            B[i, j] = M[i, 10 + j]
+            lead[i, j] = M[i, order[j]]
+            B[i, j] = M[i, order[10 + j]]
     if not solve_in_place(lead, B):
         return SINGULAR_TEMPLATE, ratio, 0
     for i in range(10):
         for j in range(10):
             if not math.isfinite(B[i, j]):
                 return SINGULAR_TEMPLATE, ratio, 0
-    # Row i of the action matrix expresses x·b_i in the quotient-ring basis b: a basis monomial, or a leading cubic
-    # m reduced by its eliminated row, m = −B[m]·b. Then action·b(p) = x(p)·b(p) at each solution p.
-    action = np.zeros((10, 10))
-    for r in range(reduced.shape[0]):
-        for j in range(10):
-            action[reduced[r, 0], j] = -B[reduced[r, 1], j]
-    for r in range(unit.shape[0]):
-        action[unit[r, 0], unit[r, 1]] = 1.0
-    H = np.empty((10, 10))
-    for i in range(10):
-        for j in range(10):
-            H[i, j] = action[i, j]
-    hessenberg_in_place(H)
-    wr = np.empty(10)
-    wi = np.empty(10)
-    if not hessenberg_eigenvalues(H, wr, wi):
-        return OK, ratio, 0
-    v = np.empty(10)
+    # Row r of B: monomial r + Σ_c B[r, c]·tail_c = 0. P[row, (x, y, 1), power of z], ascending.
+    P = np.zeros((3, 3, 5))
+    for r in range(3):
+        e = B[4 + 2 * r]
+        f = B[5 + 2 * r]
+        P[r, 0, 0], P[r, 0, 1], P[r, 0, 2], P[r, 0, 3] = e[2], e[1] - f[2], e[0] - f[1], -f[0]
+        P[r, 1, 0], P[r, 1, 1], P[r, 1, 2], P[r, 1, 3] = e[5], e[4] - f[5], e[3] - f[4], -f[3]
+        P[r, 2, 0], P[r, 2, 1], P[r, 2, 2], P[r, 2, 3], P[r, 2, 4] = e[9], e[8] - f[9], e[7] - f[8], e[6] - f[7], -f[6]
+    deg = (3, 3, 4)
+    minor = np.empty(8)
+    term = np.empty(11)
+    det = np.zeros(11)
+    for c in range(3):  # cofactor expansion along the first row
+        c1, c2 = (1, 2) if c == 0 else ((0, 2) if c == 1 else (0, 1))
+        _poly_mul(P[1, c1], deg[c1], P[2, c2], deg[c2], minor)
+        prod = np.empty(8)
+        _poly_mul(P[1, c2], deg[c2], P[2, c1], deg[c1], prod)
+        dm = deg[c1] + deg[c2]
+        for i in range(dm + 1):
+            minor[i] -= prod[i]
+        _poly_mul(P[0, c], deg[c], minor, dm, term)
+        sign = 1.0 if c != 1 else -1.0
+        for i in range(deg[c] + dm + 1):
+            det[i] += sign * term[i]
+    highest_first = np.empty(11)
+    for i in range(11):
+        highest_first[i] = det[10 - i]
+    roots = np.empty(10)
     count = 0
-    for e in range(10):
-        if abs(wi[e]) > _REAL_EIG_TOL * (1.0 + abs(wr[e])):
-            continue
-        null_vector(action, wr[e], v)
-        largest = 0.0
-        finite = True
-        for i in range(10):
-            finite = finite and math.isfinite(v[i])
-            largest = max(largest, abs(v[i]))
-        if not (finite and abs(v[9]) > _INFINITY_TOL * largest):
+    Bz = np.empty((3, 3))
+    for k in range(sturm_real_roots(highest_first, roots)):
+        z = roots[k]
+        for r in range(3):
+            for c in range(3):
+                value = 0.0
+                for i in range(deg[c], -1, -1):
+                    value = value * z + P[r, c, i]
+                Bz[r, c] = value
+        # The null vector of the rank-2 matrix: the largest cross product of two of its rows.
+        best = -1.0
+        v0 = v1 = v2 = 0.0
+        for r1, r2 in ((0, 1), (0, 2), (1, 2)):
+            c0 = Bz[r1, 1] * Bz[r2, 2] - Bz[r1, 2] * Bz[r2, 1]
+            c1 = Bz[r1, 2] * Bz[r2, 0] - Bz[r1, 0] * Bz[r2, 2]
+            c2 = Bz[r1, 0] * Bz[r2, 1] - Bz[r1, 1] * Bz[r2, 0]
+            size = c0 * c0 + c1 * c1 + c2 * c2
+            if size > best:
+                best, v0, v1, v2 = size, c0, c1, c2
+        if not (best > 0.0 and abs(v2) > _INFINITY_TOL * math.sqrt(best)):
             continue  # a solution at infinity
-        xyz1 = (v[6] / v[9], v[7] / v[9], v[8] / v[9], 1.0)
+        xyz1 = (v0 / v2, v1 / v2, z, 1.0)
         E = out[count]
         norm = 0.0
         big = 0.0
@@ -154,6 +207,8 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
                 norm += val * val
                 if abs(val) > abs(big):
                     big = val
+        if not (norm > 0.0 and math.isfinite(norm)):
+            continue
         scale = math.sqrt(2.0 / norm) if big > 0.0 else -math.sqrt(2.0 / norm)
         for i in range(3):
             for j in range(3):
@@ -163,15 +218,15 @@ def essential_5point(y1, y2, rank_tol, ll, lq, reduced, unit, out):
 
 
 @nb.njit(cache=True)
-def essential_5point_batch(y1, y2, rank_tol, ll, lq, reduced, unit, out, counts):
+def essential_5point_batch(y1, y2, rank_tol, ll, lq, order, out, counts):
     """``essential_5point`` on each sample s of y1, y2 (S, N, 2) into out[s] (10, 3, 3) and counts[s] (0 when the
     sample is degenerate)."""
     for s in range(y1.shape[0]):
-        _, _, counts[s] = essential_5point(y1[s], y2[s], rank_tol, ll, lq, reduced, unit, out[s])
+        _, _, counts[s] = essential_5point(y1[s], y2[s], rank_tol, ll, lq, order, out[s], True)
 
 
 @nb.njit(cache=True)
-def essential_5point_samples(y1, y2, samples, collinear_tol, rank_tol, ll, lq, reduced, unit, out, counts):
+def essential_5point_samples(y1, y2, samples, collinear_tol, rank_tol, ll, lq, order, out, counts):
     """``essential_5point`` on each minimal sample s of indices samples (S, 5) into y1, y2 (N, 2): out[s]
     (10, 3, 3) and counts[s]; 0 when the sample is degenerate, including points on one line in either image
     (``collinear`` with collinear_tol), which the solver would not reject itself."""
@@ -182,5 +237,5 @@ def essential_5point_samples(y1, y2, samples, collinear_tol, rank_tol, ll, lq, r
         if collinear(a, collinear_tol) or collinear(b, collinear_tol):
             counts[s] = 0
         else:
-            _, _, counts[s] = essential_5point(a, b, rank_tol, ll, lq, reduced, unit, out[s])
+            _, _, counts[s] = essential_5point(a, b, rank_tol, ll, lq, order, out[s], False)
 

@@ -2,10 +2,11 @@
 sizes involved, where LAPACK's call overhead dominates.
 
 One-sided Jacobi SVD (Hestenes 1958; Demmel & Veselić 1992) and, for wide matrices, a Householder QR first;
-the rotation nearest to a 3 × 3 matrix; Householder reduction to Hessenberg form followed by the Francis
-double-shift QR iteration for real eigenvalues (Martin, Peters & Wilkinson, "The QR algorithm for real Hessenberg
-matrices", Numer. Math. 14, 1970 — EISPACK ``hqr``), null vectors and the real roots of a polynomial from them;
-Gaussian elimination with partial or complete pivoting. Callers: ``_fivepoint_kernels``, ``_p3p_kernels``,
+the rotation nearest to a 3 × 3 matrix; the Francis double-shift QR iteration for the eigenvalues of a Hessenberg
+matrix (Martin, Peters & Wilkinson, "The QR algorithm for real Hessenberg matrices", Numer. Math. 14, 1970 —
+EISPACK ``hqr``) and the real roots of a polynomial from its companion matrix; the real roots of a polynomial by a
+Sturm chain (for the 5-point problem's degree 10, where it is several times cheaper); Gaussian elimination with
+partial pivoting. Callers: ``_fivepoint_kernels``, ``_p3p_kernels``,
 ``_sevenpoint_kernels``, ``_homography_kernels``, ``_essential_kernels``, ``_pose_kernels``.
 """
 
@@ -254,48 +255,6 @@ def solve_in_place(A, B):
 
 
 @nb.njit(cache=True)
-def hessenberg_in_place(H):
-    """Reduce H (n, n) to upper Hessenberg form by Householder similarities (same eigenvalues)."""
-    n = H.shape[0]
-    v = np.empty(n)
-    for k in range(n - 2):
-        alpha = 0.0
-        for i in range(k + 1, n):
-            alpha += H[i, k] * H[i, k]
-        alpha = math.sqrt(alpha)
-        if alpha == 0.0:
-            continue
-        if H[k + 1, k] > 0.0:
-            alpha = -alpha
-        vv = 0.0
-        for i in range(k + 1, n):
-            v[i] = H[i, k]
-        v[k + 1] -= alpha
-        for i in range(k + 1, n):
-            vv += v[i] * v[i]
-        if vv == 0.0:
-            continue
-        scale = 2.0 / vv
-        for j in range(k, n):  # H ← (I − 2vvᵀ/vᵀv)·H
-            f = 0.0
-            for i in range(k + 1, n):
-                f += v[i] * H[i, j]
-            f *= scale
-            for i in range(k + 1, n):
-                H[i, j] -= f * v[i]
-        for i in range(n):  # H ← H·(I − 2vvᵀ/vᵀv)
-            f = 0.0
-            for j in range(k + 1, n):
-                f += H[i, j] * v[j]
-            f *= scale
-            for j in range(k + 1, n):
-                H[i, j] -= f * v[j]
-        H[k + 1, k] = alpha
-        for i in range(k + 2, n):
-            H[i, k] = 0.0
-
-
-@nb.njit(cache=True)
 def hessenberg_eigenvalues(H, wr, wi):
     """Eigenvalues wr + i·wi of an upper Hessenberg H (n, n) by the Francis double-shift QR iteration (EISPACK hqr).
 
@@ -424,50 +383,6 @@ def hessenberg_eigenvalues(H, wr, wi):
 
 
 @nb.njit(cache=True)
-def null_vector(A, lam, v):
-    """A null vector v (n,) of A − λ·I (A (n, n)) by Gaussian elimination with complete pivoting, unit norm."""
-    n = A.shape[0]
-    M = A.copy()
-    for i in range(n):
-        M[i, i] -= lam
-    cols = np.arange(n)
-    rank = n - 1
-    for k in range(n - 1):
-        pr, pc, best = k, k, 0.0
-        for i in range(k, n):
-            for j in range(k, n):
-                if abs(M[i, j]) > best:
-                    best = abs(M[i, j])
-                    pr, pc = i, j
-        if best == 0.0:
-            rank = k
-            break
-        if pr != k:
-            for j in range(n):
-                M[k, j], M[pr, j] = M[pr, j], M[k, j]
-        if pc != k:
-            for i in range(n):
-                M[i, k], M[i, pc] = M[i, pc], M[i, k]
-            cols[k], cols[pc] = cols[pc], cols[k]
-        inv = 1.0 / M[k, k]
-        for i in range(k + 1, n):
-            f = M[i, k] * inv
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    M[i, j] -= f * M[k, j]
-    z = np.zeros(n)
-    z[rank] = 1.0
-    for k in range(rank - 1, -1, -1):
-        acc = 0.0
-        for j in range(k + 1, rank + 1):
-            acc -= M[k, j] * z[j]
-        z[k] = acc / M[k, k]
-    norm = math.sqrt(np.sum(z * z))
-    for k in range(n):
-        v[cols[k]] = z[k] / norm
-
-
-@nb.njit(cache=True)
 def polynomial_real_roots(c, out):
     """Real roots of Σ c[i]·γ^(deg − i) (highest power first) as numpy.roots finds them, |Im| ≤ 1e-6·max(1, |γ|).
 
@@ -502,3 +417,149 @@ def polynomial_real_roots(c, out):
         count += 1
     return count
 
+
+
+@nb.njit(cache=True)
+def _horner(p, deg, x):
+    value = p[0]
+    for i in range(1, deg + 1):
+        value = value * x + p[i]
+    return value
+
+
+@nb.njit(cache=True)
+def _sign_changes(S, degrees, length, x):
+    """Sign variations of the Sturm chain S[:length] (row k of degree degrees[k], highest power first) at x."""
+    changes = 0
+    last = 0.0
+    for k in range(length):
+        v = _horner(S[k], degrees[k], x)
+        if v != 0.0:
+            if last != 0.0 and (v > 0.0) != (last > 0.0):
+                changes += 1
+            last = v
+    return changes
+
+
+@nb.njit(cache=True)
+def sturm_real_roots(c, out):
+    """The distinct real roots of Σ c[i]·x^(deg − i) (highest power first; leading zeros lower the degree) by a
+    Sturm chain, bisection to isolate each root and safeguarded Newton steps to polish it. Writes to out
+    (≥ deg entries) in ascending order, returns the count.
+
+    For the degree-10 polynomial of the 5-point problem at RANSAC's call rates: a few thousand floating-point
+    operations where the eigenvalues of the companion matrix (``polynomial_real_roots``) cost several times more,
+    and complex roots are never computed.
+    """
+    n_all = c.shape[0]
+    first = 0
+    while first < n_all and c[first] == 0.0:
+        first += 1
+    deg = n_all - 1 - first
+    if deg <= 0:
+        return 0
+    S = np.zeros((deg + 1, deg + 1))
+    degrees = np.zeros(deg + 1, dtype=np.int64)
+    lead = c[first]
+    bound = 0.0
+    for i in range(deg + 1):
+        S[0, i] = c[first + i] / lead
+        if i > 0:
+            bound = max(bound, abs(S[0, i]))
+    bound += 1.0  # Cauchy's bound: every root lies in (−bound, bound)
+    degrees[0] = deg
+    for i in range(deg):
+        S[1, i] = (deg - i) * S[0, i]
+    degrees[1] = deg - 1
+    length = 2
+    r = np.empty(deg + 1)
+    while degrees[length - 1] > 0:
+        a, b = S[length - 2], S[length - 1]
+        da, db = degrees[length - 2], degrees[length - 1]
+        scale = 0.0
+        for i in range(da + 1):
+            r[i] = a[i]
+            scale = max(scale, abs(a[i]))
+        for i in range(da - db + 1):
+            q = r[i] / b[0]
+            for j in range(db + 1):
+                r[i + j] -= q * b[j]
+        # The remainder is r[da − db + 1 … da]; leading entries lost to cancellation count as zero.
+        start = da - db + 1
+        while start <= da and abs(r[start]) <= 1e-13 * scale:
+            start += 1
+        if start > da:
+            break  # a multiple root: the chain ends at the greatest common divisor, which counts distinct roots
+        norm = abs(r[start])
+        d = da - start
+        for i in range(d + 1):
+            S[length, i] = -r[start + i] / norm  # a positive factor keeps the sign variations
+        degrees[length] = d
+        length += 1
+    lo = np.empty(64)
+    hi = np.empty(64)
+    v_lo = np.empty(64, dtype=np.int64)
+    v_hi = np.empty(64, dtype=np.int64)
+    lo[0], hi[0] = -bound, bound
+    v_lo[0] = _sign_changes(S, degrees, length, -bound)
+    v_hi[0] = _sign_changes(S, degrees, length, bound)
+    top = 1
+    count = 0
+    p = S[0]
+    while top > 0:
+        top -= 1
+        a, b, va, vb = lo[top], hi[top], v_lo[top], v_hi[top]
+        roots = va - vb
+        if roots <= 0:
+            continue
+        if roots == 1 or b - a <= 1e-14 * bound or top >= 62:
+            out[count] = _polish_root(p, deg, a, b)
+            count += 1
+            continue
+        mid = 0.5 * (a + b)
+        vm = _sign_changes(S, degrees, length, mid)
+        # The right half first onto the stack, so that roots come out in ascending order.
+        lo[top], hi[top], v_lo[top], v_hi[top] = mid, b, vm, vb
+        lo[top + 1], hi[top + 1], v_lo[top + 1], v_hi[top + 1] = a, mid, va, vm
+        top += 2
+    return count
+
+
+@nb.njit(cache=True)
+def _polish_root(p, deg, a, b):
+    """The root of p (degree deg, highest power first) in [a, b], where p changes sign: Newton steps, or a
+    bisection where a step would leave the bracket or shrink it by less than half (far from its roots a
+    degree-10 polynomial pulls Newton in by only a tenth a step; Numerical Recipes' rtsafe)."""
+    fa = _horner(p, deg, a)
+    fb = _horner(p, deg, b)
+    if fa == 0.0:
+        return a
+    if fb == 0.0:
+        return b
+    x = 0.5 * (a + b)
+    dx_old = b - a
+    dx = dx_old
+    for _ in range(200):
+        f = p[0]
+        df = 0.0
+        for i in range(1, deg + 1):
+            df = df * x + f
+            f = f * x + p[i]
+        if f == 0.0:
+            return x
+        if (f > 0.0) == (fa > 0.0):
+            a = x
+        else:
+            b = x
+        newton_leaves = ((x - b) * df - f) * ((x - a) * df - f) > 0.0
+        if df == 0.0 or newton_leaves or abs(2.0 * f) > abs(dx_old * df):
+            dx_old = dx
+            dx = 0.5 * (b - a)
+            x = a + dx
+        else:
+            dx_old = dx
+            dx = f / df
+            x -= dx
+        if abs(dx) <= 4e-16 * max(1.0, abs(x)):
+            return x
+    return x

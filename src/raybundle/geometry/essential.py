@@ -9,7 +9,8 @@ pose cam2_from_cam1 (x2 = R·x1 + t), y2ᵀ·E·y1 = 0 with E = [t]×·R (Hartle
   developments on direct relative orientation", ISPRS J. Photogrammetry and Remote Sensing 60(4), 2006. E is
   sought in the 4-dimensional null space of the epipolar constraints; det E = 0 and 2·E·Eᵀ·E − tr(E·Eᵀ)·E = 0
   (D. Nistér, "An efficient solution to the five-point relative pose problem", IEEE TPAMI 26(6), 2004) give 10
-  cubics in 3 unknowns, solved by Gauss–Jordan elimination and the eigenvectors of a 10×10 action matrix.
+  cubics in 3 unknowns, reduced by Gauss–Jordan elimination in Nistér's monomial order to a degree-10
+  polynomial in one unknown, whose real roots come from a Sturm chain.
   ``essential_5point_batch`` solves many samples in one call; both run as numba kernels (``_fivepoint_kernels``).
 - ``essential_8point``: the normalised 8-point algorithm (H&Z Alg. 11.1) on normalised coordinates, projected.
 - ``decompose_essential``: the four poses (R, ±t), (R', ±t) of E = U·diag(1, 1, 0)·Vᵀ (H&Z §9.6.2, Result 9.19).
@@ -78,22 +79,13 @@ _LINEAR_TIMES_LINEAR = _product_index(_LINEAR, _LINEAR, _QUOTIENT_BASIS)  # (4, 
 _LINEAR_TIMES_QUADRATIC = _product_index(_LINEAR, _QUOTIENT_BASIS, _ALL_CUBIC)  # (4, 10)
 
 
-def _action_layout() -> tuple[np.ndarray, np.ndarray]:
-    """How x·b_i reduces for each basis monomial b_i: (row, leading cubic) pairs and (row, basis column) pairs."""
-    basis = {m: k for k, m in enumerate(_QUOTIENT_BASIS)}
-    leading = {m: k for k, m in enumerate(_ALL_CUBIC[:10])}
-    reduced, unit = [], []
-    for i, (a, b, c) in enumerate(_QUOTIENT_BASIS):
-        m = (a + 1, b, c)
-        if m in basis:
-            unit.append((i, basis[m]))
-        else:
-            reduced.append((i, leading[m]))
-    return np.array(reduced, dtype=np.int64), np.array(unit, dtype=np.int64)
-
-
-_ACTION_REDUCED, _ACTION_UNIT = _action_layout()  # (6, 2), (4, 2)
-_5POINT_TABLES = (_LINEAR_TIMES_LINEAR, _LINEAR_TIMES_QUADRATIC, _ACTION_REDUCED, _ACTION_UNIT)
+# Nistér's order of the 20 monomials (2004, §3.2): eliminating the first ten leaves rows whose differences are
+# linear in x and y (see ``_fivepoint_kernels.essential_5point``).
+_NISTER_MONOMIALS = ((3, 0, 0), (0, 3, 0), (2, 1, 0), (1, 2, 0), (2, 0, 1), (2, 0, 0), (0, 2, 1), (0, 2, 0),
+                     (1, 1, 1), (1, 1, 0), (1, 0, 2), (1, 0, 1), (1, 0, 0), (0, 1, 2), (0, 1, 1), (0, 1, 0),
+                     (0, 0, 3), (0, 0, 2), (0, 0, 1), (0, 0, 0))
+_NISTER_ORDER = np.array([_ALL_CUBIC.index(m) for m in _NISTER_MONOMIALS], dtype=np.int64)
+_5POINT_TABLES = (_LINEAR_TIMES_LINEAR, _LINEAR_TIMES_QUADRATIC, _NISTER_ORDER)
 # Rays meeting at an angle whose squared sine is below this are parallel for the cheirality vote (θ < 1e-5 rad).
 _PARALLEL_SIN2 = 1e-10
 # The most real solutions of the 5-point problem: the degree of its ideal.
@@ -165,7 +157,7 @@ def essential_8point(y1, y2) -> np.ndarray:
 
 
 def essential_5point(y1, y2) -> list[np.ndarray]:
-    """Essential matrices through 5 correspondences (Stewénius et al. 2006): y1, y2 (N, 2) -> list of E (3, 3).
+    """Essential matrices through 5 correspondences (Stewénius 2006, Nistér 2004): y1, y2 (N, 2) -> [E (3, 3)].
 
     y1, y2 are normalised camera coordinates, N ≥ 5: exactly 5 is the minimal problem; for N > 5 the 4 smallest
     right singular vectors of the design matrix span the search space (least squares). Returns the real
@@ -181,7 +173,7 @@ def _essential_5point_checked(y1: np.ndarray, y2: np.ndarray) -> list[np.ndarray
     """``essential_5point`` on validated input (RANSAC's inner loop skips the checks)."""
     out = np.empty((_MAX_5POINT_SOLUTIONS, 3, 3))
     status, ratio, count = _fivepoint_kernels.essential_5point(np.ascontiguousarray(y1), np.ascontiguousarray(y2),
-                                                               _RANK_TOL, *_5POINT_TABLES, out)
+                                                               _RANK_TOL, *_5POINT_TABLES, out, True)
     if status == _fivepoint_kernels.RANK_DEFICIENT:
         raise DegenerateConfigurationError(f"the design matrix of y1, y2 has rank < 5 (σ5/σ1 = {ratio:.2e})")
     if status == _fivepoint_kernels.SINGULAR_TEMPLATE:
