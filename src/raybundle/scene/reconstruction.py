@@ -490,12 +490,14 @@ class Reconstruction:
         pc = np.einsum("mij,mj->mi", R[img_inv], X[pt_inv]) + t[img_inv]
         return project_general(general[cam_inv[img_inv]], pc)
 
-    def reprojection_errors(self, point_ids: Iterable[int] | None = None) -> np.ndarray:
+    def reprojection_errors(self, point_ids: Iterable[int] | None = None,
+                            observations: ObservationTable | None = None) -> np.ndarray:
         """Reprojection errors (M,) in pixels, one per observation in a registered image.
 
-        Rows follow ``observations(point_ids)``. Points behind a camera are projected all the same.
+        Rows follow ``observations(point_ids)``, or the rows of ``observations`` when the caller has that table
+        already (point_ids is then unused). Points behind a camera are projected all the same.
         """
-        obs = self.observations(point_ids)
+        obs = self.observations(point_ids) if observations is None else observations
         if len(obs) == 0:
             return np.zeros(0)
         return np.linalg.norm(self._project(obs) - obs.xy, axis=1)

@@ -24,7 +24,7 @@ def filter_points(state: MapperState, options: MapperOptions, point_ids=None) ->
     # local (the mapper filters after every registration).
     before = _num_observations(rec, pids)
     obs = rec.observations(pids)
-    err = rec.reprojection_errors(pids)
+    err = rec.reprojection_errors(observations=obs)
     pid_arr = np.asarray(pids, dtype=np.int64)
     order = np.argsort(pid_arr, kind="stable")
     where = order[np.searchsorted(pid_arr[order], obs.point_ids)]
@@ -38,7 +38,10 @@ def filter_points(state: MapperState, options: MapperOptions, point_ids=None) ->
         if rec.images[iid].point3d_ids[k] >= 0:  # the point may be gone already
             rec.delete_observation(iid, k)
     survivors = [p for p in pids if p in rec.points]
-    _delete_small_angle_points(state, survivors, options)
+    # The survivors' observations are the rows kept: deleting an observation keeps the order of the others, and a
+    # point that lost its track is gone with all its rows.
+    kept = ~bad & np.isin(obs.point_ids, np.asarray(survivors, dtype=np.int64))
+    _delete_small_angle_points(state, survivors, options, obs.point_ids[kept], obs.image_ids[kept])
     state.forget_deleted_points()
     return before - _num_observations(rec, [p for p in survivors if p in rec.points])
 
@@ -48,16 +51,19 @@ def _num_observations(rec, pids: list[int]) -> int:
     return sum(points[p].track_image_ids.shape[0] for p in pids)
 
 
-def _delete_small_angle_points(state: MapperState, pids: list[int], options: MapperOptions) -> None:
+def _delete_small_angle_points(state: MapperState, pids: list[int], options: MapperOptions, obs_points: np.ndarray,
+                               obs_images: np.ndarray) -> None:
+    """Delete the points of ``pids`` whose rays meet at less than ``tri_min_angle_deg``; obs_points, obs_images
+    (M,): their observations in registered images."""
     rec = state.rec
     if not pids:
         return
-    obs = rec.observations(pids)
-    col = {p: c for c, p in enumerate(pids)}
-    cols = np.fromiter((col[p] for p in obs.point_ids.tolist()), dtype=np.int64, count=len(obs))
-    views = np.unique(obs.image_ids)
+    pid_arr = np.asarray(pids, dtype=np.int64)
+    order = np.argsort(pid_arr, kind="stable")
+    cols = order[np.searchsorted(pid_arr[order], obs_points)]
+    views = np.unique(obs_images)
     centers = np.stack([rec.images[i].cam_from_world.inverse().translation for i in views.tolist()])
     X = np.stack([rec.points[p].xyz for p in pids])
-    angle = largest_ray_angles(centers[np.searchsorted(views, obs.image_ids)], X, cols)
+    angle = largest_ray_angles(centers[np.searchsorted(views, obs_images)], X, cols)
     for c in np.flatnonzero(angle < math.radians(options.tri_min_angle_deg)).tolist():
         rec.delete_point(pids[c])
