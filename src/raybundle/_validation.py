@@ -12,11 +12,18 @@ def as_array(name: str, value, shape: tuple, dtype=np.float64, finite: bool = Tr
     ``shape`` holds ints for fixed sizes and ``None`` for free ones, e.g. ``(None, 3)`` for N×3 points.
     Raises ValueError naming the argument when the shape is wrong or (for floats) a value is NaN or inf.
     """
+    # Written for speed (plain loops, dtype.kind, ndarray methods): RANSAC and the mapper call it ~10⁵ times a run.
     arr = np.asarray(value, dtype=dtype)
-    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape, strict=True)):
+    ok = arr.ndim == len(shape)
+    if ok:
+        for s, n in zip(shape, arr.shape):  # noqa: B905 (the lengths are equal here)
+            if s is not None and s != n:
+                ok = False
+                break
+    if not ok:
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    if finite and np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+    if finite and arr.dtype.kind == "f" and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name} has a non-finite value at index {tuple(int(i) for i in bad)}")
     return arr

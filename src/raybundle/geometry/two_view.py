@@ -28,6 +28,7 @@ normalised coordinates, so lens distortion is handled. Poses are ``cam2_from_cam
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -474,7 +475,13 @@ def estimate_homography(x1, x2, options: TwoViewOptions | None = None) -> Homogr
     """
     opts = _options(options)
     x1, x2 = _check_correspondences(x1, x2)
-    result = ransac(HomographyEstimator(x1, x2), len(x1), opts.ransac_options(opts.max_homography_error_px))
+    return _homography(x1, x2, opts, opts.min_inliers)
+
+
+def _homography(x1: np.ndarray, x2: np.ndarray, opts: TwoViewOptions, min_inliers: int) -> HomographyResult:
+    """``estimate_homography`` on validated input, its RANSAC told that an H below min_inliers is of no use."""
+    ransac_options = dataclasses.replace(opts.ransac_options(opts.max_homography_error_px), min_inliers=min_inliers)
+    result = ransac(HomographyEstimator(x1, x2), len(x1), ransac_options)
     return HomographyResult(result.model, result.inlier_mask.copy(), result)
 
 
@@ -524,7 +531,10 @@ def estimate_two_view_geometry(
     """COLMAP-style model selection for one image pair: x1, x2 (N, 2) pixels -> ``TwoViewGeometry``.
 
     Fits F and H, and E when both cameras are given (see the module docstring) unless F and H both drew enough
-    samples to rule out min_inliers (E's inliers would fit one of them). With n_E, n_F, n_H the inlier counts and
+    samples to rule out min_inliers (E's inliers would fit one of them). When F has min_inliers, H is fitted last
+    and its RANSAC stops once it has ruled out an H that would make the pair planar-looking (more than
+    max_H_inlier_ratio times the inliers of the model chosen below), so its inlier count and matrix are the best
+    found rather than the best there is. With n_E, n_F, n_H the inlier counts and
     m = ``options.min_inliers``:
     - cameras, n_E ≥ m and n_E ≥ min_E_F_inlier_ratio·n_F: planar-looking when n_H > max_H_inlier_ratio·n_E, else
       CALIBRATED;
@@ -550,16 +560,26 @@ def estimate_two_view_geometry(
     n = len(x1)
     m, max_h = opts.min_inliers, opts.max_H_inlier_ratio
     f_res = estimate_fundamental(x1, x2, opts)
-    h_res = estimate_homography(x1, x2, opts)
     n_f = f_res.num_inliers if f_res.success else 0
-    n_h = h_res.num_inliers if h_res.success else 0
-    e_res, pose, normalized = None, None, None
-    e_skipped = camera1 is not None and _none_can_have(f_res, h_res, m, opts)
+    e_res, pose, normalized, e_skipped = None, None, None, False
     if camera1 is not None:
         y1, y2, valid, focal = _normalized(x1, x2, camera1, camera2)
         normalized = (y1, y2, valid)
-        if not e_skipped:
-            e_res, pose = _essential(y1, y2, valid, focal, opts)
+    if n_f >= m:
+        # F holds the pair: H now only decides whether it is planar, so its RANSAC need only rule out an H with
+        # more than max_H_inlier_ratio times the chosen model's inliers (the floor of RansacOptions.min_inliers).
+        # On a forward-facing set (LLFF fern) H drew 645 samples a pair for that; with the floor a few dozen.
+        if normalized is not None:
+            e_res, pose = _essential(*normalized, focal, opts)
+        n_e = e_res.num_inliers if e_res is not None and e_res.success else 0
+        n_ref = n_e if n_e >= m and n_e >= opts.min_E_F_inlier_ratio * n_f else n_f
+        h_res = _homography(x1, x2, opts, max(m, int(max_h * n_ref) + 1))
+    else:
+        h_res = estimate_homography(x1, x2, opts)
+        e_skipped = normalized is not None and _none_can_have(f_res, h_res, m, opts)
+        if normalized is not None and not e_skipped:
+            e_res, pose = _essential(*normalized, focal, opts)
+    n_h = h_res.num_inliers if h_res.success else 0
     n_e = e_res.num_inliers if e_res is not None and e_res.success else 0
     F = f_res.F if n_f else None
     H = h_res.H if n_h else None
