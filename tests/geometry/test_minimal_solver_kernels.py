@@ -273,6 +273,9 @@ def test_sturm_real_roots_match_numpy_on_degree_10():
     assert _linalg_kernels.sturm_real_roots(np.array([0.0, 0.0, 2.0]), out) == 0
     n = _linalg_kernels.sturm_real_roots(np.array([0.0, 1.0, 0.0, -4.0]), out)  # x² − 4 behind a zero
     np.testing.assert_allclose(out[:n], [-2.0, 2.0])
+    small = np.full(4, np.nan)
+    assert _linalg_kernels.sturm_real_roots(np.poly([1.0, 2.0, 3.0, 4.0, 5.0]), small[:2]) == 2  # out caps it
+    assert np.all(np.isnan(small[2:]))  # nothing written past the end
 
 
 def test_5point_ransac_samples_match_the_exact_rank_test():

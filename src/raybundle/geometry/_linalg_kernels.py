@@ -506,7 +506,10 @@ def sturm_real_roots(c, out):
     top = 1
     count = 0
     p = S[0]
-    while top > 0:
+    # Rounding can make the sign variations non-monotone (a sub-interval with a negative count, its sibling with
+    # more than the total): never write more roots than the degree allows or out can hold.
+    cap = min(deg, out.shape[0])
+    while top > 0 and count < cap:
         top -= 1
         a, b, va, vb = lo[top], hi[top], v_lo[top], v_hi[top]
         roots = va - vb

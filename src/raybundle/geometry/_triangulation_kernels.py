@@ -42,16 +42,26 @@ def _point_cost(M, p, views, xy, a, b, X, grad_out, H_out, want_derivatives):
         r1 = py - xy[e, 1]
         cost += r0 * r0 + r1 * r1
         if want_derivatives:
-            # d pixel / d X = (M[:2] − pixel ⊗ M[2]) / z
-            j0 = np.empty(3)
-            j1 = np.empty(3)
-            for k in range(3):
-                j0[k] = (M[v, 0, k] - px * M[v, 2, k]) / z
-                j1[k] = (M[v, 1, k] - py * M[v, 2, k]) / z
-            for i in range(3):
-                grad_out[i] += j0[i] * r0 + j1[i] * r1
-                for j in range(3):
-                    H_out[i, j] += j0[i] * j0[j] + j1[i] * j1[j]
+            # d pixel / d X = (M[:2] − pixel ⊗ M[2]) / z, row by row as scalars (no allocation per observation)
+            a0 = (M[v, 0, 0] - px * M[v, 2, 0]) / z
+            a1 = (M[v, 0, 1] - px * M[v, 2, 1]) / z
+            a2 = (M[v, 0, 2] - px * M[v, 2, 2]) / z
+            b0 = (M[v, 1, 0] - py * M[v, 2, 0]) / z
+            b1 = (M[v, 1, 1] - py * M[v, 2, 1]) / z
+            b2 = (M[v, 1, 2] - py * M[v, 2, 2]) / z
+            grad_out[0] += a0 * r0 + b0 * r1
+            grad_out[1] += a1 * r0 + b1 * r1
+            grad_out[2] += a2 * r0 + b2 * r1
+            H_out[0, 0] += a0 * a0 + b0 * b0
+            H_out[0, 1] += a0 * a1 + b0 * b1
+            H_out[0, 2] += a0 * a2 + b0 * b2
+            H_out[1, 1] += a1 * a1 + b1 * b1
+            H_out[1, 2] += a1 * a2 + b1 * b2
+            H_out[2, 2] += a2 * a2 + b2 * b2
+    if want_derivatives:
+        H_out[1, 0] = H_out[0, 1]
+        H_out[2, 0] = H_out[0, 2]
+        H_out[2, 1] = H_out[1, 2]
     if behind:
         return np.inf
     return 0.5 * cost
