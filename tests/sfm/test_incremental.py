@@ -162,7 +162,8 @@ def test_without_relaxed_retries_or_merging_the_bridge_splits():
     # The same scene with the second chances switched off: the split the new steps repair.
     cameras, images, matches, _, _ = weak_bridge()
     strict = MapperOptions(abs_pose_relaxed_min_num_inliers=30, abs_pose_relaxed_max_error_px=12.0,
-                           abs_pose_relaxed_min_inlier_ratio=0.25, merge_min_num_inliers=10_000)
+                           abs_pose_relaxed_min_inlier_ratio=0.25, merge_min_num_inliers=10_000,
+                           merge_min_num_inliers_shared_image=10_000)
     summary = incremental_mapping(cameras, images, matches, options=strict)
     assert len(summary.models) == 2
 
@@ -201,6 +202,36 @@ def test_merging_recovers_the_similarity_between_two_sub_models():
     only_source = [t for t in range(tracks.num_tracks) if source.track_point[t] >= 0
                    and set(tracks.members(t)[0].tolist()) <= set(range(7, 12))]
     assert only_source and all(target.track_point[t] >= 0 for t in only_source)
+
+
+def _thin_common_points(target, source, keep: int) -> None:
+    """Delete all but ``keep`` of the source's points that the target has too."""
+    from raybundle.sfm.merge import common_points
+
+    _, pb = common_points(target, source)
+    for p in pb[keep:].tolist():
+        source.rec.delete_point(p)
+    source.forget_deleted_points()
+
+
+def test_models_with_an_image_in_common_merge_on_fewer_points():
+    # Two halves of a ring that share one registered image and 8 points (templeSparseRing's split, in miniature):
+    # the common image pins the relative pose, so 8 agreeing points suffice; without one, 15 are asked.
+    cameras, images, matches, truth, true_cam = mapper_input(num_cameras=12, num_points=1500, seed=1)
+    tracks = build_tracks([len(im.keypoints) for im in images], matches)
+    target = _state_from_truth(cameras, images, tracks, truth, range(0, 7), true_cam)
+    source = _state_from_truth(cameras, images, tracks, truth, range(6, 12), true_cam)
+    _thin_common_points(target, source, 8)
+    alignment = align_models(target, source, MapperOptions())
+    assert alignment is not None and alignment.num_common_images == 1
+    assert alignment.num_inliers == alignment.num_common_points == 8
+    assert align_models(target, source, MapperOptions(merge_min_num_inliers_shared_image=15)) is None
+    apart = _state_from_truth(cameras, images, tracks, truth, range(7, 12), true_cam)
+    _thin_common_points(target, apart, 8)
+    from raybundle.sfm.merge import common_points
+
+    assert common_points(target, apart)[0].size == 8
+    assert align_models(target, apart, MapperOptions()) is None
 
 
 def test_models_that_do_not_fit_are_not_merged():

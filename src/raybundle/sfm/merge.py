@@ -97,9 +97,12 @@ def common_points(target: MapperState, source: MapperState) -> tuple[np.ndarray,
 
 def align_models(target: MapperState, source: MapperState, options: MapperOptions) -> ModelAlignment | None:
     """The similarity that maps ``source`` onto ``target`` (see the module docstring), or None when they share
-    too few points or too few of those agree (``merge_min_num_inliers``, ``merge_min_inlier_ratio``)."""
+    too few points or too few of those agree (``merge_min_num_inliers``, or ``merge_min_num_inliers_shared_image``
+    when they have a registered image in common; ``merge_min_inlier_ratio``)."""
     pa, pb = common_points(target, source)
-    if pa.size < max(options.merge_min_num_inliers, 3):
+    shared = set(target.registered()) & set(source.registered())
+    fewest = options.merge_min_num_inliers_shared_image if shared else options.merge_min_num_inliers
+    if pa.size < max(fewest, 3):
         return None
     dst = np.stack([target.rec.points[p].xyz for p in pa.tolist()])
     src = np.stack([source.rec.points[p].xyz for p in pb.tolist()])
@@ -111,9 +114,8 @@ def align_models(target: MapperState, source: MapperState, options: MapperOption
     if result.model is None or not result.success:
         return None
     inliers = result.num_inliers
-    if inliers < options.merge_min_num_inliers or inliers < options.merge_min_inlier_ratio * pa.size:
+    if inliers < fewest or inliers < options.merge_min_inlier_ratio * pa.size:
         return None
-    shared = set(target.registered()) & set(source.registered())
     return ModelAlignment(result.model, int(pa.size), int(inliers), len(shared))
 
 

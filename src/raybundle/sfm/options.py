@@ -62,6 +62,10 @@ class MapperOptions:
         this in the other model's images (8.0).
     merge_min_num_inliers, merge_min_inlier_ratio: two models merge when at least this many of their common
         points, and this share of them, support one similarity (15, 0.3; COLMAP's model merger asks 0.3).
+    merge_min_num_inliers_shared_image: the fewest supporting points when the two models also hold an image in
+        common, which pins their relative pose by itself (6; COLMAP merges models through their common images
+        with no fewest count). On templeSparseRing a second model of 4 images, with one image and 8 points in
+        common with the first, all 8 agreeing, stayed apart at 15.
     min_focal_length_ratio, max_focal_length_ratio, max_extra_param: a camera whose refined focal length leaves
         [min, max] × max(width, height), or one of whose distortion parameters exceeds max_extra_param in
         magnitude, is implausible (COLMAP's bogus-parameter bounds: 0.1, 10, 1); the adjustment that made it so is
@@ -109,6 +113,7 @@ class MapperOptions:
     multiple_models: bool = True
     merge_max_reproj_error_px: float = 8.0
     merge_min_num_inliers: int = 15
+    merge_min_num_inliers_shared_image: int = 6
     merge_min_inlier_ratio: float = 0.3
     min_focal_length_ratio: float = 0.1
     max_focal_length_ratio: float = 10.0
@@ -126,7 +131,8 @@ class MapperOptions:
         positive = ("init_min_num_inliers", "init_max_error_px", "init_max_pairs", "init_num_trials",
                     "abs_pose_max_error_px", "abs_pose_min_num_inliers", "abs_pose_relaxed_min_num_inliers",
                     "abs_pose_relaxed_max_error_px", "max_reg_trials", "max_reproj_error_px",
-                    "merge_max_reproj_error_px", "merge_min_num_inliers", "local_ba_num_images", "min_model_size")
+                    "merge_max_reproj_error_px", "merge_min_num_inliers", "merge_min_num_inliers_shared_image",
+                    "local_ba_num_images", "min_model_size")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
