@@ -8,8 +8,8 @@ writing its COLMAP database; pycolmap ``extract_features`` + ``match_exhaustive`
 pairs that retrieval keeps, registered images, median rotation error after a robust Sim(3) alignment against the
 ground truth (lego) or against pycolmap's incremental model (hotel, which has none), time per stage, peak resident
 memory per stage (``raybundle._resources.stage_peak``, the main process; the worker processes' largest peak apart),
-and the load average at the start and end of each run. raybundle's global mapper (the ``globalmap`` branch) had not
-landed on main when this ran, so it has no row.
+and the load average at the start and end of each run. raybundle's own global mapper (``--mapper global``) is set
+against ``global_mapping`` in ``sfm_global.md`` (``benchmarks/sfm_global.py``), not here.
 
 Part ``dask``: ``extract_features`` + retrieval pairs + ``match_images`` on the lego renders, once with the
 in-process pool (2 workers) and once on a ``LocalCluster`` of 2 single-threaded workers (``raybundle.cluster``),

@@ -3,7 +3,7 @@
 - ``FundamentalEstimator``, ``EssentialEstimator``, ``HomographyEstimator``: ``raybundle.robust.ransac`` estimators
   (registered as "fundamental", "essential", "homography"). F: the 7-point minimal and the normalised 8-point
   non-minimal solver (Hartley & Zisserman, 2nd ed., §11.1.2 and Alg. 11.1), squared Sampson distance in px²
-  (H&Z eq. 11.9). E: the 5-point minimal solver (Stewénius, Engels & Nistér 2006) and, for more points, the
+  (H&Z eq. 11.9). E: the 5-point minimal solver (Nistér 2004; Stewénius et al. 2006) and, for more points, the
   8-point and least-squares 5-point solutions, on normalised coordinates; the squared Sampson distance is scaled by
   focal² so that the threshold is in pixels; locally optimised models are refined by Levenberg–Marquardt over the 5
   pose degrees of freedom. H: the 4-point DLT on coordinates normalised once for all data, and the normalised DLT
