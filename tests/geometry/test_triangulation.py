@@ -177,6 +177,22 @@ def test_refine_points_reduces_error(rng):
     np.testing.assert_allclose(np.sqrt(np.mean(rep**2, axis=0)), res.reprojection_error, rtol=1e-12)
 
 
+def _least_squares_point(s, x, X0, n):
+    """Point n refined on its own observed views of x by scipy's Levenberg–Marquardt: (residual function, result)."""
+    views = np.flatnonzero(~np.isnan(x[:, n, 0]))
+
+    def fun(Xn):
+        u = np.einsum("vij,vj->vi", s["K"][views], s["R"][views] @ Xn + s["t"][views])
+        return (u[:, :2] / u[:, 2:] - x[views, n]).ravel()
+
+    return fun, least_squares(fun, X0[n], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+
+
+def _rms_px(residuals: np.ndarray) -> float:
+    """RMS pixel distance of stacked (u, v) residuals."""
+    return float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2))
+
+
 def test_refine_points_matches_least_squares(rng):
     s = make_scene(rng, num_views=3, num_points=12, noise_px=1.0)
     x = s["x"].copy()
@@ -185,16 +201,9 @@ def test_refine_points_matches_least_squares(rng):
     res = refine_points(s["R"], s["t"], s["K"], X0, x, iterations=20)
     assert np.all(res.converged)
     for n in range(12):
-        views = np.flatnonzero(~np.isnan(x[:, n, 0]))
-
-        def fun(Xn, n=n, views=views):
-            u = np.einsum("vij,vj->vi", s["K"][views], s["R"][views] @ Xn + s["t"][views])
-            return (u[:, :2] / u[:, 2:] - x[views, n]).ravel()
-
-        ref = least_squares(fun, X0[n], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        _, ref = _least_squares_point(s, x, X0, n)
         np.testing.assert_allclose(res.points[n], ref.x, atol=1e-7)
-        np.testing.assert_allclose(res.reprojection_error[n], np.sqrt(np.mean(ref.fun.reshape(-1, 2) ** 2) * 2),
-                                   rtol=1e-6)
+        np.testing.assert_allclose(res.reprojection_error[n], _rms_px(ref.fun), rtol=1e-6)
 
 
 def test_refine_points_with_sparse_visibility_matches_least_squares(rng):
@@ -210,16 +219,9 @@ def test_refine_points_with_sparse_visibility_matches_least_squares(rng):
     assert np.all(res.converged)
     assert res.num_observations.min() == 2 and res.num_observations.max() == 4
     for n in range(40):
-        views = np.flatnonzero(~np.isnan(x[:, n, 0]))
-
-        def fun(Xn, n=n, views=views):
-            u = np.einsum("vij,vj->vi", s["K"][views], s["R"][views] @ Xn + s["t"][views])
-            return (u[:, :2] / u[:, 2:] - x[views, n]).ravel()
-
-        ref = least_squares(fun, X0[n], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        fun, ref = _least_squares_point(s, x, X0, n)
         np.testing.assert_allclose(res.points[n], ref.x, atol=1e-6)
-        np.testing.assert_allclose(res.initial_reprojection_error[n],
-                                   np.sqrt(np.mean(fun(X0[n]).reshape(-1, 2) ** 2) * 2), rtol=1e-9)
+        np.testing.assert_allclose(res.initial_reprojection_error[n], _rms_px(fun(X0[n])), rtol=1e-9)
 
 
 def test_refine_points_exact_from_perturbed_start(rng):

@@ -12,6 +12,7 @@ from raybundle.sfm.state import MapperImage, MapperState
 from raybundle.sfm.tracks import build_tracks
 from raybundle.sfm.triangulate import triangulate_tracks
 from raybundle.synthetic.bundle import make_problem
+from raybundle.synthetic.match_graph import keypoints_and_matches
 
 
 def test_implausible_camera_uses_colmaps_bounds():
@@ -29,17 +30,8 @@ def _state(focal_prior: float):
     scene = make_problem(num_cameras=8, num_points=800, camera_model="SIMPLE_RADIAL", shared_intrinsics=True,
                          noise_px=0.3, min_track=3, max_track=6, seed=4)
     truth, obs = scene.ground_truth, scene.problem.observations
-    images, keypoint_of = [], []
-    for i in range(truth.num_images):
-        rows = np.flatnonzero(obs.image == i)
-        images.append(MapperImage(f"v{i}.png", 1, obs.xy[rows]))
-        keypoint_of.append({int(p): k for k, p in enumerate(obs.point[rows].tolist())})
-    matches = {}
-    for i in range(truth.num_images):
-        for j in range(i + 1, truth.num_images):
-            common = sorted(set(keypoint_of[i]) & set(keypoint_of[j]))
-            if len(common) >= 15:
-                matches[(i, j)] = np.array([[keypoint_of[i][p], keypoint_of[j][p]] for p in common])
+    keypoints, matches = keypoints_and_matches(obs, truth.num_images)
+    images = [MapperImage(f"v{i}.png", 1, kp) for i, kp in enumerate(keypoints)]
     true_cam = truth.cameras[0]
     prior = Camera("SIMPLE_RADIAL", np.array([focal_prior * true_cam.params[0], *true_cam.params[1:3], 0.0]),
                    true_cam.width, true_cam.height)

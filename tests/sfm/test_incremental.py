@@ -21,6 +21,7 @@ from raybundle.sfm.state import MapperImage, MapperState
 from raybundle.sfm.tracks import build_tracks
 from raybundle.sfm.triangulate import merge_coincident_points, triangulate_tracks
 from raybundle.synthetic.bundle import make_problem
+from raybundle.synthetic.match_graph import keypoints_and_matches
 
 
 def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_prior=1.15, outliers=0.0,
@@ -31,18 +32,8 @@ def mapper_input(num_cameras=10, num_points=1500, noise_px=0.5, seed=0, focal_pr
                          outlier_fraction=outliers, focal=focal)
     truth = scene.ground_truth
     obs = scene.problem.observations
-    rng = np.random.default_rng(seed)
-    images, keypoint_of = [], []
-    for i in range(truth.num_images):
-        rows = rng.permutation(np.flatnonzero(obs.image == i))
-        images.append(MapperImage(f"view{i:02d}.png", 1, obs.xy[rows]))
-        keypoint_of.append({int(p): k for k, p in enumerate(obs.point[rows].tolist())})
-    matches = {}
-    for i in range(truth.num_images):
-        for j in range(i + 1, truth.num_images):
-            common = sorted(set(keypoint_of[i]) & set(keypoint_of[j]))
-            if len(common) >= 15:
-                matches[(i, j)] = np.array([[keypoint_of[i][p], keypoint_of[j][p]] for p in common])
+    keypoints, matches = keypoints_and_matches(obs, truth.num_images, np.random.default_rng(seed))
+    images = [MapperImage(f"view{i:02d}.png", 1, kp) for i, kp in enumerate(keypoints)]
     true_cam = truth.cameras[0]
     prior = Camera("SIMPLE_RADIAL", np.array([focal_prior * true_cam.params[0], *true_cam.params[1:3], 0.0]),
                    true_cam.width, true_cam.height)

@@ -5,7 +5,8 @@ import pytest
 
 from raybundle.camera.projection import img_from_cam
 from raybundle.geometry.rotation import angle_between
-from raybundle.synthetic.match_graph import make_match_graph
+from raybundle.synthetic.bundle import make_problem
+from raybundle.synthetic.match_graph import keypoints_and_matches, make_match_graph
 
 
 def test_matches_and_relative_poses_agree_with_the_truth():
@@ -35,3 +36,24 @@ def test_outlier_pairs_get_random_rotations():
         assert angle_between(g.relative_poses[(i, j)][0].rotation, R) > np.radians(5)
     with pytest.raises(ValueError):
         make_match_graph(5, outlier_pair_fraction=1.0)
+
+
+def test_keypoints_and_matches_pair_the_observations_of_one_point():
+    scene = make_problem(num_cameras=6, num_points=300, seed=3)
+    obs = scene.problem.observations
+    keypoints, matches = keypoints_and_matches(obs, 6, np.random.default_rng(0), min_matches=10)
+    point_of = []
+    for i, kp in enumerate(keypoints):
+        rows = np.flatnonzero(obs.image == i)
+        assert kp.shape == (rows.size, 2)
+        # Shuffled: each keypoint is one of the image's observations; find its point by position.
+        row_of = {tuple(xy): r for r, xy in zip(rows.tolist(), obs.xy[rows].tolist(), strict=True)}
+        point_of.append(np.array([obs.point[row_of[tuple(xy)]] for xy in kp.tolist()]))
+    assert matches and all(i < j for i, j in matches)
+    for (i, j), m in matches.items():
+        assert len(m) >= 10
+        np.testing.assert_array_equal(point_of[i][m[:, 0]], point_of[j][m[:, 1]])
+        assert np.all(np.diff(point_of[i][m[:, 0]]) > 0)  # in the order of the point ids
+        shared = np.intersect1d(point_of[i], point_of[j]).size
+        assert len(m) == shared
+

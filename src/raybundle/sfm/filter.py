@@ -37,13 +37,15 @@ def filter_points(state: MapperState, options: MapperOptions, point_ids=None) ->
     for iid, k in zip(obs.image_ids[bad].tolist(), obs.keypoint_indices[bad].tolist(), strict=True):
         if rec.images[iid].point3d_ids[k] >= 0:  # the point may be gone already
             rec.delete_observation(iid, k)
-    survivors = [p for p in pids if p in rec.points]
-    # The survivors' observations are the rows kept: deleting an observation keeps the order of the others, and a
-    # point that lost its track is gone with all its rows.
-    kept = ~bad & np.isin(obs.point_ids, np.asarray(survivors, dtype=np.int64))
-    _delete_small_angle_points(state, survivors, options, obs.point_ids[kept], obs.image_ids[kept])
+    # The angle test on the points still there, from the rows kept: deleting an observation keeps the order of the
+    # others, and a point that lost its track is gone with all its rows.
+    alive = np.fromiter((p in rec.points for p in pids), dtype=bool, count=len(pids))
+    kept = ~bad & alive[where]
+    angle = largest_ray_angles(_centers(rec, obs.image_ids[kept]), X, where[kept])
+    for c in np.flatnonzero(alive & (angle < math.radians(options.tri_min_angle_deg))).tolist():
+        rec.delete_point(pids[c])
     state.forget_deleted_points()
-    return before - _num_observations(rec, [p for p in survivors if p in rec.points])
+    return before - _num_observations(rec, [p for p in pids if p in rec.points])
 
 
 def _num_observations(rec, pids: list[int]) -> int:
@@ -51,19 +53,9 @@ def _num_observations(rec, pids: list[int]) -> int:
     return sum(points[p].track_image_ids.shape[0] for p in pids)
 
 
-def _delete_small_angle_points(state: MapperState, pids: list[int], options: MapperOptions, obs_points: np.ndarray,
-                               obs_images: np.ndarray) -> None:
-    """Delete the points of ``pids`` whose rays meet at less than ``tri_min_angle_deg``; obs_points, obs_images
-    (M,): their observations in registered images."""
-    rec = state.rec
-    if not pids:
-        return
-    pid_arr = np.asarray(pids, dtype=np.int64)
-    order = np.argsort(pid_arr, kind="stable")
-    cols = order[np.searchsorted(pid_arr[order], obs_points)]
-    views = np.unique(obs_images)
-    centers = np.stack([rec.images[i].cam_from_world.inverse().translation for i in views.tolist()])
-    X = np.stack([rec.points[p].xyz for p in pids])
-    angle = largest_ray_angles(centers[np.searchsorted(views, obs_images)], X, cols)
-    for c in np.flatnonzero(angle < math.radians(options.tri_min_angle_deg)).tolist():
-        rec.delete_point(pids[c])
+def _centers(rec, image_ids: np.ndarray) -> np.ndarray:
+    """The camera centre (M, 3) of each image of image_ids (M,)."""
+    views = np.unique(image_ids)
+    centers = np.stack([rec.images[i].cam_from_world.inverse().translation for i in views.tolist()]) if len(views) \
+        else np.zeros((0, 3))
+    return centers[np.searchsorted(views, image_ids)]

@@ -3,7 +3,7 @@
 tests and benchmarks."""
 
 from raybundle.synthetic.bundle import LAYOUTS, SyntheticOptions, SyntheticScene, make_problem
-from raybundle.synthetic.match_graph import SyntheticMatchGraph, make_match_graph
+from raybundle.synthetic.match_graph import SyntheticMatchGraph, keypoints_and_matches, make_match_graph
 from raybundle.synthetic.surfaces import SurfaceSample, sample_surface
 from raybundle.synthetic.two_view import DEFAULT_K, TwoViewScene, look_at, make_two_view_scene
 
@@ -15,6 +15,7 @@ __all__ = [
     "SyntheticOptions",
     "SyntheticScene",
     "TwoViewScene",
+    "keypoints_and_matches",
     "look_at",
     "make_match_graph",
     "make_problem",

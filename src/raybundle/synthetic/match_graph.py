@@ -19,7 +19,7 @@ from raybundle.geometry.rigid import Rigid3
 from raybundle.geometry.rotation import random_rotation, rotvec_to_matrix
 from raybundle.synthetic.bundle import SyntheticOptions, make_problem
 
-__all__ = ["SyntheticMatchGraph", "make_match_graph"]
+__all__ = ["SyntheticMatchGraph", "keypoints_and_matches", "make_match_graph"]
 
 
 @dataclass
@@ -113,6 +113,28 @@ def make_match_graph(num_images: int = 20, points_per_image: int = 100, rotation
     relative = {(int(i), int(j)): (Rigid3(rel[k], base[k]), 0.0) for k, (i, j) in enumerate(pairs.tolist())}
     outlier_pairs = {(int(i), int(j)) for i, j in pairs[outliers].tolist()}
     return SyntheticMatchGraph(truth.cameras[0], keypoints, matches, relative, R, centers, outlier_pairs)
+
+
+def keypoints_and_matches(observations, num_images: int, rng: np.random.Generator | None = None,
+                          min_matches: int = 15) -> tuple[list[np.ndarray], dict[tuple[int, int], np.ndarray]]:
+    """What feature matching would hand the incremental mapper for a synthetic scene's ``observations``
+    (``raybundle.scene.bundle_problem.Observations``): each image's keypoints (N_i, 2), its observations in a random
+    order drawn from ``rng`` (kept in order without one), and {(i, j): (K, 2) keypoint index pairs} for every two
+    images i < j that share at least ``min_matches`` points, in the order of the point ids."""
+    keypoints, keypoint_of = [], []
+    for i in range(num_images):
+        rows = np.flatnonzero(observations.image == i)
+        if rng is not None:
+            rows = rng.permutation(rows)
+        keypoints.append(observations.xy[rows])
+        keypoint_of.append({int(p): k for k, p in enumerate(observations.point[rows].tolist())})
+    matches = {}
+    for i in range(num_images):
+        for j in range(i + 1, num_images):
+            common = sorted(set(keypoint_of[i]) & set(keypoint_of[j]))
+            if len(common) >= min_matches:
+                matches[(i, j)] = np.array([[keypoint_of[i][p], keypoint_of[j][p]] for p in common])
+    return keypoints, matches
 
 
 def _ranges(counts: np.ndarray) -> np.ndarray:
