@@ -50,7 +50,20 @@ def test_unknown_group_is_an_error():
 
 
 _CHILD = r"""
-import json, sys
+import json, sys, threading
+from numba.core.dispatcher import Dispatcher
+# Record the kernels that Python code calls: the outermost compile (or cache load) of each thread.
+called, depth, original = {}, threading.local(), Dispatcher.compile
+def compile(disp, sig):
+    outermost = not getattr(depth, "n", 0)
+    depth.n = getattr(depth, "n", 0) + 1
+    try:
+        return original(disp, sig)
+    finally:
+        depth.n -= 1
+        if outermost and disp.py_func.__module__.startswith("raybundle."):
+            called[id(disp)] = f"{disp.py_func.__module__}.{disp.py_func.__qualname__}"
+Dispatcher.compile = compile
 from raybundle.cli import main
 out = sys.argv[1]
 assert main(["sfm", sys.argv[2] + "/unityhall", "-o", out + "/sfm", "--calibration",
@@ -64,7 +77,8 @@ used = {}
 for name in _warmup.GROUPS:
     for (module, attribute, _), (dispatcher, _) in zip(_warmup.GROUPS[name].kernels, _warmup.kernels(name)):
         used[f"{module}:{attribute}"] = [str(s) for s in dispatcher.signatures]
-print(json.dumps(used))
+tabled = {id(d) for name in _warmup.GROUPS for d, _ in _warmup.kernels(name)}
+print(json.dumps({"used": used, "untabled": sorted(n for k, n in called.items() if k not in tabled)}))
 """
 
 
@@ -74,7 +88,10 @@ def test_table_holds_the_types_the_callers_pass(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path), str(DATA)], capture_output=True, text=True,
                           env=env, timeout=1800, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    used = json.loads(proc.stdout.strip().splitlines()[-1])
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    used = report["used"]
+    # A kernel that Python calls but the table lacks compiles during the first run, even after ``raybundle warmup``.
+    assert report["untabled"] == []
     table = {f"{m}:{a}": str(_warmup._argument_types(s)) for g in _warmup.GROUPS.values() for m, a, s in g.kernels}
     for kernel, signatures in used.items():
         for sig in signatures:

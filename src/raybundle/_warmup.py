@@ -51,6 +51,8 @@ _RES = "raybundle.optim._kernels"
 _LIN = "raybundle.optim.linear._kernels"
 _CHOL = "raybundle.optim.linear.cholesky._kernels"
 _PM = "raybundle.dense._patch_match_kernels"
+_BATCH = "raybundle.robust._batch_kernels"
+_MATCH = "raybundle.features._match_kernels"
 _FUSE = "raybundle.dense._fusion_kernels"
 
 # Argument types, in numba's notation: f8[:, ::1] is a C-contiguous 2-D float64 array, b1 a boolean.
@@ -97,6 +99,18 @@ GROUPS: dict[str, Group] = {
         (_LINALG, "polynomial_real_roots", "(f8[::1], f8[::1])"),
         (_LINALG, "jacobi_svd", "(f8[:, ::1],)"),
         (_SAMPSON, "sampson_signed", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
+        # Block RANSAC, which every robust estimator calls.
+        (_BATCH, "smallest_keys", "(f8[:, ::1], i8, i8[:, ::1])"),
+        (_BATCH, "stack_solutions", "(f8[:, :, :, ::1], i8[::1])"),
+        (_BATCH, "lowest_msac_cost", "(f8[:, ::1], f8)"),
+    ), after_shared=False),
+    # Descriptor matching (the distance blocks' statistics and the exact search of the rows they leave open).
+    "match": Group(4.0, (
+        (_MATCH, "scan_block", "(f4[:, ::1], f4[::1], f4[::1], f4[:, ::1], i8[:, ::1], f4[::1], f4[::1], b1)"),
+        (_MATCH, "rerank", "(f4[:, ::1], f4[:, ::1], f8[::1], f8[::1], i8[:, :], f4[:], f8, b1, f8, i8[::1], "
+                           "i8[::1], f8[::1], f8[::1], i1[::1])"),
+        (_MATCH, "pairs_within", "(f4[:, ::1], f4[::1], f4[::1], f4[::1], i8)"),
+        (_MATCH, "pair_d2", "(f4[:, ::1], f4[:, ::1], f8[::1], f8[::1], i8[::1], i8[::1], f8[::1])"),
     ), after_shared=False),
     # Two-view verification.
     "fundamental": Group(10.0, (
@@ -179,7 +193,7 @@ GROUPS: dict[str, Group] = {
 # one-thread adjustments with the dense solver) and a BAL problem adjusted on every core.
 SETS: dict[str, tuple[str, ...]] = {
     "all": tuple(GROUPS),
-    "sfm": ("shared", "fundamental", "essential", "homography", "refine", "p3p", "bundle"),
+    "sfm": ("shared", "match", "fundamental", "essential", "homography", "refine", "p3p", "bundle"),
     "ba": ("bundle", "bundle-parallel", "cholesky"),
     "mvs": ("dense",),
 }

@@ -26,6 +26,7 @@ from raybundle._validation import as_array
 from raybundle.errors import DegenerateConfigurationError
 from raybundle.geometry import _dlt_kernels, _sampson_kernels, _sevenpoint_kernels
 from raybundle.geometry.point_sets import _COINCIDENT_TOL, _COLLINEAR_TOL
+from raybundle.robust import _batch_kernels
 
 __all__ = [
     "epipolar_lines",
@@ -126,10 +127,7 @@ def _sampson_batch(M: np.ndarray, x1: np.ndarray, x2: np.ndarray, scale: float =
 def _stack_solutions(out: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Solutions out[s, :counts[s]] of S samples (S, k, 3, 3) stacked: (models (M, 3, 3), owner (M,) sample index),
     sample by sample, dropping any with a non-finite entry (as the single-sample wrappers do)."""
-    mask = np.arange(out.shape[1]) < counts[:, None]
-    models, owner = out[mask], np.nonzero(mask)[0]
-    finite = np.isfinite(models).all(axis=(1, 2))
-    return models[finite], owner[finite]
+    return _batch_kernels.stack_solutions(out, counts)
 
 
 def fundamental_8point(x1, x2) -> np.ndarray:

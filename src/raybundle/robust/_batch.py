@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from raybundle._validation import as_array
+from raybundle.robust import _batch_kernels
 
 # The most samples drawn, solved and scored together. Blocks double from FIRST_BLOCK_SIZE (each is at most the
 # samples drawn so far), so that data with few outliers, which need only a handful of samples, do not pay for a
@@ -48,7 +49,9 @@ def draw_samples(rng: np.random.Generator, num_data: int, size: int, count: int)
     each uniform over the size-subsets (in random order); reproducible for the state of ``rng``."""
     if num_data <= _SMALL_POPULATION:
         keys = rng.random((count, num_data))
-        return np.argsort(keys, axis=1)[:, :size].astype(np.intp, copy=False)
+        out = np.empty((count, size), dtype=np.intp)
+        _batch_kernels.smallest_keys(keys, size, out)  # the first `size` columns of argsort(keys, axis=1)
+        return out
     samples = rng.integers(0, num_data, size=(count, size), dtype=np.intp)
     while True:
         ordered = np.sort(samples, axis=1)
@@ -74,7 +77,5 @@ def best_of_block(estimator: Any, samples: np.ndarray, num_data: int,
         raise ValueError(f"estimator.estimate_batch returned owners outside [0, {len(samples)})")
     sq = as_array("estimator.residuals_batch(models)", estimator.residuals_batch(models), (num_models, num_data),
                   finite=False)
-    # fmin ignores NaN, so a NaN residual costs t², like any outlier.
-    scores = np.fmin(sq, threshold_sq).sum(axis=1)
-    k = int(np.argmin(scores))
-    return np.array(models[k]), float(scores[k]), sq[k]
+    k, score = _batch_kernels.lowest_msac_cost(np.ascontiguousarray(sq), float(threshold_sq))
+    return np.array(models[k]), score, sq[k]

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from raybundle._validation import as_array, is_int, is_real
-from raybundle.robust import _batch
+from raybundle.robust import _batch, _batch_kernels
 
 Model = Any
 
@@ -304,8 +304,8 @@ class _Scorer:
         """The lowest-cost of ``best`` and ``models``; ``best`` itself (the same object) when none beats it."""
         for model in () if models is None else models:
             sq = as_array("estimator.residuals(model)", self.estimator.residuals(model), (self.num_data,), finite=False)
-            # fmin ignores NaN, so a NaN residual costs t², like any outlier.
-            score = float(np.fmin(sq, self.threshold_sq).sum())
+            # The block path's cost kernel, so that block and single models are scored alike (NaN costs t²).
+            score = _batch_kernels.lowest_msac_cost(np.ascontiguousarray(sq)[None], self.threshold_sq)[1]
             if best is None or score < best.score:
                 best = _Hypothesis(model, score, sq <= self.threshold_sq)
         return best

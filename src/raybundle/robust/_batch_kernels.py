@@ -1,0 +1,80 @@
+"""numba kernels of block RANSAC (``raybundle.robust._batch``): drawing minimal samples, stacking the solvers'
+solutions and picking the block's lowest MSAC cost.
+
+Each replaces a handful of numpy calls whose fixed cost (~10 µs each) was paid thousands of times a pair: on 300
+lego pairs the argsort that drew the samples, the masks that stacked the solutions and the reductions that
+scored them took a third of the verification time, more than the 7-point solver. They compute what those calls
+computed, with the same ties, so that RANSAC draws the same samples and keeps the same models.
+"""
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def smallest_keys(keys, size, out):
+    """Per row of keys (B, N), the columns of its ``size`` smallest keys in ascending order of key (the first
+    column among equal keys): out (B, size), what ``np.argsort(keys, axis=1, kind="stable")[:, :size]`` holds.
+
+    A selection by ``size`` passes over the row (size ≤ N), cheaper than sorting for the few indices of a minimal
+    sample."""
+    B, N = keys.shape
+    taken = np.zeros(N, dtype=np.bool_)
+    for b in range(B):
+        row = keys[b]
+        for q in range(size):
+            best = -1
+            value = 0.0
+            for j in range(N):
+                if not taken[j] and (best < 0 or row[j] < value):
+                    best, value = j, row[j]
+            out[b, q] = best
+            taken[best] = True
+        for q in range(size):
+            taken[out[b, q]] = False
+
+
+@nb.njit(cache=True)
+def stack_solutions(out, counts):
+    """Solutions out[s, :counts[s]] of S samples (S, K, 3, 3) stacked sample by sample, without any that has a
+    non-finite entry: (models (M, 3, 3), owner (M,) the sample of each)."""
+    S, K = out.shape[0], out.shape[1]
+    keep = np.zeros((S, K), dtype=np.bool_)
+    total = 0
+    for s in range(S):
+        for k in range(min(counts[s], K)):
+            finite = True
+            for i in range(3):
+                for j in range(3):
+                    if not math.isfinite(out[s, k, i, j]):
+                        finite = False
+            keep[s, k] = finite
+            total += finite
+    models = np.empty((total, 3, 3))
+    owner = np.empty(total, dtype=np.intp)
+    m = 0
+    for s in range(S):
+        for k in range(K):
+            if keep[s, k]:
+                models[m] = out[s, k]
+                owner[m] = s
+                m += 1
+    return models, owner
+
+
+@nb.njit(cache=True)
+def lowest_msac_cost(sq, threshold_sq):
+    """The row of sq (M, N) with the lowest MSAC cost Σ min(e², t²) and that cost: (row, cost); the first row among
+    equal costs. NaN costs t², like any outlier (numpy's fmin)."""
+    best = -1
+    best_cost = math.inf
+    for m in range(sq.shape[0]):
+        cost = 0.0
+        for i in range(sq.shape[1]):
+            v = sq[m, i]
+            cost += v if v < threshold_sq else threshold_sq
+        if best < 0 or cost < best_cost:
+            best, best_cost = m, cost
+    return best, best_cost
