@@ -26,8 +26,8 @@ def test_implausible_camera_uses_colmaps_bounds():
     assert not implausible_camera(Camera("SIMPLE_RADIAL", np.array([1e6, 0, 0, 0.1])), options)
 
 
-def _state(focal_prior: float):
-    scene = make_problem(num_cameras=8, num_points=800, camera_model="SIMPLE_RADIAL", shared_intrinsics=True,
+def _state(focal_prior: float, num_cameras: int = 8):
+    scene = make_problem(num_cameras=num_cameras, num_points=800, camera_model="SIMPLE_RADIAL", shared_intrinsics=True,
                          noise_px=0.3, min_track=3, max_track=6, seed=4)
     truth, obs = scene.ground_truth, scene.problem.observations
     keypoints, matches = keypoints_and_matches(obs, truth.num_images)
@@ -58,6 +58,35 @@ def test_a_refinement_that_leaves_the_bounds_is_redone_with_the_intrinsics_held(
     np.testing.assert_array_equal(state.rec.cameras[1].params, prior)
     assert summary is not None and summary.final_cost < summary.initial_cost
     assert not np.allclose(state.rec.images[2].cam_from_world.translation, before)
+
+
+def test_an_implausible_refinement_is_held_from_the_start_until_the_model_has_grown(monkeypatch):
+    import raybundle.sfm.adjust as adjust_module
+
+    calls = []
+    solve = adjust_module.bundle_adjust
+    monkeypatch.setattr(adjust_module, "bundle_adjust", lambda *a: calls.append(1) or solve(*a))
+    state, true_cam = _state(1.1, num_cameras=12)
+    prior = state.rec.cameras[1].params.copy()
+    n = len(state.registered())
+    assert n == 12
+    tight = MapperOptions(max_focal_length_ratio=0.95 * true_cam.params[0] / max(true_cam.width, true_cam.height))
+    adjust(state, tight, None, refine_intrinsics=True, max_iterations=50)
+    assert len(calls) == 2 and state.implausible_at == {1: n}  # refined, implausible, redone with it held
+    calls.clear()
+    summary = adjust(state, tight, None, refine_intrinsics=True, max_iterations=50)
+    assert len(calls) == 1  # held from the start: no refinement to undo
+    np.testing.assert_array_equal(state.rec.cameras[1].params, prior)
+    assert summary is not None and summary.final_cost <= summary.initial_cost
+    # Once the model has grown by implausible_retry_ratio, the refinement is tried again.
+    state.implausible_at[1] = n // 2
+    calls.clear()
+    adjust(state, tight, None, refine_intrinsics=True, max_iterations=50)
+    assert len(calls) == 2 and state.implausible_at == {1: n}
+    # A small model's implausible refinements are not remembered.
+    small, _ = _state(1.1)
+    adjust(small, tight, None, refine_intrinsics=True, max_iterations=50)
+    assert small.implausible_at == {}
 
 
 def test_a_registered_image_that_sees_no_point_stays_put_in_the_adjustments():

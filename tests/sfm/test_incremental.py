@@ -116,6 +116,8 @@ def test_bad_options_raise():
         MapperOptions(init_tri_angles_deg=()).check()
     with pytest.raises(ValueError, match="global_ba_ratio"):
         MapperOptions(global_ba_ratio=1.0).check()
+    with pytest.raises(ValueError, match="implausible_retry_ratio"):
+        MapperOptions(implausible_retry_ratio=0.5).check()
     with pytest.raises(ValueError):
         MapperOptions(loss="nonsense").check()
 

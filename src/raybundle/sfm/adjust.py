@@ -39,6 +39,12 @@ def held_intrinsics(model: str, options: MapperOptions, refine: bool, principal_
     return held
 
 
+# Implausible refinements are remembered (MapperOptions.implausible_retry_ratio) from this many registered images on.
+# A small model's intrinsics swing from one adjustment to the next, and its adjustments cost little; holding them
+# there froze hotel's focal length at a 4-image model's value.
+_HOLD_FROM_IMAGES = 10
+
+
 def adjust(state: MapperState, options: MapperOptions, variable_images: list[int] | None,
            refine_intrinsics: bool, max_iterations: int,
            principal_point_cameras: frozenset[int] = frozenset()) -> BundleSummary | None:
@@ -69,6 +75,15 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     threads = caller_numba_threads() if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
     loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
     solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads)
+    camera_ids = index.camera_ids.tolist()
+    if refine_intrinsics:
+        # A camera whose refinement went implausible lately is held from the start: that adjustment would run to
+        # its iteration cap and then be redone with it held, the same result at twice the cost or more.
+        num_registered = len(state.registered())
+        for c, cid in enumerate(camera_ids):
+            if num_registered < options.implausible_retry_ratio * state.implausible_at.get(int(cid), 0):
+                intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
+        config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
     summary = bundle_adjust(problem, config, solver)  # numba's thread count is ours again afterwards
     bogus = [c for c, cam in enumerate(problem.cameras) if len(intrinsics[c]) < len(cam.params)
              and implausible_camera(cam, options)] if refine_intrinsics else []
@@ -77,6 +92,8 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
         problem, index = to_bundle_problem(rec, image_ids, point_ids)
         for c in bogus:
             intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
+            if len(state.registered()) >= _HOLD_FROM_IMAGES:
+                state.implausible_at[int(camera_ids[c])] = len(state.registered())
         config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
         summary = bundle_adjust(problem, config, solver)
     update_from_bundle_problem(rec, problem, index)

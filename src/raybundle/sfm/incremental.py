@@ -301,6 +301,7 @@ def _extend(state: MapperState, run: _Run) -> list[int]:
         clock.add("registration", start)
         if new is None:
             if changed or not refined:
+                state.implausible_at.clear()  # the final refinement tries every camera's intrinsics again
                 _global(state, run, refine=len(state.registered()) >= 3, rounds=options.final_refinements)
                 last_global = (len(state.registered()), max(rec.num_points, 1))
                 changed, refined = False, True

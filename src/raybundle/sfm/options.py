@@ -70,6 +70,11 @@ class MapperOptions:
         [min, max] × max(width, height), or one of whose distortion parameters exceeds max_extra_param in
         magnitude, is implausible (COLMAP's bogus-parameter bounds: 0.1, 10, 1); the adjustment that made it so is
         redone with that camera's intrinsics held. A telephoto sequence's focal length otherwise runs away.
+    implausible_retry_ratio: once refining a camera's intrinsics made it implausible (in a model of at least 10
+        images), later adjustments hold them from the start until the registered images have grown by this factor,
+        and then try once more; the final refinement tries again (2.0). On the
+        51 hotel frames every global adjustment from 21 images on ran its 50 iterations into a focal length of
+        2,600 px (5 × the width) before it was redone: 90 % of the mapping time.
     seed: RANSAC seed (0).
     """
 
@@ -118,6 +123,7 @@ class MapperOptions:
     min_focal_length_ratio: float = 0.1
     max_focal_length_ratio: float = 10.0
     max_extra_param: float = 1.0
+    implausible_retry_ratio: float = 2.0
     seed: int = 0
 
     def check(self) -> None:
@@ -159,6 +165,8 @@ class MapperOptions:
             raise ValueError(f"tri_min_angle_deg must lie in [0, 90), got {self.tri_min_angle_deg}")
         if self.global_ba_ratio <= 1:
             raise ValueError(f"global_ba_ratio must exceed 1, got {self.global_ba_ratio}")
+        if not self.implausible_retry_ratio >= 1:
+            raise ValueError(f"implausible_retry_ratio must be at least 1, got {self.implausible_retry_ratio}")
         if not 0 < self.principal_point_min_fov_deg < 180:
             raise ValueError("principal_point_min_fov_deg must lie in (0, 180), got "
                              f"{self.principal_point_min_fov_deg}")

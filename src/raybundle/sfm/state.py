@@ -43,6 +43,9 @@ class MapperState:
         self.point_tracks: dict[int, list[int]] = {}
         # The summary of every global adjustment, in order: the report draws the convergence from them.
         self.global_adjustments: list = []
+        # Camera id -> registered images when refining its intrinsics last made it implausible (see
+        # MapperOptions.implausible_retry_ratio).
+        self.implausible_at: dict[int, int] = {}
 
     def registered(self) -> list[int]:
         """Input indices of the registered images."""
