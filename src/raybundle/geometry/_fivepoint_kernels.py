@@ -18,7 +18,13 @@ import numba as nb
 import numpy as np
 
 from raybundle.geometry._dlt_kernels import epipolar_design
-from raybundle.geometry._linalg_kernels import householder_qr, right_singular_vectors, solve_in_place, sturm_real_roots
+from raybundle.geometry._linalg_kernels import (
+    householder_qr,
+    right_singular_vectors,
+    solve_in_place,
+    sturm_real_roots,
+    transpose,
+)
 from raybundle.geometry._point_set_kernels import collinear, gather_rows
 
 # Status codes returned by essential_5point.
@@ -77,15 +83,6 @@ def _constraint_matrix(L, ll, lq):
 
 
 @nb.njit(cache=True)
-def _transpose(A):
-    At = np.empty((A.shape[1], A.shape[0]))
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            At[j, i] = A[i, j]
-    return At
-
-
-@nb.njit(cache=True)
 def _poly_mul(a, da, b, db, out):
     """out[: da + db + 1] = a · b for coefficient arrays in ascending powers of degrees da, db."""
     for i in range(da + db + 1):
@@ -117,7 +114,7 @@ def essential_5point(y1, y2, rank_tol, ll, lq, order, out, exact_rank):
         # Aᵀ = Q·R: the last 4 columns of Q are the null space that ``right_singular_vectors`` returns too; the
         # diagonal of R bounds σ5/σ1 from above (σ5 ≤ |R_kk| ≤ σ1), which rejects every exactly degenerate sample
         # at a third of the cost of the singular values.
-        V, R = householder_qr(_transpose(A))
+        V, R = householder_qr(transpose(A))
         low, high = np.inf, 0.0
         for k in range(5):
             low = min(low, abs(R[k, k]))

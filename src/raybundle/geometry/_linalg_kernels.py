@@ -122,6 +122,17 @@ def householder_step(R, k, m, n, v):
 
 
 @nb.njit(cache=True)
+def transpose(A):
+    """Aᵀ (m, n) of A (n, m) as a new C-contiguous array; explicit loops, which numba compiles several times faster
+    than A.T + ascontiguousarray."""
+    At = np.empty((A.shape[1], A.shape[0]))
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            At[j, i] = A[i, j]
+    return At
+
+
+@nb.njit(cache=True)
 def householder_qr(A):
     """A (m, n), m ≥ n, as Q·R by Householder reflections: Q (m, m) orthogonal, R (n, n) upper triangular."""
     m, n = A.shape
@@ -161,17 +172,8 @@ def right_singular_vectors(A):
     if n >= m:
         s, V, _ = jacobi_svd(A)
         return s, V
-    # Transposes by explicit loops: numba compiles them several times faster than A.T + ascontiguousarray.
-    At = np.empty((m, n))
-    for i in range(n):
-        for j in range(m):
-            At[j, i] = A[i, j]
-    Q, R = householder_qr(At)
-    Rt = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            Rt[j, i] = R[i, j]
-    sr, Vr, _ = jacobi_svd(Rt)
+    Q, R = householder_qr(transpose(A))
+    sr, Vr, _ = jacobi_svd(transpose(R))
     s = np.zeros(m)
     for j in range(n):
         s[j] = sr[j]
@@ -416,7 +418,6 @@ def polynomial_real_roots(c, out):
         out[count] = 0.0
         count += 1
     return count
-
 
 
 @nb.njit(cache=True)

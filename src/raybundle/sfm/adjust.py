@@ -76,14 +76,20 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
     solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads)
     camera_ids = index.camera_ids.tolist()
+    num_registered = len(state.registered())
+
+    def hold_all(c: int) -> None:
+        intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
+
     if refine_intrinsics:
         # A camera whose refinement went implausible lately is held from the start: that adjustment would run to
         # its iteration cap and then be redone with it held, the same result at twice the cost or more.
-        num_registered = len(state.registered())
-        for c, cid in enumerate(camera_ids):
-            if num_registered < options.implausible_retry_ratio * state.implausible_at.get(int(cid), 0):
-                intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
-        config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
+        recent = [c for c, cid in enumerate(camera_ids)
+                  if num_registered < options.implausible_retry_ratio * state.implausible_at.get(int(cid), 0)]
+        for c in recent:
+            hold_all(c)
+        if recent:
+            config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
     summary = bundle_adjust(problem, config, solver)  # numba's thread count is ours again afterwards
     bogus = [c for c, cam in enumerate(problem.cameras) if len(intrinsics[c]) < len(cam.params)
              and implausible_camera(cam, options)] if refine_intrinsics else []
@@ -91,9 +97,9 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
         # Again from the model as it was (not yet updated), with those cameras' intrinsics held.
         problem, index = to_bundle_problem(rec, image_ids, point_ids)
         for c in bogus:
-            intrinsics[c] = list(get_camera_model(problem.cameras[c].model).param_names)
-            if len(state.registered()) >= _HOLD_FROM_IMAGES:
-                state.implausible_at[int(camera_ids[c])] = len(state.registered())
+            hold_all(c)
+            if num_registered >= _HOLD_FROM_IMAGES:
+                state.implausible_at[int(camera_ids[c])] = num_registered
         config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
         summary = bundle_adjust(problem, config, solver)
     update_from_bundle_problem(rec, problem, index)
