@@ -94,7 +94,7 @@ class Group:
 
 GROUPS: dict[str, Group] = {
     # Small dense linear algebra that the minimal solvers, the pose solvers and the refinements all call.
-    "shared": Group(11.0, (
+    "shared": Group(8.0, (
         (_LINALG, "solve_in_place", "(f8[:, ::1], f8[:, ::1])"),
         (_LINALG, "polynomial_real_roots", "(f8[::1], f8[::1])"),
         (_LINALG, "jacobi_svd", "(f8[:, ::1],)"),

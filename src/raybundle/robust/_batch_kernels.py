@@ -58,7 +58,11 @@ def stack_solutions(out, counts):
     for s in range(S):
         for k in range(K):
             if keep[s, k]:
-                models[m] = out[s, k]
+                # Element by element: a slice assignment between arrays compiles into numba's general
+                # broadcasting code, which took ten times this kernel's other compile time.
+                for i in range(3):
+                    for j in range(3):
+                        models[m, i, j] = out[s, k, i, j]
                 owner[m] = s
                 m += 1
     return models, owner
