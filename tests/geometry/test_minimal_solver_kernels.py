@@ -255,6 +255,48 @@ def test_polynomial_real_roots_match_numpy(coeffs):
     np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-12)
 
 
+def test_cubic_closed_form_matches_numpy_on_random_cubics():
+    # Cubics take the closed form (Cardano / trigonometric) unless it is too close to call; either way the roots
+    # are numpy's. Roots spread over 6 orders of magnitude, one or three real, and the whole polynomial scaled.
+    rng = np.random.default_rng(62)
+    out = np.empty(3)
+    closed = 0
+    for trial in range(2000):
+        if trial % 2:
+            c = np.poly(rng.normal(size=3) * 10.0 ** rng.uniform(-3, 3))
+        else:
+            z = complex(rng.normal(), 10.0 ** rng.uniform(-2, 1))
+            c = np.real(np.poly([z, z.conjugate(), rng.normal() * 10.0 ** rng.uniform(-3, 3)]))
+        c = np.ascontiguousarray(c * 10.0 ** rng.uniform(-6, 6))
+        closed += _linalg_kernels._cubic_real_roots(c[0], c[1], c[2], c[3], np.empty(3)) > 0
+        got = np.sort(out[: _linalg_kernels.polynomial_real_roots(c, out)])
+        ref = np.roots(c)
+        ref = np.sort(ref[np.abs(ref.imag) <= 1e-6 * np.maximum(1.0, np.abs(ref))].real)
+        assert got.shape == ref.shape, (c, got, ref)
+        # Two roots a few parts in a thousand apart are conditioned so that the last digits differ.
+        np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-12 * np.abs(ref).max())
+    assert closed > 1800  # the closed form, not the fallback, answered almost all
+
+
+def test_cubic_closed_form_leaves_ill_conditioned_cubics_to_the_companion_matrix():
+    # A near-double root and a complex pair next to the real axis: too close to call, so the companion matrix
+    # decides, as numpy does. A tiny leading coefficient: the closed form would lose the small roots in
+    # cancellation and declines too (the unbalanced companion matrix finds only the large root there exactly).
+    out = np.empty(3)
+    for c in (np.poly([0.5, 0.5 + 1e-9, 2.0]), np.real(np.poly([1.0 + 1e-9j, 1.0 - 1e-9j, -3.0]))):
+        c = np.ascontiguousarray(c, dtype=float)
+        assert _linalg_kernels._cubic_real_roots(c[0], c[1], c[2], c[3], out) == 0
+        got = np.sort(out[: _linalg_kernels.polynomial_real_roots(c, out)])
+        ref = np.roots(c)
+        ref = np.sort(ref[np.abs(ref.imag) <= 1e-6 * np.maximum(1.0, np.abs(ref))].real)
+        assert got.shape == ref.shape
+        np.testing.assert_allclose(got, ref, rtol=1e-6)
+    c = np.array([1e-11, -2e6, 8e4, 15.0])
+    assert _linalg_kernels._cubic_real_roots(c[0], c[1], c[2], c[3], out) == 0
+    assert _linalg_kernels.polynomial_real_roots(c, out) == 3
+    np.testing.assert_allclose(out.max(), 2e17, rtol=1e-9)
+
+
 def test_sturm_real_roots_match_numpy_on_degree_10():
     # The 5-point problem's polynomial: degree 10, 0 to 10 real roots of order 0.01 to 100, complex pairs between.
     rng = np.random.default_rng(61)

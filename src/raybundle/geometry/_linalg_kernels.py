@@ -384,6 +384,83 @@ def hessenberg_eigenvalues(H, wr, wi):
     return True
 
 
+# _cubic_real_roots leaves a cubic to the companion matrix when its discriminant is within this fraction of the
+# size of its two terms (the count of real roots is then a matter of rounding), or when a complex pair comes so
+# close to the real axis that numpy.roots's test would call it real.
+_CUBIC_AMBIGUOUS = 1e-9
+_REAL_IMAG = 1e-6
+# ... or when a polished root leaves a residual above this fraction of the terms' magnitudes, or two roots lie
+# within this relative distance of each other.
+_BACKWARD_ERROR = 1e-12
+_NEAR_DOUBLE = 1e-5
+
+
+@nb.njit(cache=True)
+def _cubic_newton(c0, c1, c2, c3, x):
+    """x after two Newton steps on c0·x³ + c1·x² + c2·x + c3 (a step that leaves the finite numbers is not taken)."""
+    for _ in range(2):
+        f = ((c0 * x + c1) * x + c2) * x + c3
+        df = (3.0 * c0 * x + 2.0 * c1) * x + c2
+        if df == 0.0:
+            break
+        step = f / df
+        if not math.isfinite(step):
+            break
+        x -= step
+    return x
+
+
+@nb.njit(cache=True)
+def _cubic_real_roots(c0, c1, c2, c3, out):
+    """The real roots of c0·x³ + c1·x² + c2·x + c3 (c0 ≠ 0) in closed form (Cardano for one real root, the
+    trigonometric form for three), each polished by Newton's method: writes out, returns the count; 0 when the
+    case is too close to call or the closed form too inaccurate (see _CUBIC_AMBIGUOUS), and the caller uses the
+    companion matrix instead.
+
+    About a tenth of the cost of the companion matrix's eigenvalues, which were a third of the 7-point solver's.
+    """
+    a = c1 / c0
+    a3 = a / 3.0
+    p3 = (c2 / c0 - a * a3) / 3.0  # p / 3 of the depressed cubic t³ + p·t + q, x = t − a/3
+    h = 0.5 * (((2.0 * a3 * a3) - c2 / c0) * a3 + c3 / c0)  # q / 2
+    t1 = h * h
+    t2 = p3 * p3 * p3
+    disc = t1 + t2
+    if not (math.isfinite(disc) and abs(disc) > _CUBIC_AMBIGUOUS * (t1 + abs(t2))):
+        return 0
+    if disc > 0.0:
+        # One real root u + v; u is the cube root without cancellation, v = −p/(3u).
+        w = -h - math.sqrt(disc) if h >= 0.0 else -h + math.sqrt(disc)
+        u = math.copysign(abs(w) ** (1.0 / 3.0), w)
+        v = -p3 / u if u != 0.0 else 0.0
+        re = -0.5 * (u + v) - a3
+        im = 0.5 * math.sqrt(3.0) * abs(u - v)
+        if im <= _REAL_IMAG * max(1.0, math.hypot(re, im)):
+            return 0  # numpy.roots would call the complex pair real
+        out[0] = _cubic_newton(c0, c1, c2, c3, u + v - a3)
+        return 1 if _cubic_root_holds(c0, c1, c2, c3, out[0]) else 0
+    # Three real roots: t_k = 2·√(−p/3)·cos(θ − 2πk/3), cos 3θ = −(q/2) / √(−(p/3)³).
+    r = 2.0 * math.sqrt(-p3)
+    theta = math.acos(min(1.0, max(-1.0, -h / math.sqrt(-t2)))) / 3.0
+    for k in range(3):
+        out[k] = _cubic_newton(c0, c1, c2, c3, r * math.cos(theta - 2.0 * math.pi * k / 3.0) - a3)
+        if not _cubic_root_holds(c0, c1, c2, c3, out[k]):
+            return 0
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        if abs(out[i] - out[j]) <= _NEAR_DOUBLE * max(1.0, abs(out[i]), abs(out[j])):
+            return 0  # a near-double root: ill-conditioned, numpy.roots may see a complex pair
+    return 3
+
+
+@nb.njit(cache=True)
+def _cubic_root_holds(c0, c1, c2, c3, x):
+    """Whether x is a root to rounding: the residual is small beside the sum of the terms' magnitudes (the closed
+    form loses the small roots of a cubic whose leading coefficient is tiny beside the others)."""
+    f = ((c0 * x + c1) * x + c2) * x + c3
+    size = ((abs(c0) * abs(x) + abs(c1)) * abs(x) + abs(c2)) * abs(x) + abs(c3)
+    return math.isfinite(f) and abs(f) <= _BACKWARD_ERROR * size
+
+
 @nb.njit(cache=True)
 def polynomial_real_roots(c, out):
     """Real roots of Σ c[i]·γ^(deg − i) (highest power first) as numpy.roots finds them, |Im| ≤ 1e-6·max(1, |γ|).
@@ -401,7 +478,11 @@ def polynomial_real_roots(c, out):
         return 0
     count = 0
     deg = last - first
-    if deg > 0:
+    # A cubic (the 7-point and P3P pencils) in closed form; 0 from it means too close to call (a real cubic always
+    # has a real root), and the companion matrix decides as for any other degree.
+    if deg == 3:
+        count = _cubic_real_roots(c[first], c[first + 1], c[first + 2], c[first + 3], out)
+    if deg > 0 and count == 0:
         H = np.zeros((deg, deg))
         for j in range(deg):
             H[0, j] = -c[first + 1 + j] / c[first]
