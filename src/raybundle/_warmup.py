@@ -101,6 +101,7 @@ GROUPS: dict[str, Group] = {
         (_SAMPSON, "sampson_signed", "(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[::1])"),
         # Block RANSAC, which every robust estimator calls.
         (_BATCH, "smallest_keys", "(f8[:, ::1], i8, i8[:, ::1])"),
+        (_BATCH, "rows_with_repeats", "(i8[:, ::1],)"),
         (_BATCH, "stack_solutions", "(f8[:, :, :, ::1], i8[::1])"),
         (_BATCH, "lowest_msac_cost", "(f8[:, ::1], f8)"),
     ), after_shared=False),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raybundle.robust._batch_kernels import lowest_msac_cost, smallest_keys, stack_solutions
+from raybundle.robust._batch_kernels import lowest_msac_cost, rows_with_repeats, smallest_keys, stack_solutions
 
 
 @pytest.mark.parametrize("num_data, size", [(5, 5), (7, 4), (50, 7), (64, 5)])
@@ -21,6 +21,24 @@ def test_smallest_keys_break_ties_by_the_lower_column():
     out = np.empty((1, 4), dtype=np.intp)
     smallest_keys(keys, 4, out)
     np.testing.assert_array_equal(out[0], [3, 1, 2, 0])
+
+
+def test_smallest_keys_with_many_ties_match_stable_argsort():
+    # Keys rounded to one decimal: most rows hold equal keys, in and out of the kept ones.
+    keys = np.round(np.random.default_rng(3).random((500, 33)), 1)
+    out = np.empty((500, 7), dtype=np.intp)
+    smallest_keys(keys, 7, out)
+    np.testing.assert_array_equal(out, np.argsort(keys, axis=1, kind="stable")[:, :7])
+
+
+@pytest.mark.parametrize("population", [3, 8, 40])
+def test_rows_with_repeats_matches_the_sorted_test(population):
+    samples = np.random.default_rng(population).integers(0, population, size=(400, 7))
+    ordered = np.sort(samples, axis=1)
+    expected = np.flatnonzero(np.any(ordered[:, 1:] == ordered[:, :-1], axis=1))
+    assert 0 < expected.size < 400 or population == 3
+    np.testing.assert_array_equal(rows_with_repeats(samples), expected)
+    assert rows_with_repeats(np.arange(14).reshape(2, 7)).size == 0
 
 
 def test_stack_solutions_keeps_the_counted_finite_ones_in_sample_order():

@@ -54,8 +54,7 @@ def draw_samples(rng: np.random.Generator, num_data: int, size: int, count: int)
         return out
     samples = rng.integers(0, num_data, size=(count, size), dtype=np.intp)
     while True:
-        ordered = np.sort(samples, axis=1)
-        repeats = np.flatnonzero(np.any(ordered[:, 1:] == ordered[:, :-1], axis=1))
+        repeats = _batch_kernels.rows_with_repeats(samples)
         if repeats.size == 0:
             return samples
         samples[repeats] = rng.integers(0, num_data, size=(repeats.size, size), dtype=np.intp)

@@ -18,22 +18,50 @@ def smallest_keys(keys, size, out):
     """Per row of keys (B, N), the columns of its ``size`` smallest keys in ascending order of key (the first
     column among equal keys): out (B, size), what ``np.argsort(keys, axis=1, kind="stable")[:, :size]`` holds.
 
-    A selection by ``size`` passes over the row (size ≤ N), cheaper than sorting for the few indices of a minimal
-    sample."""
+    One pass over the row keeps the ``size`` smallest so far in order (size ≤ N): a key enters only when it is
+    below the largest kept, which after the first few columns is rare, and it goes after every kept key not above
+    it, so that equal keys keep their column order."""
     B, N = keys.shape
-    taken = np.zeros(N, dtype=np.bool_)
+    kept = np.empty(size)
     for b in range(B):
         row = keys[b]
-        for q in range(size):
-            best = -1
-            value = 0.0
-            for j in range(N):
-                if not taken[j] and (best < 0 or row[j] < value):
-                    best, value = j, row[j]
-            out[b, q] = best
-            taken[best] = True
-        for q in range(size):
-            taken[out[b, q]] = False
+        n = 0
+        for j in range(N):
+            v = row[j]
+            if n == size and not v < kept[size - 1]:
+                continue
+            q = n if n < size else size - 1  # the slot it ends in, moved down past larger keys
+            while q > 0 and kept[q - 1] > v:
+                kept[q] = kept[q - 1]
+                out[b, q] = out[b, q - 1]
+                q -= 1
+            kept[q] = v
+            out[b, q] = j
+            if n < size:
+                n += 1
+
+
+@nb.njit(cache=True)
+def rows_with_repeats(samples):
+    """The rows of samples (B, s) that hold some index twice, ascending: (R,) int64, what
+    ``np.flatnonzero(np.any(np.diff(np.sort(samples, axis=1), axis=1) == 0, axis=1))`` gives, by s²/2 comparisons a
+    row rather than a sort."""
+    B, size = samples.shape
+    flags = np.zeros(B, dtype=np.bool_)
+    count = 0
+    for b in range(B):
+        for i in range(1, size):
+            for j in range(i):
+                if samples[b, i] == samples[b, j]:
+                    flags[b] = True
+        count += flags[b]
+    rows = np.empty(count, dtype=np.int64)
+    k = 0
+    for b in range(B):
+        if flags[b]:
+            rows[k] = b
+            k += 1
+    return rows
 
 
 @nb.njit(cache=True)
