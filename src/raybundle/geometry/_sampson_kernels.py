@@ -38,12 +38,28 @@ def sampson_signed(M, x1, x2, out):
 
 @nb.njit(cache=True)
 def sampson_sq_batch(M, x1, x2, scale, out):
-    """scale × squared Sampson distance (``sampson_signed``) of x1, x2 (N, 2) under each M[m] (K, 3, 3) into
-    out[m] (K, N)."""
-    for m in range(M.shape[0]):
-        row = out[m]
-        sampson_signed(M[m], x1, x2, row)
-        for i in range(row.shape[0]):
-            v = row[i]
-            row[i] = (v * v) * scale
+    """scale × squared Sampson distance (``sampson_signed``, squared) of x1, x2 (N, 2) under each M[m] (K, 3, 3)
+    into out[m] (K, N).
 
+    RANSAC's scoring, a fifth of two-view verification: each model's entries are held in locals (stores to out
+    could alias M, which would make every point reload all nine), and r²/den needs no square root."""
+    for m in range(M.shape[0]):
+        m00, m01, m02 = M[m, 0, 0], M[m, 0, 1], M[m, 0, 2]
+        m10, m11, m12 = M[m, 1, 0], M[m, 1, 1], M[m, 1, 2]
+        m20, m21, m22 = M[m, 2, 0], M[m, 2, 1], M[m, 2, 2]
+        for i in range(x1.shape[0]):
+            a0, a1 = x1[i, 0], x1[i, 1]
+            b0, b1 = x2[i, 0], x2[i, 1]
+            l20 = m00 * a0 + m01 * a1 + m02
+            l21 = m10 * a0 + m11 * a1 + m12
+            l22 = m20 * a0 + m21 * a1 + m22
+            l10 = m00 * b0 + m10 * b1 + m20
+            l11 = m01 * b0 + m11 * b1 + m21
+            r = b0 * l20 + b1 * l21 + l22
+            den = l20 * l20 + l21 * l21 + l10 * l10 + l11 * l11
+            if den > 0.0:
+                out[m, i] = (r * r / den) * scale
+            elif r == 0.0:
+                out[m, i] = 0.0
+            else:
+                out[m, i] = np.inf
