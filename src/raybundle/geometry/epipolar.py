@@ -112,8 +112,9 @@ def _signed_sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray
 
 
 def _sampson(M: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Squared Sampson distance of validated points (N, 2) under M (F or E)."""
-    return np.square(_signed_sampson(M, x1, x2))
+    """Squared Sampson distance of validated points (N, 2) under M (F or E): the batch kernel's, so that RANSAC
+    scores a model alike whether it comes from a block of samples or one at a time."""
+    return _sampson_batch(np.asarray(M)[None], x1, x2)[0]
 
 
 def _sampson_batch(M: np.ndarray, x1: np.ndarray, x2: np.ndarray, scale: float = 1.0) -> np.ndarray:
