@@ -23,14 +23,16 @@ F7_ALL_SINGULAR = 4  # every matrix of the pencil is singular
 
 
 @nb.njit(cache=True)
-def _null_space_7x9(A, rank_tol, F1, F2):
-    """Two vectors spanning the null space of A (7, 9), written as 3 × 3 matrices F1, F2 (row-major).
+def _null_space_7x9(A, rank_tol, F1, F2, cols, x):
+    """Two vectors spanning the null space of A (7, 9), written as 3 × 3 matrices F1, F2 (row-major); cols (9,)
+    int and x (9,) are scratch.
 
     Gaussian elimination with complete pivoting (A is overwritten) instead of an SVD: a Jacobi SVD of the 7 × 9
     matrix was most of the 7-point solver's cost, and any basis of the null space gives the same pencil of F.
     Returns False when the 7th pivot is below rank_tol times the first (rank < 7).
     """
-    cols = np.arange(9)
+    for j in range(9):
+        cols[j] = j
     first = 0.0
     for k in range(7):
         best, bi, bj = -1.0, k, k
@@ -56,7 +58,8 @@ def _null_space_7x9(A, rank_tol, F1, F2):
                         A[i, j] -= f * A[k, j]
     # Reduced echelon form: pivot column cols[k] of row k alone is non-zero, so x[cols[k]] = −A[k, free] / pivot.
     for out, free in ((F1, cols[7]), (F2, cols[8])):
-        x = np.zeros(9)
+        for q in range(9):
+            x[q] = 0.0
         x[free] = 1.0
         for k in range(7):
             x[cols[k]] = -A[k, free] / A[k, cols[k]]
@@ -70,35 +73,42 @@ def _null_space_7x9(A, rank_tol, F1, F2):
 
 
 @nb.njit(cache=True)
+def _workspace():
+    """Scratch arrays of ``_solve``: allocated once per batch, since a numba allocation (~20 ns) a dozen times
+    over was a fifth of a sample's cost."""
+    return (np.empty((3, 3)), np.empty((3, 3)), np.empty((7, 2)), np.empty((7, 2)), np.empty((7, 9)),
+            np.empty((3, 3)), np.empty((3, 3)), np.empty((4, 4)), np.empty((4, 1)), np.empty((3, 3)), np.empty(4),
+            np.empty((4, 3, 3)), np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(9, dtype=np.int64),
+            np.empty(9))
+
+
+@nb.njit(cache=True)
 def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
     """F matrices (up to 3, in out (3, 3, 3)) through 7 correspondences x1, x2 (7, 2) (H&Z §11.1.2).
 
     Returns (status, count). Each F = T2ᵀ·M·T1 is scaled to ‖F‖_F = 1 with its largest-magnitude entry positive.
     """
-    T1 = np.empty((3, 3))
-    T2 = np.empty((3, 3))
-    n1 = np.empty((7, 2))
-    n2 = np.empty((7, 2))
+    return _solve(x1, x2, rank_tol, collinear_tol, coincident_tol, out, _workspace())
+
+
+@nb.njit(cache=True)
+def _solve(x1, x2, rank_tol, collinear_tol, coincident_tol, out, ws):
+    """``fundamental_7point`` with its scratch arrays ws from ``_workspace``."""
+    T1, T2, n1, n2, A, F1, F2, vander, dets, G, coeffs, candidates, roots, tmp, F, cols, xs = ws
     status = hartley(x1, coincident_tol, collinear_tol, T1, n1)
     if status == OK:
         status = hartley(x2, coincident_tol, collinear_tol, T2, n2)
     if status != OK:
         return status, 0
-    A = np.empty((7, 9))
     for i in range(7):
         u1, v1, u2, v2 = n1[i, 0], n1[i, 1], n2[i, 0], n2[i, 1]
         A[i, 0], A[i, 1], A[i, 2] = u2 * u1, u2 * v1, u2
         A[i, 3], A[i, 4], A[i, 5] = v2 * u1, v2 * v1, v2
         A[i, 6], A[i, 7], A[i, 8] = u1, v1, 1.0
-    F1 = np.empty((3, 3))
-    F2 = np.empty((3, 3))
-    if not _null_space_7x9(A, rank_tol, F1, F2):
+    if not _null_space_7x9(A, rank_tol, F1, F2, cols, xs):
         return F7_RANK_DEFICIENT, 0
     # The cubic det(α·F1 + (1 − α)·F2) through four samples; coefficients highest degree first. Written with
     # loops rather than array expressions and @, which numba compiles several times slower.
-    vander = np.empty((4, 4))
-    dets = np.empty((4, 1))
-    G = np.empty((3, 3))
     for r in range(4):
         al = 0.0 if r == 0 else (1.0 if r == 1 else (-1.0 if r == 2 else 2.0))
         for p in range(4):
@@ -106,7 +116,6 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
         _pencil_member(F1, F2, al, G)
         dets[r, 0] = det3(G)
     solve_in_place(vander, dets)
-    coeffs = np.empty(4)
     scale = 0.0
     finite = True
     for p in range(4):
@@ -115,7 +124,6 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
         scale = max(scale, abs(coeffs[p]))
     if not (finite and scale > 0.0):
         return F7_ALL_SINGULAR, 0
-    candidates = np.empty((4, 3, 3))
     count = 0
     if abs(coeffs[0]) <= rank_tol * scale:  # a root at α = ∞: F1 − F2 is singular
         for i in range(3):
@@ -123,15 +131,12 @@ def fundamental_7point(x1, x2, rank_tol, collinear_tol, coincident_tol, out):
                 candidates[0, i, j] = F1[i, j] - F2[i, j]
         count = 1
         coeffs[0] = 0.0
-    roots = np.empty(3)
     nroots = polynomial_real_roots(coeffs, roots)
     for r in range(nroots):
         if count < 4:
             _pencil_member(F1, F2, roots[r], candidates[count])
             count += 1
     written = 0
-    tmp = np.empty((3, 3))
-    F = np.empty((3, 3))
     for k in range(min(count, 3)):
         # F = T2ᵀ · candidate · T1
         for i in range(3):
@@ -176,7 +181,8 @@ def fundamental_7point_batch(x1, x2, samples, rank_tol, collinear_tol, coinciden
     (3, 3, 3) and counts[s] (0 when the sample is degenerate)."""
     a = np.empty((7, 2))
     b = np.empty((7, 2))
+    ws = _workspace()
     for s in range(samples.shape[0]):
         gather_rows(x1, x2, samples[s], a, b)
-        _, counts[s] = fundamental_7point(a, b, rank_tol, collinear_tol, coincident_tol, out[s])
+        _, counts[s] = _solve(a, b, rank_tol, collinear_tol, coincident_tol, out[s], ws)
 
