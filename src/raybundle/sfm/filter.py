@@ -50,7 +50,7 @@ def filter_points(state: MapperState, options: MapperOptions, point_ids=None) ->
 
 def _num_observations(rec, pids: list[int]) -> int:
     points = rec.points
-    return sum(points[p].track_image_ids.shape[0] for p in pids)
+    return sum(len(points[p].track_image_ids) for p in pids)
 
 
 def _centers(rec, image_ids: np.ndarray) -> np.ndarray:
