@@ -112,6 +112,7 @@ GROUPS: dict[str, Group] = {
                            "i8[::1], f8[::1], f8[::1], i1[::1])"),
         (_MATCH, "pairs_within", "(f4[:, ::1], f4[::1], f4[::1], f4[::1], i8)"),
         (_MATCH, "pair_d2", "(f4[:, ::1], f4[:, ::1], f8[::1], f8[::1], i8[::1], i8[::1], f8[::1])"),
+        (_MATCH, "nearest_two", "(i8[::1], i8[::1], f8[::1], i8[::1], f8[::1], f8[::1], b1[::1])"),
     ), after_shared=False),
     # Two-view verification.
     "fundamental": Group(10.0, (

@@ -251,3 +251,41 @@ def test_scan_block_against_numpy(m):
     s = np.sort(v, axis=0)
     np.testing.assert_array_equal(c1, s[0])
     np.testing.assert_array_equal(c2, s[1])
+
+
+@pytest.mark.parametrize("m", [40, 700, 3000])
+def test_scan_block_with_more_ties_than_its_buffer(m):
+    """Rows where far more than k values tie at the k-th smallest (here every value) take the element-by-element
+    search; rows with few ties the buffered one. Both give the k lowest columns among equals."""
+    rng = np.random.default_rng(m)
+    G = rng.standard_normal((6, m)).astype(np.float32)
+    G[0] = 1.0  # all equal: every column ties
+    G[1, ::2] = -5.0  # half the columns tie at the minimum
+    G[2] = np.round(G[2])  # a handful of distinct values
+    zeros_a, zeros_b = np.zeros(6, np.float32), np.zeros(m, np.float32)
+    k = 9
+    top_val, top_idx = np.empty((6, k), np.float32), np.empty((6, k), np.int64)
+    c1, c2 = np.full(m, kern.BIG, np.float32), np.full(m, kern.BIG, np.float32)
+    kern.scan_block(G, zeros_a, zeros_b, top_val, top_idx, c1, c2, False)
+    order = np.argsort(G, axis=1, kind="stable")[:, :k]
+    np.testing.assert_array_equal(top_idx, order)
+    np.testing.assert_array_equal(top_val, np.take_along_axis(G, order, 1))
+    assert np.all(c1 == kern.BIG)  # columns untouched without track_columns
+
+
+def test_nearest_two_against_a_sort():
+    """Per query the nearest target (ties: lower target) and the two smallest distances, from pairs in query
+    order; queries without pairs untouched."""
+    rng = np.random.default_rng(7)
+    q = np.sort(rng.choice(np.r_[0:5, 6:40], 400))  # query 5 has no pair
+    t = np.concatenate([np.sort(rng.choice(1000, np.count_nonzero(q == r), replace=False)) for r in np.unique(q)])
+    d = rng.integers(0, 6, len(q)).astype(np.float64)  # ties
+    n = 40
+    best, d1, d2, present = np.full(n, -7), np.full(n, -1.0), np.full(n, -1.0), np.zeros(n, bool)
+    kern.nearest_two(q, t, d, best, d1, d2, present)
+    assert not present[5] and best[5] == -7 and d1[5] == -1.0
+    for r in np.unique(q):
+        sel = q == r
+        order = np.lexsort((t[sel], d[sel]))
+        assert present[r] and best[r] == t[sel][order[0]] and d1[r] == d[sel][order[0]]
+        assert d2[r] == (d[sel][order[1]] if sel.sum() > 1 else np.inf)

@@ -21,6 +21,20 @@ _LANES = 256
 
 
 @nb.njit(cache=True, nogil=True)
+def _insert(vals, idx, v, j):
+    """Put (v, j) among the k smallest (value, column) pairs held ascending in vals, idx (k,), if it belongs."""
+    k = vals.shape[0]
+    if v < vals[k - 1] or (v == vals[k - 1] and j < idx[k - 1]):
+        p = k - 1
+        while p > 0 and (vals[p - 1] > v or (vals[p - 1] == v and idx[p - 1] > j)):
+            vals[p] = vals[p - 1]
+            idx[p] = idx[p - 1]
+            p -= 1
+        vals[p] = v
+        idx[p] = j
+
+
+@nb.njit(cache=True, nogil=True)
 def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns):
     """Update the row and column statistics with one block of distances, reading the block once.
 
@@ -47,6 +61,9 @@ def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns)
     c2r = col_min2[:full].reshape(S, L)
     acc = np.empty(L, dtype=np.float32)
     sel = np.empty(k, dtype=np.float32)
+    cap = 4 * k + 32
+    buf_val = np.empty(cap, dtype=np.float32)
+    buf_idx = np.empty(cap, dtype=np.int64)
     for r in range(R):
         gr = G[r, :full].reshape(S, L)
         a2 = pa2[r]
@@ -104,22 +121,40 @@ def scan_block(G, pa2, pb2, top_val, top_idx, col_min1, col_min2, track_columns)
         for t in range(k):
             vals[t] = BIG
             idx[t] = -1
+        # Every value ≤ τ of the lanes whose minimum is ≤ τ: the k smallest are among them, and comparing with τ
+        # (a register) is cheap where inserting each element of those lanes was not (~a third of the kernel).
+        # Usually k to 2k values qualify; more (many ties) go the element-by-element way.
+        found = 0
         for t in range(L):
             if acc[t] > tau:
                 continue
-            for q in range(S + 1):
-                j = q * L + t
-                if j >= M:
-                    break
+            for q in range(S):
+                v = gr[q, t] + pbr[q, t]
+                if v <= tau:
+                    if found < cap:
+                        buf_val[found] = v
+                        buf_idx[found] = q * L + t
+                    found += 1
+            j = full + t
+            if j < M:
                 v = G[r, j] + pb2[j]
-                if v < vals[k - 1] or (v == vals[k - 1] and j < idx[k - 1]):
-                    p = k - 1
-                    while p > 0 and (vals[p - 1] > v or (vals[p - 1] == v and idx[p - 1] > j)):
-                        vals[p] = vals[p - 1]
-                        idx[p] = idx[p - 1]
-                        p -= 1
-                    vals[p] = v
-                    idx[p] = j
+                if v <= tau:
+                    if found < cap:
+                        buf_val[found] = v
+                        buf_idx[found] = j
+                    found += 1
+        if found <= cap:
+            for c in range(found):
+                _insert(vals, idx, buf_val[c], buf_idx[c])
+        else:
+            for t in range(L):
+                if acc[t] > tau:
+                    continue
+                for q in range(S + 1):
+                    j = q * L + t
+                    if j >= M:
+                        break
+                    _insert(vals, idx, G[r, j] + pb2[j], j)
         for t in range(k):
             if idx[t] >= 0:
                 vals[t] = vals[t] + a2
@@ -170,6 +205,36 @@ def pair_d2(a, b, na2, nb2, rows, cols, out):
     """out[p] = ‖a[rows[p]] − b[cols[p]]‖² (float64) for P pairs."""
     for p in range(rows.shape[0]):
         out[p] = _d2(a, b, na2, nb2, rows[p], cols[p])
+
+
+@nb.njit(cache=True, nogil=True)
+def nearest_two(q, t, d, best, first_d2, second_d2, present):
+    """Per query the nearest target and the two smallest distances, from pairs in query order.
+
+    q (P,) int64 ascending, t (P,) int64 ascending within each query, d (P,) float64 their distances. Out, per
+    query index that occurs in q: best (its nearest target; ties: lower target), first_d2, second_d2 (the second
+    smallest distance, inf when the query has one pair) and present True; other queries are left as they are.
+    """
+    P = q.shape[0]
+    p = 0
+    while p < P:
+        r = q[p]
+        d1 = np.inf
+        d2 = np.inf
+        t1 = -1
+        while p < P and q[p] == r:
+            e = d[p]
+            if e < d1:
+                d2 = d1
+                d1 = e
+                t1 = t[p]
+            elif e < d2:
+                d2 = e
+            p += 1
+        best[r] = t1
+        first_d2[r] = d1
+        second_d2[r] = d2
+        present[r] = True
 
 
 @nb.njit(cache=True, nogil=True)

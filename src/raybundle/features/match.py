@@ -316,16 +316,14 @@ def _resolve_rows(p1, p2, rows, limit, opts, best, best_d2, ratio_pass, ratio2) 
     q, t = found
     d = np.empty(len(q))
     kern.pair_d2(p1.desc, p2.desc, p1.norm2, p2.norm2, rows[q], t, d)
-    order = np.lexsort((t, d, q))  # by row, then distance, then column: ties go to the lower column
-    q, t, d = q[order], t[order], d[order]
-    first = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
     # Every row has its two candidates among the pairs (their projected distances are below their exact ones).
-    has_second = np.r_[first[1:], len(q)] - first >= 2
-    d1 = d[first]
-    d2 = np.where(has_second, d[np.minimum(first + 1, len(q) - 1)], np.inf)
-    best[rows[q[first]]] = t[first]
-    best_d2[rows[q[first]]] = d1
-    ratio_pass[rows[q[first]]] = d1 < ratio2 * d2 if opts.ratio < 1.0 else True
+    n = len(rows)
+    near, d1, d2, present = np.empty(n, np.int64), np.empty(n), np.empty(n), np.zeros(n, bool)
+    kern.nearest_two(q, t, d, near, d1, d2, present)
+    got = rows[present]
+    best[got] = near[present]
+    best_d2[got] = d1[present]
+    ratio_pass[got] = d1[present] < ratio2 * d2[present] if opts.ratio < 1.0 else True
 
 
 def _mutual_exact(p1, p2, rows, cols, limit, opts) -> np.ndarray:
