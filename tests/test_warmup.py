@@ -32,6 +32,24 @@ def test_every_kernel_resolves_to_a_dispatcher_with_parsable_types():
         assert set(groups) <= set(_warmup.GROUPS), name
 
 
+def test_set_kernels_are_the_kernels_of_its_groups_in_order():
+    got = _warmup.set_kernels("sfm")
+    want = [pair for g in _warmup.SETS["sfm"] for pair in _warmup.kernels(g)]
+    assert [(d.py_func.__qualname__, t) for d, t in got] == [(d.py_func.__qualname__, t) for d, t in want]
+    assert len(got) == sum(len(_warmup.GROUPS[g].kernels) for g in _warmup.SETS["sfm"])
+    with pytest.raises(KeyError):
+        _warmup.set_kernels("no-such-set")
+
+
+def test_background_loading_leaves_the_kernels_in_memory():
+    """What the pipeline starts before its features: afterwards every cached kernel has its machine code."""
+    pairs = _warmup.set_kernels("sfm")
+    cached = [_warmup.is_cached(d, t) for d, t in pairs]
+    _warmup.load_in_background(pairs).join()
+    for (d, t), was_cached in zip(pairs, cached, strict=True):
+        assert (t in d.overloads) or not was_cached, d.py_func.__name__
+
+
 def test_share_starts_with_shared_and_uses_every_group_once():
     groups = list(_warmup.SETS["all"])
     for jobs in (1, 2, 3, 8):

@@ -293,6 +293,11 @@ def bundle_adjustment_kernels(parallel: bool) -> list[tuple[object, tuple]]:
             for (_, a, _), pair in zip(GROUPS[g].kernels, kernels(g), strict=True) if a in names]
 
 
+def set_kernels(name: str) -> list[tuple[object, tuple]]:
+    """(dispatcher, argument types) of every kernel of the ``SETS`` entry ``name``, in table order."""
+    return [pair for group in SETS[name] for pair in kernels(group)]
+
+
 def load_in_background(pairs: list[tuple[object, tuple]], parallel: bool = False) -> threading.Thread:
     """Load the kernels of ``pairs`` that numba's cache holds, in a daemon thread; join it before they run.
 
@@ -304,6 +309,8 @@ def load_in_background(pairs: list[tuple[object, tuple]], parallel: bool = False
     """
 
     def run() -> None:
+        if numba.config.DISABLE_JIT:  # plain Python functions: nothing to load
+            return
         if parallel:
             numba.get_num_threads()  # starts the threading layer
         for dispatcher, types in pairs:

@@ -292,6 +292,7 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     fewer than two images can be read.
     """
     from raybundle._resources import stage_peak
+    from raybundle._warmup import load_in_background, set_kernels
     from raybundle.features.extract import extract_features
     from raybundle.features.verify import MatchGraph, MatchImagesOptions, match_images
 
@@ -302,9 +303,14 @@ def reconstruct_images(image_paths: list[str], options: SfmOptions | None = None
     peaks: dict[str, dict] = {}
     start = time.perf_counter()
     progress = progress_factory("features", len(image_paths)) if progress_factory else None
+    # numba's first cache load (~0.2 s) and the later stages' kernels (~10 ms each) load while SIFT runs, which
+    # leaves the interpreter lock free; on 5 images that hides ~0.2 s of a 3 s run. Uncached kernels are left to
+    # compile on first use.
+    loading = load_in_background(set_kernels("sfm"))
     with stage_peak() as peak:
         features = extract_features(image_paths, options.feature_options(), workspace=workspace,
                                     num_workers=options.num_workers, progress=progress, engine=engine)
+    loading.join()
     peaks["features"] = peak.as_dict()
     seconds["features"] = time.perf_counter() - start
     for path, message in features.failed.items():
