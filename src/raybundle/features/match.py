@@ -40,6 +40,12 @@ _PREFILTER_MIN_SIZE = 1024
 _PREFILTER_MIN_SIZE_ONE_PAIR = 2048
 # Rows sampled to estimate the principal directions (a 128 × 128 covariance and eigh: ~5 ms).
 _BASIS_SAMPLE = 2048
+# A block of distances of at most this many bytes stays in the last-level cache between the product that writes
+# it and the scan that reads it: 8192 × 8192 RootSIFT took 117 ms a pair in blocks of 512 rows (16 MiB), 105 ms in
+# blocks of 128 (4 MiB); 3k × 3k pairs (5 MiB at 512 rows) were the same either way.
+_BLOCK_BYTES = 4 << 20
+# Fewer rows than this make the products themselves slow.
+_MIN_BLOCK_ROWS = 32
 # Allowance for float32 rounding in the projected distances, relative to the mean squared norm (1 for unit
 # descriptors, whose squared distances are ≤ 4): a hundred times the rounding error, far below any distance gap
 # that matters.
@@ -55,8 +61,9 @@ class MatchOptions:
     mutual: keep i → j only when i is j's nearest neighbour too (cross-check). Default True.
     max_distance: reject matches whose Euclidean descriptor distance exceeds this (for unit descriptors it lies in
         [0, 2]; COLMAP uses 0.7), or None for no limit. Default None.
-    block_size: rows of the first descriptor set per matrix product; a block holds block_size × M float32
-        distances (512 × 8192: 16 MiB). Default 512.
+    block_size: rows of the first descriptor set per matrix product at most; a block holds block_size × M float32
+        distances (512 × 8192: 16 MiB), and fewer rows are taken where a block would pass 4 MiB (a cache's
+        worth; at least 32 rows). Default 512.
     prefilter_dim: dimensions of the projected search that bounds the distances (see the module notes); 0 searches
         by brute force only. It changes the time, not the matches. Default 32.
     prefilter_candidates: columns per row whose exact distance the projected search asks for. Default 8.
@@ -195,9 +202,14 @@ def match_prepared(p1: PreparedDescriptors, p2: PreparedDescriptors, options: Ma
     return np.column_stack([i, best[i]]).astype(np.int64)
 
 
-def _blocks(n: int, block_size: int):
-    for start in range(0, n, block_size):
-        yield start, min(start + block_size, n)
+def _block_rows(n: int, m: int, block_size: int) -> int:
+    """Rows per block of an n × m product: block_size, or fewer to keep the block within ``_BLOCK_BYTES``."""
+    return max(1, min(block_size, n, max(_MIN_BLOCK_ROWS, _BLOCK_BYTES // (4 * max(m, 1)))))
+
+
+def _blocks(n: int, rows: int):
+    for start in range(0, n, rows):
+        yield start, min(start + rows, n)
 
 
 def _search_exact(p1: PreparedDescriptors, p2: PreparedDescriptors, opts: MatchOptions):
@@ -215,8 +227,9 @@ def _search_exact(p1: PreparedDescriptors, p2: PreparedDescriptors, opts: MatchO
     top_idx = np.empty((n, 2), np.int64)
     col_min1, col_min2 = _column_stats(m)
     bt = b.T
-    G = np.empty((min(opts.block_size, n), m), np.float32)
-    for start, stop in _blocks(n, opts.block_size):
+    rows = _block_rows(n, m, opts.block_size)
+    G = np.empty((rows, m), np.float32)
+    for start, stop in _blocks(n, rows):
         g = G[:stop - start]
         np.matmul(np.float32(-2.0) * a[start:stop], bt, out=g)
         kern.scan_block(g, na2[start:stop], nb2, top_val[start:stop], top_idx[start:stop], col_min1, col_min2,
@@ -250,8 +263,9 @@ def _search_prefiltered(p1: PreparedDescriptors, p2: PreparedDescriptors, opts: 
     top_idx = np.empty((n, k + 1), np.int64)
     col_min1, col_min2 = _column_stats(m)
     pbt = p2.proj.T
-    G = np.empty((min(opts.block_size, n), m), np.float32)
-    for start, stop in _blocks(n, opts.block_size):
+    rows = _block_rows(n, m, opts.block_size)
+    G = np.empty((rows, m), np.float32)
+    for start, stop in _blocks(n, rows):
         g = G[:stop - start]
         np.matmul(np.float32(-2.0) * p1.proj[start:stop], pbt, out=g)
         kern.scan_block(g, p1.proj_norm2[start:stop], p2.proj_norm2, top_val[start:stop], top_idx[start:stop],
