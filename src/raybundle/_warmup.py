@@ -141,6 +141,7 @@ GROUPS: dict[str, Group] = {
                                   "f8[::1])"),
         (_TRI, "refine_points_lm", "(f8[:, :, ::1], f8[:, ::1], i8[::1], i8[::1], f8[:, ::1], f8[:, ::1], i8, f8, f8, "
                                    "f8, f8, f8, f8, f8, f8[::1], f8[::1], b1[::1])"),
+        (_TRI, "widest_ray_angles", "(f8[:, ::1], i8[::1], f8[::1])"),
     )),
     # Absolute pose (registration of new images).
     "p3p": Group(21.0, (

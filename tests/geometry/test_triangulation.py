@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import combinations
+
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
@@ -10,6 +12,7 @@ from raybundle.geometry.triangulation import (
     PointRefinementOptions,
     TriangulationResult,
     cheirality,
+    largest_ray_angles,
     refine_points,
     reprojection_errors,
     triangulate_dlt,
@@ -317,3 +320,22 @@ def test_cheirality_and_reprojection_errors(rng):
         cheirality(s["R"], s["t"], X[:, :2])
     with pytest.raises(ValueError, match="R must have shape"):
         cheirality(s["R"][0], s["t"], X)
+
+
+def test_largest_ray_angles_against_every_pair():
+    """Each point's widest pair of rays by brute force over all its pairs (some points seen from one centre
+    several times, so that cosines tie), the points shuffled among the observations."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(200, 3)) * 4
+    lengths = rng.integers(0, 9, 200)
+    point_of = np.repeat(np.arange(200), lengths)
+    rng.shuffle(point_of)
+    centers = rng.normal(size=(point_of.size, 3)) * 10
+    centers[::3] = centers[0]  # repeated centres: equal rays
+    got = largest_ray_angles(centers, X, point_of)
+    for p in range(200):
+        rays = X[p] - centers[point_of == p]
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        want = max((np.arccos(np.clip(a @ b, -1, 1)) for a, b in combinations(rays, 2)), default=0.0)
+        assert got[p] == pytest.approx(want, abs=1e-7), p
+    assert np.all(got[lengths < 2] == 0.0)

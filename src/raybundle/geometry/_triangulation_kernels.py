@@ -186,3 +186,38 @@ def _solve3(A, b, x):
         for j in range(i + 1, 3):
             s -= A[i, j] * x[j]
         x[i] = s / A[i, i]
+
+
+@nb.njit(cache=True)
+def widest_ray_angles(rays, ptr, angle):
+    """Per point the largest angle between two of its unit rays: rays (M, 3) grouped by point, point n's rows
+    ptr[n] … ptr[n + 1] − 1; angle (N,) out, in radians (0 for points with fewer than two rays).
+
+    Of each point's pairs, the one with the smallest cosine (the first in order of row gap, then of first row,
+    among equal cosines), and its angle as 2·atan2(‖a − b‖, ‖a + b‖), accurate near 0 and π. Σ L(L − 1)/2 pairs,
+    without the arrays of pairs and the sort that the numpy form needed.
+    """
+    for n in range(ptr.shape[0] - 1):
+        start = ptr[n]
+        length = ptr[n + 1] - start
+        angle[n] = 0.0
+        if length < 2:
+            continue
+        best = np.inf
+        i_best = start
+        j_best = start + 1
+        for k in range(1, length):
+            for i in range(start, start + length - k):
+                j = i + k
+                c = rays[i, 0] * rays[j, 0] + rays[i, 1] * rays[j, 1] + rays[i, 2] * rays[j, 2]
+                if c < best:
+                    best = c
+                    i_best = i
+                    j_best = j
+        d0 = rays[i_best, 0] - rays[j_best, 0]
+        d1 = rays[i_best, 1] - rays[j_best, 1]
+        d2 = rays[i_best, 2] - rays[j_best, 2]
+        s0 = rays[i_best, 0] + rays[j_best, 0]
+        s1 = rays[i_best, 1] + rays[j_best, 1]
+        s2 = rays[i_best, 2] + rays[j_best, 2]
+        angle[n] = 2.0 * math.atan2(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), math.sqrt(s0 * s0 + s1 * s1 + s2 * s2))

@@ -253,23 +253,8 @@ def largest_ray_angles(centers: np.ndarray, X: np.ndarray, point_index: np.ndarr
     rays = X[cols] - centers[order]
     rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
     ptr = np.searchsorted(cols, np.arange(n + 1))
-    lengths = np.diff(ptr)
-    first, second = [], []
-    for k in range(1, int(lengths.max(initial=1))):
-        pts = np.flatnonzero(lengths > k)
-        counts = lengths[pts] - k
-        lo = np.repeat(ptr[pts], counts) + np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
-        first.append(lo)
-        second.append(lo + k)
-    angle = np.zeros(n)
-    if not first:
-        return angle
-    a, b = np.concatenate(first), np.concatenate(second)
-    cos = np.einsum("mk,mk->m", rays[a], rays[b])
-    best = np.lexsort((cos, cols[a]))  # by point, then by cosine: each point's first is its widest pair
-    head = best[np.r_[True, cols[a][best][1:] != cols[a][best][:-1]]]
-    ra, rb = rays[a[head]], rays[b[head]]
-    angle[cols[a[head]]] = 2.0 * np.arctan2(np.linalg.norm(ra - rb, axis=1), np.linalg.norm(ra + rb, axis=1))
+    angle = np.empty(n)
+    _triangulation_kernels.widest_ray_angles(np.ascontiguousarray(rays), ptr.astype(np.int64), angle)
     return angle
 
 
