@@ -314,3 +314,18 @@ def test_summary_and_empty():
     problem, index = to_bundle_problem(rec)
     assert problem.num_images == 0 and index.point_ids.shape == (0,)
     assert "0 points" in rec.summary()
+
+
+def test_point_positions_in_the_order_asked(rec):
+    ids = list(rec.points)
+    np.testing.assert_array_equal(rec.point_positions(), np.array([rec.points[p].xyz for p in ids]))
+    pick = np.array(ids[::-7], dtype=np.int64)
+    got = rec.point_positions(pick)
+    np.testing.assert_array_equal(got, np.array([rec.points[p].xyz for p in pick.tolist()]))
+    got[0] = 1e9  # a copy: the model is untouched
+    assert rec.points[int(pick[0])].xyz[0] != 1e9
+    assert rec.point_positions([]).shape == (0, 3)
+    with pytest.raises(KeyError, match="123456"):
+        rec.point_positions([ids[0], 123456])
+    with pytest.raises(TypeError):
+        rec.point_positions([1.5])

@@ -441,21 +441,34 @@ class Reconstruction:
         return {i: self.images[i].projection_center() for i in self.registered_image_ids()}
 
     # ------------------------------------------------------------------------------ vectorised passes
+    def _lookup_points(self, point_ids: Iterable[int] | None) -> tuple[list[int], list[Point3D]]:
+        """(ids, points) of ``point_ids`` (None: every point, in dict order); KeyError naming an unknown id,
+        TypeError for a non-integer."""
+        if point_ids is None:
+            return list(self.points), list(self.points.values())
+        ids = point_ids.tolist() if isinstance(point_ids, np.ndarray) else point_ids
+        pids = [operator.index(p) for p in ids]
+        try:  # one dict lookup per point: the mapper asks for thousands of points many times
+            return pids, [self.points[p] for p in pids]
+        except KeyError:
+            for p in pids:
+                self.point(p)  # raises with the offending id
+            raise
+
+    def point_positions(self, point_ids: Iterable[int] | None = None) -> np.ndarray:
+        """The positions (N, 3) of ``point_ids`` (default: every point, in dict order), as a new array.
+
+        One concatenation of the (3,) vectors: np.stack of 12,000 of them took 5 ms (it reshapes each one first),
+        and the mapper asks for its points hundreds of times."""
+        xyz = [pt.xyz for pt in self._lookup_points(point_ids)[1]]
+        return np.concatenate(xyz).reshape(-1, 3) if xyz else np.zeros((0, 3))
+
     def observations(self, point_ids: Iterable[int] | None = None, registered_only: bool = True) -> ObservationTable:
         """Flatten the tracks of ``point_ids`` (default: every point, in dict order) into arrays.
 
         registered_only: skip observations in images that have no pose.
         """
-        if point_ids is None:
-            pids, pts = list(self.points), list(self.points.values())
-        else:
-            pids = [operator.index(p) for p in point_ids]  # TypeError for non-integers
-            try:  # one dict lookup per point: the mapper asks for thousands of points many times
-                pts = [self.points[p] for p in pids]
-            except KeyError:
-                for p in pids:
-                    self.point(p)  # raises with the offending id
-                raise
+        pids, pts = self._lookup_points(point_ids)
         # One pass of attribute look-ups, reused below: a generator over the points was 0.6 s of lego's mapping.
         track_images = [p.track_image_ids for p in pts]
         lengths = np.fromiter(map(len, track_images), dtype=np.int64, count=len(pts))
@@ -491,7 +504,7 @@ class Reconstruction:
         general = np.stack([get_camera_model(self.cameras[c].model).expand @ self.cameras[c].params
                             for c in cam_ids.tolist()])
         pt_ids, pt_inv = np.unique(obs.point_ids, return_inverse=True)
-        X = np.stack([self.points[p].xyz for p in pt_ids.tolist()])
+        X = self.point_positions(pt_ids)
         pc = np.einsum("mij,mj->mi", R[img_inv], X[pt_inv]) + t[img_inv]
         return project_general(general[cam_inv[img_inv]], pc)
 
@@ -534,7 +547,7 @@ class Reconstruction:
             raise TypeError(f"transform takes a Sim3 or Rigid3, got {type(sim3).__name__}")
         if self.points:
             ids = list(self.points)
-            X = sim3.apply(np.stack([self.points[p].xyz for p in ids]))
+            X = sim3.apply(self.point_positions(ids))
             for p, x in zip(ids, X, strict=True):
                 self.points[p].xyz = x
         Rt = sim3.rotation.T

@@ -70,7 +70,7 @@ def to_bundle_problem(rec: Reconstruction, image_ids: Iterable[int] | None = Non
         poses = np.column_stack([rot, np.stack([im.cam_from_world.translation for im in imgs])])
     else:
         poses = np.zeros((0, 6))
-    points = np.stack([rec.points[p].xyz for p in pids.tolist()]) if len(pids) else np.zeros((0, 3))
+    points = rec.point_positions(pids)
     problem = BundleProblem(
         cameras=cameras,
         image_camera=img_crow.astype(np.int64).reshape(-1),

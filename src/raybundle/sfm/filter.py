@@ -28,7 +28,7 @@ def filter_points(state: MapperState, options: MapperOptions, point_ids=None) ->
     pid_arr = np.asarray(pids, dtype=np.int64)
     order = np.argsort(pid_arr, kind="stable")
     where = order[np.searchsorted(pid_arr[order], obs.point_ids)]
-    X = np.stack([rec.points[p].xyz for p in pids])
+    X = rec.point_positions(pids)
     depth = np.empty(len(obs))
     for iid in np.unique(obs.image_ids).tolist():
         rows = np.flatnonzero(obs.image_ids == iid)

@@ -104,8 +104,8 @@ def align_models(target: MapperState, source: MapperState, options: MapperOption
     fewest = options.merge_min_num_inliers_shared_image if shared else options.merge_min_num_inliers
     if pa.size < max(fewest, 3):
         return None
-    dst = np.stack([target.rec.points[p].xyz for p in pa.tolist()])
-    src = np.stack([source.rec.points[p].xyz for p in pb.tolist()])
+    dst = target.rec.point_positions(pa)
+    src = source.rec.point_positions(pb)
     estimator = _SimilarityByReprojection(src, dst, _Views(target, pa), _Views(source, pb))
     # Most common points agree when the models are right, so RANSAC stops after few samples; the cap bounds the
     # cost of two models that do not fit together.

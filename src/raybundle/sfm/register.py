@@ -86,7 +86,7 @@ def register_image(state: MapperState, image: int, options: MapperOptions, relax
         return Registration(False, f"too few 2D–3D correspondences{mode}: {kp.size} < {min_inliers}", int(kp.size),
                             0, relaxed)
     rec = state.rec
-    X = np.stack([rec.points[p].xyz for p in pids.tolist()])
+    X = rec.point_positions(pids)
     uv = state.images[image].keypoints[kp]
     camera = rec.cameras[state.images[image].camera_id]
     # RANSAC stops sampling once a pose with this many inliers could not have been missed: the bound makes

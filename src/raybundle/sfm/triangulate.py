@@ -146,7 +146,7 @@ def complete_tracks(state: MapperState, options: MapperOptions) -> int:
         free, pids = free[~already], pids[~already]
         if free.size == 0:
             continue
-        X = np.stack([state.rec.points[p].xyz for p in pids.tolist()])
+        X = state.rec.point_positions(pids)
         pc = im.cam_from_world.apply(X)
         uv = img_from_cam(state.rec.cameras[im.camera_id], pc).uv
         err = np.linalg.norm(uv - im.keypoints[free], axis=1)
@@ -177,7 +177,7 @@ def merge_coincident_points(state: MapperState, options: MapperOptions) -> int:
         return 0
     pids = np.fromiter(rec.points, dtype=np.int64, count=len(rec.points))
     points = [rec.points[p] for p in pids.tolist()]
-    X = np.stack([pt.xyz for pt in points])
+    X = rec.point_positions(pids)
     first = np.fromiter((pt.track_image_ids[0] for pt in points), dtype=np.int64, count=len(points))
     views = np.unique(first)
     row = np.searchsorted(views, first)
