@@ -65,6 +65,13 @@ def test_recovers_every_camera_and_the_focal_length():
             "filtering"} <= summary.seconds.keys()
     assert all(summary.seconds[name] > 0 for name in ("global BA", "local BA", "registration", "triangulation"))
     assert sum(summary.seconds.values()) <= elapsed
+    # Each point's error is its mean reprojection error in the finished model (computed once, at the end).
+    obs = rec.observations()
+    err = rec.reprojection_errors(observations=obs)
+    pids, rows = np.unique(obs.point_ids, return_inverse=True)
+    assert len(pids) == rec.num_points
+    want = np.bincount(rows, err) / np.bincount(rows)
+    np.testing.assert_allclose([rec.points[p].error for p in pids.tolist()], want, rtol=1e-9)
 
 
 def test_fixed_intrinsics_stay_fixed():

@@ -102,7 +102,9 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
                 state.implausible_at[int(camera_ids[c])] = num_registered
         config = BundleConfig(constant_poses=constant, constant_intrinsics=intrinsics, gauge=config.gauge)
         summary = bundle_adjust(problem, config, solver)
-    update_from_bundle_problem(rec, problem, index)
+    # The points' mean reprojection errors are computed once, by the mappers on the finished model: after every
+    # adjustment they took 2 of lego's 25 s of mapping, and nothing in between reads them.
+    update_from_bundle_problem(rec, problem, index, update_errors=False)
     return summary
 
 

@@ -194,6 +194,7 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
     say(f"triangulated {created} more tracks")
     for _ in range(options.ba_rounds):
         _adjust_and_filter(state, mapper, fixed_intrinsics, options, seconds)
+    rec.update_point_errors()  # (the adjustments leave them to the finished model)
     say(f"model: {rec.num_registered_images} images, {rec.num_points} points, mean reprojection error "
         f"{rec.mean_reprojection_error:.3f} px")
     registered = [i - 1 for i in rec.registered_image_ids()]

@@ -162,6 +162,7 @@ def _mapping(cameras, images, matches, configurations, options: MapperOptions, f
             break
     for model in models:
         _refine_principal_points(model.state, run)
+        model.state.rec.update_point_errors()
     models.sort(key=lambda m: -m.state.rec.num_registered_images)
     registered = {i for m in models for i in m.order}
     unregistered = [i for i in range(len(images)) if i not in registered]
