@@ -146,6 +146,8 @@ class Point3D:
 
 def _as_color(value) -> np.ndarray:
     c = np.asarray(value)
+    if c.dtype == np.uint8 and c.shape == (3,):  # the mapper's (sampled from the image): nothing to check
+        return c.copy()
     if c.shape != (3,):
         raise ValueError(f"color must have shape (3,), got {c.shape}")
     if np.issubdtype(c.dtype, np.floating) and not np.all(np.isfinite(c)):
