@@ -11,6 +11,13 @@ from __future__ import annotations
 from raybundle._lazy import lazy_namespace
 from raybundle._version import __version__ as __version__
 
+try:  # before any kernel loads: drop numba's cached kernels whose callees changed (raybundle._kernel_cache)
+    from raybundle._kernel_cache import refresh as _refresh_kernel_cache
+
+    _refresh_kernel_cache()
+except Exception:  # housekeeping never fails an import
+    pass
+
 # name -> the module that defines it.
 _EXPORTS = {
     "BundleConfig": "raybundle.optim.config",
