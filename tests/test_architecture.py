@@ -22,14 +22,15 @@ SRC = Path(raybundle.__file__).resolve().parent
 # Each unit may import only units of lower layers (and itself). Read top to bottom: what a newcomer meets first sits
 # at the bottom of the stack.
 LAYERS = [
-    # checks, errors, threads, version, jit, lazy namespaces, resource use
-    {"errors", "_validation", "_threads", "_version", "_jit", "_lazy", "_resources"},
+    # checks, errors, threads, version, jit, lazy namespaces, resource use; the kernel table (_warmup: it names the
+    # kernels of every layer and imports them by string, so that any layer may preload them) and the cache check
+    {"errors", "_validation", "_threads", "_version", "_jit", "_lazy", "_resources", "_warmup", "_kernel_cache"},
     {"camera", "robust"},  # camera models and the Camera; RANSAC and robust losses
     {"geometry"},  # rotations, Rigid3 / Sim3 and the minimal / robust estimators
     {"scene"},  # the plain data: Keypoints, Tracks, Observations, BundleProblem, Reconstruction
     {"optim", "io", "registration", "factorization", "progress", "cluster"},  # cluster: the Dask engine
     {"features", "calibration", "synthetic"},
-    {"sfm", "_warmup"},  # _warmup compiles the kernels of every layer (it names them, imports them by string)
+    {"sfm"},
     {"dense", "mesh", "nerf"},  # the stages that stand on a sparse model: MVS, surfaces, radiance fields
     {"report"},  # reads what every stage wrote (report.run) and draws it
     {"viewer"},  # the live viewer: reads a run folder through report.run
