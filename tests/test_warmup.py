@@ -34,9 +34,10 @@ def test_every_kernel_resolves_to_a_dispatcher_with_parsable_types():
 
 def test_set_kernels_are_the_kernels_of_its_groups_in_order():
     got = _warmup.set_kernels("sfm")
-    want = [pair for g in _warmup.SETS["sfm"] for pair in _warmup.kernels(g)]
-    assert [(d.py_func.__qualname__, t) for d, t in got] == [(d.py_func.__qualname__, t) for d, t in want]
-    assert len(got) == sum(len(_warmup.GROUPS[g].kernels) for g in _warmup.SETS["sfm"])
+    # The table's own entries, (module, function name): a flavour "k.serial" compiles a function named k_serial.
+    want = [(m, a.replace(".", "_")) for g in _warmup.SETS["sfm"] for m, a, _ in _warmup.GROUPS[g].kernels]
+    assert [(d.py_func.__module__, d.py_func.__name__) for d, _ in got] == want
+    assert all(isinstance(t, tuple) and t for _, t in got)
     with pytest.raises(KeyError):
         _warmup.set_kernels("no-such-set")
 

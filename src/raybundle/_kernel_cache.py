@@ -39,6 +39,12 @@ def kernel_sources(root: Path = _PACKAGE) -> list[Path]:
     return sorted(found)
 
 
+def _user_cache_root() -> Path:
+    """The user's cache folder (XDG_CACHE_HOME, else ~/.cache), where numba and this module go when the package's
+    own ``__pycache__`` cannot be written."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"))
+
+
 def cache_folders(source: Path) -> list[Path]:
     """Where numba may keep the cache of the kernels in ``source``: NUMBA_CACHE_DIR's folder for it, the
     ``__pycache__`` beside it, and the user-wide folder (numba's locators, in its order of preference)."""
@@ -49,8 +55,7 @@ def cache_folders(source: Path) -> list[Path]:
     if os.environ.get("NUMBA_CACHE_DIR"):
         out.append(Path(os.environ["NUMBA_CACHE_DIR"]) / sub)
     out.append(folder / "__pycache__")
-    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    out.append(Path(xdg) / "numba" / sub)
+    out.append(_user_cache_root() / "numba" / sub)
     return out
 
 
@@ -79,27 +84,23 @@ def _dependents(changed: set[str], sources: dict[str, Path], root: Path) -> set[
     return out
 
 
-def _delete_caches(paths: Iterable[Path], folders_of=cache_folders) -> int:
-    removed = 0
+def _delete_caches(paths: Iterable[Path], folders_of=cache_folders) -> None:
     for path in paths:
         for folder in folders_of(path):
             if not folder.is_dir():
                 continue
-            for f in list(folder.glob(f"{path.stem}.*.nbi")) + list(folder.glob(f"{path.stem}.*.nbc")):
+            for f in [*folder.glob(f"{path.stem}.*.nbi"), *folder.glob(f"{path.stem}.*.nbc")]:
                 try:
                     f.unlink()
-                    removed += 1
-                except OSError:
+                except OSError:  # gone already (another process), or not ours to delete
                     pass
-    return removed
 
 
 def _stamp_path(root: Path) -> Path | None:
     """Where the fingerprints live: beside the package's own caches, else (a read-only install) in the user's
     cache folder; None when neither can be written."""
-    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     key = hashlib.sha1(str(root.resolve()).encode()).hexdigest()
-    for path in (root / "__pycache__" / _STAMP_NAME, Path(xdg) / "raybundle" / f"kernel-sources-{key}.json"):
+    for path in (root / "__pycache__" / _STAMP_NAME, _user_cache_root() / "raybundle" / f"kernel-sources-{key}.json"):
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError:
