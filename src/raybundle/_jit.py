@@ -4,7 +4,7 @@ A ``parallel=True`` kernel compiles two to three times slower than the same kern
 are outlined into a gufunc and lowered again), and on one thread it gains nothing. The incremental mapper runs
 numba on one thread (its adjustments are small), so it should not pay for the parallel code, while a large
 bundle adjustment on several cores wants it. ``threaded_kernel`` therefore makes two dispatchers of one function,
-and a call runs ``.serial`` when ``numba.get_num_threads()`` is 1, ``.parallel`` otherwise. Each is compiled (or
+and a call runs ``.serial`` when numba's thread count is 1, ``.parallel`` otherwise. Each is compiled (or
 loaded from numba's cache) the first time it is called, so a process only pays for the flavour it uses.
 
 The body must give the same result whichever way its prange loops are split: the two flavours are then
@@ -18,6 +18,8 @@ import functools
 import types
 
 import numba as nb
+
+from raybundle._threads import current_numba_threads
 
 
 def _renamed(func, suffix: str):
@@ -39,7 +41,7 @@ class ThreadedKernel:
         functools.update_wrapper(self, func)
 
     def __call__(self, *args):
-        if nb.get_num_threads() == 1:
+        if current_numba_threads() == 1:
             return self.serial(*args)
         return self.parallel(*args)
 
