@@ -7,12 +7,12 @@ R ← exp([δθ]×)·R, t ← t + δt; intrinsics and points additively.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from raybundle.camera.models import get_camera_model
-from raybundle.geometry.rotation import compose_rotvecs, rotvec_to_matrix
+from raybundle.geometry.rotation import matrix_to_rotvec, rotvec_to_matrix
 from raybundle.optim import _kernels
 from raybundle.optim.config import BundleConfig
 from raybundle.optim.linear.schur import SchurStructure
@@ -22,11 +22,20 @@ from raybundle.scene.bundle_problem import BundleProblem
 
 @dataclass
 class BundleState:
-    """Parameter values: cam_from_world (I, 6), intrinsics (C, KMAX) zero-padded, points (P, 3)."""
+    """Parameter values: cam_from_world (I, 6), intrinsics (C, KMAX) zero-padded, points (P, 3). A state is never
+    changed in place (a step makes a new one), so its rotation matrices are computed once and kept."""
 
     cam_from_world: np.ndarray
     intrinsics: np.ndarray
     points: np.ndarray
+    _rotations: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def rotations(self) -> np.ndarray:
+        """(I, 3, 3) C-contiguous rotation matrices of cam_from_world's angle-axis parts (computed on first use:
+        the residuals of a trial step, then the Jacobians and the next step at the same state, share them)."""
+        if self._rotations is None:
+            self._rotations = np.ascontiguousarray(rotvec_to_matrix(self.cam_from_world[:, :3]).reshape(-1, 3, 3))
+        return self._rotations
 
     def norm(self) -> float:
         return float(np.sqrt(np.sum(self.cam_from_world**2) + np.sum(self.intrinsics**2) + np.sum(self.points**2)))
@@ -97,8 +106,7 @@ class BundleEvaluator:
         return np.ascontiguousarray(np.einsum("cgk,ck->cg", self.expand, state.intrinsics))
 
     def _pose(self, state: BundleState) -> tuple[np.ndarray, np.ndarray]:
-        rot = rotvec_to_matrix(state.cam_from_world[:, :3]).reshape(-1, 3, 3)
-        return np.ascontiguousarray(rot), np.ascontiguousarray(state.cam_from_world[:, 3:])
+        return state.rotations(), np.ascontiguousarray(state.cam_from_world[:, 3:])
 
     def residuals(self, state: BundleState, loss: Loss | None = None) -> tuple[float, np.ndarray]:
         """Cost 0.5·Σρ(‖r‖²) and the whitened, unrobustified residuals (M, 2). NaN cost if undefined."""
@@ -125,7 +133,8 @@ class BundleEvaluator:
         poses = state.cam_from_world.copy()
         if self.var_img.size:
             d = dc[self.pose_index]
-            poses[self.var_img, :3] = compose_rotvecs(d[:, :3], poses[self.var_img, :3])
+            # R ← exp(δ)·R with the state's own matrices: compose_rotvecs would convert the poses again.
+            poses[self.var_img, :3] = matrix_to_rotvec(rotvec_to_matrix(d[:, :3]) @ state.rotations()[self.var_img])
             poses[self.var_img, 3:] += d[:, 3:]
         intr = state.intrinsics.copy()
         intr[self.intr_target] += dc[self.intr_index]
