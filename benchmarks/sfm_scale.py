@@ -45,6 +45,9 @@ SETS = {
 }
 METHODS = ("raybundle exhaustive", "raybundle retrieval", "pycolmap exhaustive")
 RECALL_TARGET = 0.95
+# A verified pair with at least this many inliers (twice the verification's minimum of 15) is a strong one: the
+# retrieval analysis reports how many of those it keeps beside the share of all verified pairs.
+STRONG_PAIR_INLIERS = 30
 TIME_TARGET = 0.5
 ROTATION_TARGET = 1.10
 
@@ -276,8 +279,16 @@ def retrieval_analysis(db_path: Path, ks=(10, 20, 30, 40)) -> dict:
         chosen = {tuple(p) for p in retrieval_pairs(descriptors, RetrievalOptions(num_neighbors=k)).tolist()}
         best = np.argsort(-inliers, axis=1, kind="stable")[:, :k]
         ideal = {tuple(sorted((i, int(j)))) for i in range(n) for j in best[i] if inliers[i, j] > 0}
-        rows.append({"k": k, "pairs": len(chosen), "kept": len(chosen & truth) / max(len(truth), 1),
-                     "ceiling": len(ideal & truth) / max(len(truth), 1)})
+        kept = chosen & truth
+        # What the missed pairs are worth: the share kept of the pairs with at least STRONG_PAIR_INLIERS inliers,
+        # and of all verified inliers (a pair that barely verifies adds little to the model).
+        strong = {p for p in truth if inliers[p] >= STRONG_PAIR_INLIERS}
+        rows.append({"k": k, "pairs": len(chosen), "kept": len(kept) / max(len(truth), 1),
+                     "ceiling": len(ideal & truth) / max(len(truth), 1),
+                     "kept_strong": len(kept & strong) / max(len(strong), 1), "strong": len(strong),
+                     "kept_inliers": float(sum(inliers[p] for p in kept) / max(sum(inliers[p] for p in truth), 1)),
+                     "missed_inliers_median": float(np.median([inliers[p] for p in truth - kept]))
+                     if truth - kept else None})
     partners = (inliers > 0).sum(axis=1)
     weak = np.sort(inliers[np.triu(inliers) > 0])
     return {"verified": len(truth), "rows": rows, "partners_median": float(np.median(partners)),
@@ -425,9 +436,16 @@ def render(report: dict) -> str:
                       f"{_f(a['partners_median'])} verified partners (at most {a['partners_max']}; "
                       f"{a['images_over_20']} images have more than 20), and a verified pair a median of "
                       f"{_f(a['inliers_median'])} inliers.", "",
-                      "| K | pairs selected | kept by retrieval | ceiling |", "|---:|---:|---:|---:|"]
-            lines += [f"| {r['k']} | {r['pairs']} | {100 * r['kept']:.1f} % | {100 * r['ceiling']:.1f} % |"
-                      for r in a["rows"]]
+                      f"*Strong*: the pairs with at least {STRONG_PAIR_INLIERS} verified inliers; *inliers*: the share "
+                      "of all verified inliers in the kept pairs; *missed*: the median inliers of the verified pairs "
+                      "that retrieval did not select.", "",
+                      "| K | pairs selected | kept by retrieval | ceiling | kept of the strong pairs | kept of the "
+                      "inliers | missed pairs' median inliers |", "|---:|---:|---:|---:|---:|---:|---:|"]
+            lines += [f"| {r['k']} | {r['pairs']} | {100 * r['kept']:.1f} % | {100 * r['ceiling']:.1f} % | "
+                      f"{_f(100 * r['kept_strong'] if 'kept_strong' in r else None, '.1f')} % of "
+                      f"{r.get('strong', '—')} | "
+                      f"{_f(100 * r['kept_inliers'] if 'kept_inliers' in r else None, '.1f')} % | "
+                      f"{_f(r.get('missed_inliers_median'))} |" for r in a["rows"]]
             lines.append("")
         for name, s in sets.items():
             ex, rt, pc = (s["runs"].get(m, {}) for m in METHODS)
