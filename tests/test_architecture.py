@@ -22,9 +22,10 @@ SRC = Path(raybundle.__file__).resolve().parent
 # Each unit may import only units of lower layers (and itself). Read top to bottom: what a newcomer meets first sits
 # at the bottom of the stack.
 LAYERS = [
-    # checks, errors, threads, version, jit, lazy namespaces, resource use; the kernel table (_warmup: it names the
+    # checks, errors, threads, version, lazy namespaces, resource use; the kernel table (_warmup: it names the
     # kernels of every layer and imports them by string, so that any layer may preload them) and the cache check
-    {"errors", "_validation", "_threads", "_version", "_jit", "_lazy", "_resources", "_warmup", "_kernel_cache"},
+    {"errors", "_validation", "_threads", "_version", "_lazy", "_resources", "_warmup", "_kernel_cache"},
+    {"_jit"},  # the serial and parallel flavours of a kernel: a call asks _threads for numba's thread count
     {"camera", "robust"},  # camera models and the Camera; RANSAC and robust losses
     {"geometry"},  # rotations, Rigid3 / Sim3 and the minimal / robust estimators
     {"scene"},  # the plain data: Keypoints, Tracks, Observations, BundleProblem, Reconstruction
