@@ -61,6 +61,33 @@ def test_a_long_path_unfolds_from_the_tree_start_not_from_random_positions():
     assert np.median(errors["random"]) > 5 * np.median(errors["tree"])
 
 
+def test_the_global_adjustment_of_a_long_path_starts_lightly_damped():
+    # The positioned cameras of a 150-image path err by long, smooth bends that the data constrain weakly.
+    # Damped from Ceres's 1e4 the first adjustment took 19 iterations here (and positioning 9); from the default
+    # 1e8, 9 (and 5), to the same cost.
+    import re
+
+    from raybundle.sfm.global_positioning import PositioningOptions
+
+    graph = make_match_graph(150, points_per_image=60, outlier_pair_fraction=0.05, layout="path")
+    images = [MapperImage(f"{i:03d}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]
+    runs = {}
+    for radius in (1e4, None):
+        lines: list[str] = []
+        options = (GlobalMapperOptions(ba_rounds=0) if radius is None else GlobalMapperOptions(
+            ba_rounds=0, ba_initial_trust_region_radius=radius,
+            positioning=PositioningOptions(initial_trust_region_radius=radius)))
+        summary = global_mapping({1: graph.camera}, images, graph.matches, graph.relative_poses, options,
+                                 progress=lines.append)
+        first = next(m for m in map(re.compile(r"global adjustment: (\d+) iterations, cost \S+ -> (\S+)").match,
+                                    lines) if m)
+        runs[radius] = (int(first[1]), float(first[2]), len(summary.positioning.iterations) - 1)
+    (old_ba, old_cost, old_pos), (new_ba, new_cost, new_pos) = runs[1e4], runs[None]
+    assert new_ba <= 12 and 1.5 * new_ba < old_ba
+    assert new_pos < old_pos
+    assert abs(new_cost - old_cost) <= 1e-4 * old_cost
+
+
 def test_no_relative_poses_gives_no_model():
     graph = make_match_graph(6, points_per_image=100)
     images = [MapperImage(f"{i}.png", 1, kp) for i, kp in enumerate(graph.keypoints)]

@@ -16,6 +16,7 @@ The result is a ``GlobalMappingSummary``, a ``MappingSummary`` (one model) with 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -69,6 +70,11 @@ class GlobalMapperOptions:
         starts, which a long chain of images does not unfold from within the iterations.
     mapper: ``MapperOptions`` of the adjustments, filtering and triangulation (loss, ``global_ba_max_iterations``,
         ``max_reproj_error_px``, ``tri_min_angle_deg``, which intrinsics are refined).
+    ba_initial_trust_region_radius: where the Levenberg–Marquardt damping of the global adjustments starts (1e8;
+        Ceres's 1e4 is the incremental mapper's). The first adjustment starts from positioned cameras whose
+        errors are long, smooth bends along the chain of images, which the data constrain weakly: damped from
+        1e4 they unfold over many iterations. On synthetic paths: 150 images 17 → 7 iterations, 500 images
+        43 → 11, 1,000 images the 50-iteration cap with a median rotation error of 1.40° → 0.35°.
     """
 
     min_num_inliers: int = 30
@@ -81,6 +87,7 @@ class GlobalMapperOptions:
     min_num_observations: int = 10
     initial_positions: str = "tree"
     mapper: MapperOptions = field(default_factory=MapperOptions)
+    ba_initial_trust_region_radius: float = 1e8
 
     def check(self) -> None:
         """Raise ValueError naming the first bad option."""
@@ -93,6 +100,9 @@ class GlobalMapperOptions:
             raise ValueError(f"min_track_length must be at least 2, got {self.min_track_length}")
         if not (isinstance(self.max_ray_error_deg, int | float) and 0 < self.max_ray_error_deg < 180):
             raise ValueError(f"max_ray_error_deg must lie in (0, 180), got {self.max_ray_error_deg!r}")
+        r = self.ba_initial_trust_region_radius
+        if not (isinstance(r, int | float) and not isinstance(r, bool) and math.isfinite(r) and r > 0):
+            raise ValueError(f"ba_initial_trust_region_radius must be a finite number > 0, got {r!r}")
         if self.initial_positions not in ("tree", "random"):
             raise ValueError(f"initial_positions must be 'tree' or 'random', got {self.initial_positions!r}")
         self.rotation_averaging.check()
@@ -187,13 +197,13 @@ def _global_mapping(cameras, images, matches, relative_poses, options: GlobalMap
         f"{int(np.count_nonzero(~good))} rays off by more than {options.max_ray_error_deg}°")
 
     mapper = options.mapper
-    _adjust_and_filter(state, mapper, fixed_intrinsics, options, seconds)
+    _adjust_and_filter(state, mapper, fixed_intrinsics, options, seconds, say)
     start = time.perf_counter()
     created = _triangulate_chunked(state, mapper)
     seconds["triangulation"] = time.perf_counter() - start
     say(f"triangulated {created} more tracks")
     for _ in range(options.ba_rounds):
-        _adjust_and_filter(state, mapper, fixed_intrinsics, options, seconds)
+        _adjust_and_filter(state, mapper, fixed_intrinsics, options, seconds, say)
     rec.update_point_errors()  # (the adjustments leave them to the finished model)
     say(f"model: {rec.num_registered_images} images, {rec.num_points} points, mean reprojection error "
         f"{rec.mean_reprojection_error:.3f} px")
@@ -320,10 +330,15 @@ def _triangulate_chunked(state: MapperState, options: MapperOptions) -> int:
 
 
 def _adjust_and_filter(state: MapperState, mapper: MapperOptions, fixed_intrinsics: bool,
-                       options: GlobalMapperOptions, seconds: dict) -> None:
+                       options: GlobalMapperOptions, seconds: dict, say: Callable[[str], None]) -> None:
     start = time.perf_counter()
-    adjust(state, mapper, None, refine_intrinsics=not fixed_intrinsics, max_iterations=mapper.global_ba_max_iterations)
+    summary = adjust(state, mapper, None, refine_intrinsics=not fixed_intrinsics,
+                     max_iterations=mapper.global_ba_max_iterations,
+                     initial_trust_region_radius=options.ba_initial_trust_region_radius)
     seconds["global BA"] = seconds.get("global BA", 0.0) + time.perf_counter() - start
+    if summary is not None:
+        say(f"global adjustment: {summary.num_iterations} iterations, cost {summary.initial_cost:.6g} -> "
+            f"{summary.final_cost:.6g} ({summary.termination.value}) in {time.perf_counter() - start:.1f} s")
     start = time.perf_counter()
     filter_points(state, mapper)
     rec = state.rec

@@ -53,12 +53,16 @@ class PositioningOptions:
     max_num_iterations: Levenberg–Marquardt iterations (50; the global adjustment that follows does the rest:
         on a 100-image synthetic path, 30 and 100 give the same final model).
     function_tolerance: relative cost change that ends the solve (1e-7).
+    initial_trust_region_radius: where the Levenberg–Marquardt damping starts (1e8, μ = 1e-8; Ceres's default
+        1e4 holds back the long, weakly constrained bends of a chain of cameras for many iterations: a
+        1,000-image synthetic path converged in 6 iterations instead of 13, at the same cost).
     seed: seed of the random starting positions (0).
     """
 
     loss: str = "cauchy:0.1"
     max_num_iterations: int = 50
     function_tolerance: float = 1e-7
+    initial_trust_region_radius: float = 1e8
     seed: int = 0
 
     def check(self) -> None:
@@ -70,6 +74,9 @@ class PositioningOptions:
             raise ValueError(f"max_num_iterations must be an integer >= 0, got {self.max_num_iterations!r}")
         if not (math.isfinite(self.function_tolerance) and self.function_tolerance >= 0):
             raise ValueError(f"function_tolerance must be >= 0, got {self.function_tolerance!r}")
+        r = self.initial_trust_region_radius
+        if not (isinstance(r, int | float) and not isinstance(r, bool) and math.isfinite(r) and r > 0):
+            raise ValueError(f"initial_trust_region_radius must be a finite number > 0, got {r!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
 
@@ -228,7 +235,8 @@ def global_positioning(num_images: int, obs_image: np.ndarray, obs_point: np.nda
     loss = Loss.parse(options.loss)
     evaluator = _RayEvaluator(num_images, obs_image, obs_point, directions, num_points, held_image, loss)
     solver_options = SolverOptions(max_num_iterations=options.max_num_iterations,
-                                   function_tolerance=options.function_tolerance, loss=loss)
+                                   function_tolerance=options.function_tolerance, loss=loss,
+                                   initial_trust_region_radius=options.initial_trust_region_radius)
     solver_name = choose_linear_solver(evaluator.structure.n)
     solver = LINEAR_SOLVERS[solver_name](evaluator.structure, solver_options.max_linear_solver_iterations)
     threads = num_threads or (None if m >= _PARALLEL_MIN_OBSERVATIONS else 1)
