@@ -120,6 +120,9 @@ def test_bad_options_raise():
         SfmOptions(mapping="hierarchical").check()
     with pytest.raises(ValueError, match="initial_positions"):
         GlobalMapperOptions(initial_positions="spiral").check()
+    for radius in (0.0, -1.0, float("nan"), float("inf"), True, "1e8"):
+        with pytest.raises(ValueError, match="ba_initial_trust_region_radius"):
+            GlobalMapperOptions(ba_initial_trust_region_radius=radius).check()
 
 
 @pytest.mark.extended

@@ -127,3 +127,6 @@ def test_bad_input_raises():
         PositioningOptions(loss="tukey:1").check()
     with pytest.raises(ValueError):
         PositioningOptions(max_num_iterations=-1).check()
+    for radius in (0.0, float("nan"), True):
+        with pytest.raises(ValueError, match="initial_trust_region_radius"):
+            PositioningOptions(initial_trust_region_radius=radius).check()

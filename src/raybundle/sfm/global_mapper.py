@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from raybundle._threads import thread_limits
+from raybundle._validation import is_real
 from raybundle.camera.camera import Camera
 from raybundle.camera.projection import unproject
 from raybundle.geometry.rigid import Rigid3
@@ -74,7 +75,7 @@ class GlobalMapperOptions:
         Ceres's 1e4 is the incremental mapper's). The first adjustment starts from positioned cameras whose
         errors are long, smooth bends along the chain of images, which the data constrain weakly: damped from
         1e4 they unfold over many iterations. On synthetic paths: 150 images 17 → 7 iterations, 500 images
-        43 → 11, 1,000 images the 50-iteration cap with a median rotation error of 1.40° → 0.35°.
+        43 → 11, 1,000 images the 50-iteration cap with a median rotation error of 1.40° → 0.37°.
     """
 
     min_num_inliers: int = 30
@@ -101,7 +102,7 @@ class GlobalMapperOptions:
         if not (isinstance(self.max_ray_error_deg, int | float) and 0 < self.max_ray_error_deg < 180):
             raise ValueError(f"max_ray_error_deg must lie in (0, 180), got {self.max_ray_error_deg!r}")
         r = self.ba_initial_trust_region_radius
-        if not (isinstance(r, int | float) and not isinstance(r, bool) and math.isfinite(r) and r > 0):
+        if not (is_real(r) and math.isfinite(r) and r > 0):
             raise ValueError(f"ba_initial_trust_region_radius must be a finite number > 0, got {r!r}")
         if self.initial_positions not in ("tree", "random"):
             raise ValueError(f"initial_positions must be 'tree' or 'random', got {self.initial_positions!r}")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raybundle._threads import thread_limits
-from raybundle._validation import as_array, check_indices
+from raybundle._validation import as_array, check_indices, is_real
 from raybundle.optim.evaluate import Linearization
 from raybundle.optim.levenberg_marquardt import levenberg_marquardt
 from raybundle.optim.linear import LINEAR_SOLVERS, choose_linear_solver
@@ -75,7 +75,7 @@ class PositioningOptions:
         if not (math.isfinite(self.function_tolerance) and self.function_tolerance >= 0):
             raise ValueError(f"function_tolerance must be >= 0, got {self.function_tolerance!r}")
         r = self.initial_trust_region_radius
-        if not (isinstance(r, int | float) and not isinstance(r, bool) and math.isfinite(r) and r > 0):
+        if not (is_real(r) and math.isfinite(r) and r > 0):
             raise ValueError(f"initial_trust_region_radius must be a finite number > 0, got {r!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
