@@ -442,10 +442,9 @@ def render(report: dict) -> str:
                       "| K | pairs selected | kept by retrieval | ceiling | kept of the strong pairs | kept of the "
                       "inliers | missed pairs' median inliers |", "|---:|---:|---:|---:|---:|---:|---:|"]
             lines += [f"| {r['k']} | {r['pairs']} | {100 * r['kept']:.1f} % | {100 * r['ceiling']:.1f} % | "
-                      f"{_f(100 * r['kept_strong'] if 'kept_strong' in r else None, '.1f')} % of "
-                      f"{r.get('strong', '—')} | "
-                      f"{_f(100 * r['kept_inliers'] if 'kept_inliers' in r else None, '.1f')} % | "
-                      f"{_f(r.get('missed_inliers_median'))} |" for r in a["rows"]]
+                      + (f"{100 * r['kept_strong']:.1f} % of {r['strong']} | {100 * r['kept_inliers']:.1f} % | "
+                         f"{_f(r['missed_inliers_median'])} |" if "kept_strong" in r else
+                         "not measured (an older run) | — | — |") for r in a["rows"]]
             lines.append("")
         for name, s in sets.items():
             ex, rt, pc = (s["runs"].get(m, {}) for m in METHODS)
