@@ -48,11 +48,11 @@ _HOLD_FROM_IMAGES = 10
 def adjust(state: MapperState, options: MapperOptions, variable_images: list[int] | None,
            refine_intrinsics: bool, max_iterations: int,
            principal_point_cameras: frozenset[int] = frozenset(),
-           initial_trust_region_radius: float | None = None) -> BundleSummary | None:
+           initial_trust_region_radius: float = SolverOptions.initial_trust_region_radius) -> BundleSummary | None:
     """Adjust the poses of ``variable_images`` (input indices; None: every registered image) and the points they
     see; other registered images that see those points enter with constant poses. Intrinsics are refined only
     with ``refine_intrinsics``, the principal point also of the cameras (ids) in ``principal_point_cameras``.
-    initial_trust_region_radius: where the damping starts (None: ``SolverOptions``'s, Ceres's 1e4).
+    initial_trust_region_radius: where the damping starts (default ``SolverOptions``'s, Ceres's 1e4).
     Returns the summary (None when there is nothing to adjust)."""
     rec = state.rec
     if variable_images is None:
@@ -76,8 +76,8 @@ def adjust(state: MapperState, options: MapperOptions, variable_images: list[int
     # the threads of the mapper's caller back: the mappers run numba on one thread for their other work.
     threads = caller_numba_threads() if problem.num_observations >= _PARALLEL_MIN_OBSERVATIONS else 1
     loss = options.global_loss if variable_images is None and options.global_loss is not None else options.loss
-    radius = {} if initial_trust_region_radius is None else {"initial_trust_region_radius": initial_trust_region_radius}
-    solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads, **radius)
+    solver = SolverOptions(loss=Loss.parse(loss), max_num_iterations=max_iterations, num_threads=threads,
+                           initial_trust_region_radius=initial_trust_region_radius)
     camera_ids = index.camera_ids.tolist()
     num_registered = len(state.registered())
 
